@@ -1,0 +1,411 @@
+"""Physical parameters of the hanging tray and its object.
+
+Frames and conventions
+----------------------
+Body frame: origin at the pivot (the point where the ropes meet, fixed to the end
+effector), axes aligned with the world frame when the tray hangs at rest
+(``C = 1``), z up.  The tray's top surface lies in the plane ``z = -length``.
+World frame: z up, gravity ``g = [0, 0, -9.81]`` m/s^2.  All quantities SI.
+
+The spatial mass matrix of a body about the pivot is (paper, Sec. III-A)::
+
+    M = [[I,     h^x ],
+         [-h^x,  m 1 ]],     h = m c,
+
+with ``I`` the inertia about the pivot (parallel-axis theorem applied to the
+inertia about the CoM).
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import asdict, dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+GRAVITY = 9.81
+G_WORLD = np.array([0.0, 0.0, -GRAVITY])  #: gravity, world frame, m/s^2
+
+
+def skew(v) -> np.ndarray:
+    """Skew-symmetric matrix ``v^x`` with ``v^x b = v x b``; ``v`` shape (3,)."""
+    x, y, z = np.asarray(v, dtype=float)
+    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+
+
+def _check_positive(name: str, value: float) -> None:
+    _check_finite(name, value)
+    if value <= 0:
+        raise ValueError(f"{name} must be positive, got {value}")
+
+
+def _check_finite(name: str, value) -> None:
+    if isinstance(value, (bool, str)) or value is None:
+        raise ValueError(f"{name} must be a number, got {value!r}")
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a number, got {value!r}") from None
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite, got {value}")
+
+
+# --------------------------------------------------------------------------- bodies
+@dataclass(frozen=True)
+class RigidBody:
+    """Inertial properties of one rigid body, in the body frame at the pivot.
+
+    Attributes
+    ----------
+    mass : float
+        kg.
+    com_body : tuple of 3 floats
+        Centre of mass in the body frame, m.
+    inertia_com : tuple of 3x3 floats
+        Inertia about the CoM, body axes, kg m^2.
+    """
+
+    mass: float
+    com_body: tuple[float, float, float]
+    inertia_com: tuple[tuple[float, ...], ...]
+
+    @property
+    def c(self) -> np.ndarray:
+        """CoM, body frame, shape (3,), m."""
+        return np.array(self.com_body, dtype=float)
+
+    @property
+    def h(self) -> np.ndarray:
+        """First moment of mass ``m c``, body frame, shape (3,), kg m."""
+        return self.mass * self.c
+
+    @property
+    def inertia_pivot(self) -> np.ndarray:
+        """Inertia about the pivot (parallel-axis theorem), shape (3, 3), kg m^2."""
+        c = self.c
+        return np.array(self.inertia_com) + self.mass * (c @ c * np.eye(3) - np.outer(c, c))
+
+    @property
+    def spatial_mass_matrix(self) -> np.ndarray:
+        """6x6 spatial mass matrix about the pivot, ``[[I, h^x], [-h^x, m 1]]``."""
+        hx = skew(self.h)
+        return np.block([[self.inertia_pivot, hx], [-hx, self.mass * np.eye(3)]])
+
+    def __add__(self, other: "RigidBody") -> "RigidBody":
+        """The combined body of two rigidly joined bodies (spatial mass matrices add)."""
+        m = self.mass + other.mass
+        c = (self.h + other.h) / m
+        ic = self.inertia_pivot + other.inertia_pivot - m * (c @ c * np.eye(3) - np.outer(c, c))
+        return RigidBody(m, tuple(c), tuple(map(tuple, ic)))
+
+
+def box(mass: float, size: tuple[float, float, float], center_body) -> RigidBody:
+    """Uniform box with side lengths ``size`` (x, y, z) and centre ``center_body``."""
+    a, b, c = size
+    diag = mass / 12.0 * np.array([b**2 + c**2, a**2 + c**2, a**2 + b**2])
+    return RigidBody(mass, tuple(map(float, center_body)), tuple(map(tuple, np.diag(diag))))
+
+
+def cylinder(mass: float, radius: float, height: float, center_body) -> RigidBody:
+    """Uniform solid cylinder, axis along body z; a thin disk is a short cylinder."""
+    ixx = mass * (3 * radius**2 + height**2) / 12.0
+    izz = mass * radius**2 / 2.0
+    return RigidBody(mass, tuple(map(float, center_body)), tuple(map(tuple, np.diag([ixx, ixx, izz]))))
+
+
+def point_mass(mass: float, position_body) -> RigidBody:
+    """A point mass at ``position_body``: zero inertia about its CoM."""
+    return RigidBody(mass, tuple(map(float, position_body)), tuple(map(tuple, np.zeros((3, 3)))))
+
+
+# --------------------------------------------------------------------------- system
+@dataclass(frozen=True)
+class Tray:
+    """The tray: a uniform disk (a short cylinder). SI units."""
+
+    radius: float = 0.20
+    thickness: float = 0.001
+    mass: float = 0.5
+
+
+@dataclass(frozen=True)
+class TrayObject:
+    """The transported object, resting on the tray's top surface.
+
+    ``shape`` is ``"box"`` (sides ``size_x`` x ``size_y`` x ``height``, 4 contacts at the
+    base vertices) or ``"cylinder"`` (``radius`` x ``height``, ``n_contacts`` points evenly
+    spaced on the base rim).  ``offset_x``/``offset_y`` place the base centre relative to the
+    tray centre, body frame, m.
+    """
+
+    shape: str = "box"
+    mass: float = 0.5
+    height: float = 0.10
+    size_x: float = 0.10
+    size_y: float = 0.10
+    radius: float = 0.05
+    n_contacts: int = 4
+    offset_x: float = 0.0
+    offset_y: float = 0.0
+
+
+@dataclass(frozen=True)
+class TraySystem:
+    """Tray + object + ropes: everything the models and the simulator need.
+
+    Attributes
+    ----------
+    name : str
+        Label (the preset name for presets).
+    tray, obj : Tray, TrayObject
+    length : float
+        Pendulum length: pivot down to the tray's top surface at rest, m.
+    mu : float
+        Object-tray friction coefficient.
+    n_ropes : int
+        Ropes, anchored evenly on the tray rim (top surface), meeting at the pivot.
+    note : str
+        Free text kept with the configuration (e.g. where a value was assumed).
+    """
+
+    name: str = "custom"
+    tray: Tray = field(default_factory=Tray)
+    obj: TrayObject = field(default_factory=TrayObject)
+    length: float = 0.30
+    mu: float = 0.1
+    n_ropes: int = 4
+    note: str = ""
+
+    def __post_init__(self) -> None:
+        validate(self)
+
+    # -- bodies ---------------------------------------------------------------
+    @property
+    def tray_body(self) -> RigidBody:
+        """The tray disk, centre ``thickness/2`` below the top surface."""
+        t = self.tray
+        return cylinder(t.mass, t.radius, t.thickness, (0.0, 0.0, -self.length - t.thickness / 2))
+
+    @property
+    def object_body(self) -> RigidBody:
+        """The object, its base on the tray's top surface at the configured offset."""
+        o = self.obj
+        center = (o.offset_x, o.offset_y, -self.length + o.height / 2)
+        if o.shape == "box":
+            return box(o.mass, (o.size_x, o.size_y, o.height), center)
+        return cylinder(o.mass, o.radius, o.height, center)
+
+    @property
+    def combined_body(self) -> RigidBody:
+        return self.tray_body + self.object_body
+
+    def point_mass_bodies(self) -> tuple[RigidBody, RigidBody]:
+        """Tray and object as point masses at the centre of the tray's top surface."""
+        p = (0.0, 0.0, -self.length)
+        return point_mass(self.tray.mass, p), point_mass(self.obj.mass, p)
+
+    # -- geometry -------------------------------------------------------------
+    @property
+    def contact_points_body(self) -> np.ndarray:
+        """Object-tray contact points, body frame, shape (n_c, 3), m."""
+        o = self.obj
+        z = -self.length
+        if o.shape == "box":
+            hx, hy = o.size_x / 2, o.size_y / 2
+            pts = [(sx * hx, sy * hy) for sx, sy in ((1, 1), (-1, 1), (-1, -1), (1, -1))]
+        else:
+            ang = 2 * np.pi * np.arange(o.n_contacts) / o.n_contacts
+            pts = list(zip(o.radius * np.cos(ang), o.radius * np.sin(ang)))
+        return np.array([(x + o.offset_x, y + o.offset_y, z) for x, y in pts])
+
+    @property
+    def anchor_points_body(self) -> np.ndarray:
+        """Rope anchors on the tray rim (top surface), body frame, shape (n_a, 3), m."""
+        ang = 2 * np.pi * np.arange(self.n_ropes) / self.n_ropes + np.pi / self.n_ropes
+        r = self.tray.radius
+        return np.column_stack([r * np.cos(ang), r * np.sin(ang), np.full(self.n_ropes, -self.length)])
+
+    @property
+    def n_contacts(self) -> int:
+        return len(self.contact_points_body)
+
+    # -- derived summary --------------------------------------------------------
+    def derived(self) -> dict[str, Any]:
+        """Derived properties for display: masses, combined CoM, small-swing period."""
+        comb = self.combined_body
+        ell_c = float(np.linalg.norm(comb.c))
+        # compound pendulum, small swing about x: omega_n^2 = m g l_c / I_xx(pivot)
+        ixx = comb.inertia_pivot[0, 0]
+        wn = math.sqrt(comb.mass * GRAVITY * ell_c / ixx)
+        return {
+            "name": self.name,
+            "tray_mass_kg": self.tray.mass,
+            "object_mass_kg": self.obj.mass,
+            "combined_mass_kg": comb.mass,
+            "combined_com_body_m": [float(x) for x in comb.c],
+            "length_m": self.length,
+            "length_to_combined_com_m": ell_c,
+            "natural_frequency_rad_s": wn,
+            "period_s": 2 * math.pi / wn,
+            "simple_pendulum_period_s": 2 * math.pi * math.sqrt(self.length / GRAVITY),
+            "mu": self.mu,
+            "n_ropes": self.n_ropes,
+            "n_contacts": self.n_contacts,
+        }
+
+    def with_(self, **changes) -> "TraySystem":
+        """A copy with top-level or nested changes: ``height=...``, ``offset_x=...``, ``mu=...``.
+
+        Keys of :class:`Tray` may be given as ``tray_<field>`` (``tray_mass=0.3``); keys of
+        :class:`TrayObject` directly, or as ``obj_<field>``.
+        """
+        top, tray_kw, obj_kw = {}, {}, {}
+        obj_fields = {f.name for f in fields(TrayObject)}
+        tray_fields = {f.name for f in fields(Tray)}
+        for key, val in changes.items():
+            if key.startswith("tray_") and key[5:] in tray_fields:
+                tray_kw[key[5:]] = val
+            elif key.startswith("obj_") and key[4:] in obj_fields:
+                obj_kw[key[4:]] = val
+            elif key in {f.name for f in fields(TraySystem)}:
+                top[key] = val
+            elif key in obj_fields:
+                obj_kw[key] = val
+            else:
+                raise ValueError(f"unknown parameter {key!r}")
+        return replace(self, tray=replace(self.tray, **tray_kw), obj=replace(self.obj, **obj_kw), **top)
+
+
+def validate(system: TraySystem) -> None:
+    """Raise ``ValueError`` naming the first bad field of ``system``."""
+    t, o = system.tray, system.obj
+    for name, val in (("tray.radius", t.radius), ("tray.thickness", t.thickness), ("tray.mass", t.mass),
+                      ("object.mass", o.mass), ("object.height", o.height), ("length", system.length)):
+        _check_positive(name, val)
+    for name, val in (("mu", system.mu), ("object.offset_x", o.offset_x), ("object.offset_y", o.offset_y)):
+        _check_finite(name, val)
+    if system.mu < 0:
+        raise ValueError(f"mu must be non-negative, got {system.mu}")
+    if o.shape not in ("box", "cylinder"):
+        raise ValueError(f"object.shape must be 'box' or 'cylinder', got {o.shape!r}")
+    if o.shape == "box":
+        _check_positive("object.size_x", o.size_x)
+        _check_positive("object.size_y", o.size_y)
+        corners = np.array([[sx * o.size_x / 2 + o.offset_x, sy * o.size_y / 2 + o.offset_y]
+                            for sx in (-1, 1) for sy in (-1, 1)])
+        reach = float(np.max(np.linalg.norm(corners, axis=1)))
+    else:
+        _check_positive("object.radius", o.radius)
+        if int(o.n_contacts) != o.n_contacts or o.n_contacts < 3:
+            raise ValueError(f"object.n_contacts must be an integer >= 3, got {o.n_contacts}")
+        reach = math.hypot(o.offset_x, o.offset_y) + o.radius
+    if reach > t.radius:
+        raise ValueError(f"object.offset: the object's base reaches {reach:.4f} m from the tray centre, "
+                         f"beyond tray.radius {t.radius} m")
+    if int(system.n_ropes) != system.n_ropes or system.n_ropes < 3:
+        raise ValueError(f"n_ropes must be an integer >= 3, got {system.n_ropes}")
+
+
+# --------------------------------------------------------------------------- presets
+# Table I of the paper: measured friction per (object, tray type).
+FRICTION_TABLE = {"cup": {"static": 0.34, "hanging": 0.26}, "bottle": {"static": 0.22, "hanging": 0.19}}
+
+_HARDWARE_NOTE = ("Sec. VII object; the paper gives no base diameter or tray geometry: assumed a {d:.0f} cm "
+                  "base diameter, 8 contacts on its rim, and the Sec. VI tray (0.20 m disk, 0.5 kg, l = 0.30 m).")
+
+
+def _presets() -> dict[str, TraySystem]:
+    paper = TraySystem(name="paper", note="Sec. VI-A simulations: 0.2 m disk, 10 cm box, mu = 0.1, l = 0.3 m")
+    cup = TraySystem(name="cup", obj=TrayObject(shape="cylinder", mass=0.239, height=0.08, radius=0.04,
+                                                n_contacts=8),
+                     mu=FRICTION_TABLE["cup"]["hanging"], note=_HARDWARE_NOTE.format(d=8))
+    bottle = TraySystem(name="bottle", obj=TrayObject(shape="cylinder", mass=0.514, height=0.19, radius=0.035,
+                                                      n_contacts=8),
+                        mu=FRICTION_TABLE["bottle"]["hanging"], note=_HARDWARE_NOTE.format(d=7))
+    return {s.name: s for s in (paper, cup, bottle)}
+
+
+PRESETS = _presets()
+
+
+def preset(name: str, tray: str = "hanging") -> TraySystem:
+    """A named configuration; ``tray`` picks Table I's friction for the hardware presets."""
+    if name not in PRESETS:
+        raise ValueError(f"preset: unknown preset {name!r} (choose from {', '.join(PRESETS)})")
+    if tray not in ("hanging", "static"):
+        raise ValueError(f"tray must be 'hanging' or 'static', got {tray!r}")
+    system = PRESETS[name]
+    if name in FRICTION_TABLE:
+        system = replace(system, mu=FRICTION_TABLE[name][tray])
+    return system
+
+
+# --------------------------------------------------------------------------- TOML
+def to_dict(system: TraySystem) -> dict[str, Any]:
+    d = asdict(system)
+    d["object"] = d.pop("obj")
+    return d
+
+
+def from_dict(data: dict[str, Any]) -> TraySystem:
+    """Build a system from a nested mapping (as in the TOML file); unknown keys are errors."""
+    data = dict(data)
+    sections = {"tray": Tray, "object": TrayObject}
+    kwargs: dict[str, Any] = {}
+    for sec, cls in sections.items():
+        raw = data.pop(sec, {})
+        if not isinstance(raw, dict):
+            raise ValueError(f"{sec}: expected a table")
+        known = {f.name for f in fields(cls)}
+        for key in raw:
+            if key not in known:
+                raise ValueError(f"{sec}.{key}: unknown key")
+        kwargs["obj" if sec == "object" else sec] = cls(**raw)
+    top = {f.name for f in fields(TraySystem)} - {"tray", "obj"}
+    for key in data:
+        if key not in top:
+            raise ValueError(f"{key}: unknown key")
+    return TraySystem(**data, **kwargs)
+
+
+def _toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    return repr(v)
+
+
+def dumps_toml(system: TraySystem) -> str:
+    """TOML text of ``system``; ``loads_toml(dumps_toml(s)) == s``."""
+    d = to_dict(system)
+    lines = [f"{k} = {_toml_value(v)}" for k, v in d.items() if not isinstance(v, dict)]
+    for sec in ("tray", "object"):
+        lines += ["", f"[{sec}]"] + [f"{k} = {_toml_value(v)}" for k, v in d[sec].items()]
+    return "\n".join(lines) + "\n"
+
+
+def loads_toml(text: str) -> TraySystem:
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"config: malformed TOML: {exc}") from None
+    return from_dict(data)
+
+
+def load(path: str | Path) -> TraySystem:
+    """Load a system from a TOML file; ``ValueError`` if missing or invalid."""
+    p = Path(path)
+    if not p.is_file():
+        raise ValueError(f"config: no such file {str(p)!r}")
+    return loads_toml(p.read_text())
+
+
+def save(system: TraySystem, path: str | Path) -> None:
+    """Write ``system`` as TOML (to a temporary file, then renamed)."""
+    from .io import atomic_write_text
+
+    atomic_write_text(Path(path), dumps_toml(system))
