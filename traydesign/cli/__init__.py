@@ -44,6 +44,9 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as exc:
         print(f"traydesign {args.command}: error: {str(exc).splitlines()[0]}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # output piped into e.g. `head`
+        sys.stderr.close()
+        return 0
     except KeyboardInterrupt:
         print("traydesign: interrupted", file=sys.stderr)
         return 130
