@@ -4,19 +4,27 @@ A study module defines::
 
     NAME = "param-variation"          # the CLI name
     TITLE = "Friction margin vs a, h and l"
+    GROUP = "paper"                    # optional: 'traydesign study all' runs the "paper" group
+    ORDER = 1                          # optional: position within the group
     def config(quick: bool) -> dict    # everything that determines the result (JSON-able)
     def run(config: dict, jobs: int | None, progress: bool | None) -> StudyOutput
     def table(summary: dict) -> str    # a short human table
 
 :func:`run_study` calls it and writes ``summary.json`` and ``series.npz`` into the output
-folder (atomically).  Results must be deterministic: the same config gives the same summary.
+folder (atomically).  Results must be deterministic: the same config gives the same summary
+(no wall times in it).  A paper study's summary carries ``"claims"``: a list of
+``{"claim": text, "paper": value, "measured": value, "holds": bool or None}`` (``None``: the grid
+cannot tell).  A new study is one new module in ``studies/``; modules starting with ``_`` are
+helpers.
 """
 
 from __future__ import annotations
 
 import importlib
+import importlib.util
 import pkgutil
 import time
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import ModuleType
@@ -35,25 +43,51 @@ class StudyOutput:
     series: dict[str, np.ndarray] = field(default_factory=dict)
 
 
+REQUIRED = ("NAME", "config", "run", "table")
+
+
 def available() -> dict[str, ModuleType]:
-    """Study name -> module, for every module of the ``studies`` package that defines NAME."""
+    """Study name -> module, for every module of the ``studies`` package that defines NAME.
+
+    A module that fails to import is skipped with a warning (so one broken study does not
+    stop the others); :func:`get` on its file name re-raises the error.
+    """
     import studies
 
     found = {}
     for info in sorted(pkgutil.iter_modules(studies.__path__), key=lambda i: i.name):
         if info.name.startswith("_"):
             continue
-        mod = importlib.import_module(f"studies.{info.name}")
-        if hasattr(mod, "NAME") and hasattr(mod, "run"):
+        try:
+            mod = importlib.import_module(f"studies.{info.name}")
+        except Exception as exc:  # noqa: BLE001 - reported, and re-raised by get()
+            warnings.warn(f"study module studies.{info.name} failed to import: {exc}", stacklevel=2)
+            continue
+        if all(hasattr(mod, a) for a in REQUIRED):
+            if mod.NAME in found:
+                raise RuntimeError(f"two study modules define NAME {mod.NAME!r}")
             found[mod.NAME] = mod
     return found
 
 
+def group(name: str = "paper") -> list[str]:
+    """Names of the studies whose ``GROUP`` is ``name``, ordered by their ``ORDER`` (then name)."""
+    mods = [(getattr(mod, "ORDER", 1000), n) for n, mod in available().items() if getattr(mod, "GROUP", None) == name]
+    return [n for _, n in sorted(mods)]
+
+
 def get(name: str) -> ModuleType:
-    studies = available()
-    if name not in studies:
-        raise ValueError(f"study: unknown study {name!r} (choose from {', '.join(studies)}, all)")
-    return studies[name]
+    """The study module called ``name`` (``ValueError`` naming the choices if unknown)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        studies = available()
+    if name in studies:
+        return studies[name]
+    modname = str(name).replace("-", "_")
+    if modname.isidentifier() and not modname.startswith("_") \
+            and importlib.util.find_spec(f"studies.{modname}") is not None:
+        importlib.import_module(f"studies.{modname}")  # surfaces the import error
+    raise ValueError(f"study: unknown study {name!r} (choose from {', '.join(studies)}, all, list)")
 
 
 def run_study(name: str, out_dir: str | Path | None = None, jobs: int | None = None, quick: bool = False,
