@@ -1,0 +1,451 @@
+"""Code generation of the controller step: the compiled C equals the Python (CasADi) step, in
+isolation and in the closed loop; invalid inputs hold; no heap allocation; the emitted folder
+builds and its example replays the recorded log."""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+import subprocess
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from traydesign import params
+from traydesign.cli import main
+from traydesign.codegen import StepOptions, build_step, emit, verify
+from traydesign.codegen.binding import CompiledStep, PythonStep
+from traydesign.codegen.step import (STATUS_BAD_DT, STATUS_BAD_MEASUREMENT, STATUS_BAD_STATE, STATUS_STARTUP,
+                                     LawSpec, reduced_state_function)
+from traydesign.controllers.base import Hold, Observation, Schedule, Trapezoid
+from traydesign.controllers.lqr import LQRController, design_lqr
+from traydesign.sim import Plant, simulate
+
+HAVE_GCC = shutil.which("gcc") is not None and shutil.which("make") is not None
+needs_gcc = pytest.mark.skipif(not HAVE_GCC, reason="gcc/make not installed")
+
+SYSTEM = params.preset("paper")
+OPTIONS = StepOptions()  # the CLI defaults: 25 Hz, a_max 1, v_max 1, tau 0.02 s, measured pivot velocity
+
+
+@pytest.fixture(scope="module")
+def spec():
+    return build_step("lqr", SYSTEM, OPTIONS)
+
+
+@pytest.fixture(scope="module")
+def py_step(spec):
+    return PythonStep(spec)
+
+
+@pytest.fixture(scope="module")
+def folder(tmp_path_factory):
+    """The folder written by ``traydesign codegen --json`` (the real command), and its JSON."""
+    if not HAVE_GCC:
+        pytest.skip("gcc/make not installed")
+    out = tmp_path_factory.mktemp("codegen") / "lqr"
+    import contextlib
+    import io
+
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        rc = main(["codegen", "--controller", "lqr", "--preset", "paper", "--out", str(out), "--json",
+                   "--verify", "500", "--no-bench"])
+    assert rc == 0
+    return out, json.loads(buf.getvalue())
+
+
+@pytest.fixture(scope="module")
+def compiled(folder):
+    out, res = folder
+    return CompiledStep(res["library"])
+
+
+# --- the emitted folder -----------------------------------------------------------------------
+@needs_gcc
+def test_cli_json_and_files(folder):
+    out, res = folder
+    for key in ("controller", "out", "files", "library", "verified_max_abs_err", "ns_per_call_c",
+                "ns_per_call_python_binding"):
+        assert key in res
+    assert res["controller"] == "lqr" and res["verified"] is True
+    assert res["verified_max_abs_err"] <= 1e-12
+    assert res["ns_per_call_c"] is None  # --no-bench
+    for name in res["files"]:
+        assert (out / name).is_file(), name
+    assert Path(res["library"]).is_file() and (out / "libtraydesign_ctrl.a").is_file()
+    # the log holds the recorded dropout (0.2 s = 5 steps): the hold was exercised
+    assert res["log"]["status_counts"][str(STATUS_BAD_MEASUREMENT)] == 5
+
+
+@needs_gcc
+def test_manifest_matches_sources(folder, spec):
+    out, _ = folder
+    man = json.loads((out / "controller.json").read_text())
+    import hashlib
+
+    for name in ("traydesign_gen.c", "traydesign_gen.h", "traydesign_ctrl.h", "traydesign_ctrl.c"):
+        assert man["sha256"][name] == hashlib.sha256((out / name).read_bytes()).hexdigest()
+    K = np.array(man["gains"]["K"])
+    np.testing.assert_allclose(K, design_lqr(SYSTEM.length).K, rtol=0, atol=0)
+    assert man["state"]["nx"] == spec.nx and man["dt_s"] == 0.04
+    assert man["limits"]["a_max_mps2"] == 1.0 and man["limits"]["v_max_mps"] == 1.0
+    assert man["package_version"] and man["heap_allocation"] == "none"
+    header = (out / "traydesign_ctrl.h").read_text()
+    for word in ("traydesign_ctrl_step", "traydesign_ctrl_init", "TRAYDESIGN_CTRL_NX 22", "NO LOCK",
+                 "BAD_MEASUREMENT", "world frame", "m/s"):
+        assert word in header, word
+
+
+@needs_gcc
+def test_generated_source_has_no_error_and_no_heap(folder):
+    out, _ = folder
+    gen = (out / "traydesign_gen.c").read_text()
+    assert "#error" not in gen and "traydesign_gen_step(" in gen
+    for name in ("traydesign_gen.c", "traydesign_ctrl.c"):
+        text = (out / name).read_text()
+        for fn in ("malloc(", "calloc(", "realloc(", "free("):
+            assert fn not in text, (name, fn)
+
+
+@needs_gcc
+def test_work_sizes_and_int_width(compiled, spec):
+    assert compiled.nx == spec.nx
+    ws = compiled.work_sizes  # from the generated traydesign_gen_step_work
+    sizes = emit.work_sizes(spec)  # the static arrays of traydesign_ctrl.c
+    for k in ("sz_arg", "sz_res", "sz_iw", "sz_w"):
+        assert ws[k] <= sizes[k]
+    assert ws["sz_arg"] == 5 and ws["sz_res"] == 4
+
+
+# --- compiled == Python -----------------------------------------------------------------------
+@needs_gcc
+def test_compiled_equals_python_on_10000_random_valid_inputs(compiled, spec):
+    cases = verify.random_cases(spec, 10_000, seed=1)
+    res = verify.compare(compiled, spec, cases)
+    assert res["max_abs_err"] <= 1e-12, res
+    assert res["status_mismatches"] == 0
+    # every estimator phase was exercised: startup (status 1) and running (status 0)
+    assert res["status_counts"].get(0, 0) > 1000 and res["status_counts"].get(STATUS_STARTUP, 0) > 1000
+
+
+@needs_gcc
+def test_raw_generated_entry_point_equals_api(compiled, spec):
+    cases = verify.random_cases(spec, 500, seed=2)
+    res = verify.compare(compiled, spec, cases, raw=True)
+    assert res["max_abs_err"] <= 1e-12 and res["status_mismatches"] == 0
+
+
+def test_law_is_the_lqr_controller_law():
+    """The step's reduced state and law reproduce LQRController on random observations."""
+    rng = np.random.default_rng(3)
+    for integral in (True, False):
+        spec = build_step("lqr" if integral else "lqr-noint", SYSTEM, OPTIONS)
+        xfn = reduced_state_function()
+        for _ in range(50):
+            rp = rng.uniform(-2, 2, 3)
+            rt = rp + 0.3 * np.array([*rng.normal(0, 0.2, 2), -1.0])
+            vt, vp = rng.normal(0, 0.5, 3), rng.normal(0, 0.5, 3)
+            target, gamma = rp[:2] + rng.normal(0, 0.1, 2), rng.uniform(-0.5, 0.5, 2)
+            ctrl = LQRController(design_lqr(SYSTEM.length, integral=integral), a_max=1.0,
+                                 target_world=[*target, 0.0])
+            ctrl.gamma = gamma.copy() if integral else np.zeros(2)
+            obs = Observation(1.0, rp, vp, rt, vt)
+            x_ref = ctrl.state_vector(obs)  # first call: no integration step
+            x = np.array(xfn(rt, rp, vt, vp, vp, ctrl.gamma, target)).ravel()
+            np.testing.assert_allclose(x if integral else x[2:], x_ref, rtol=0, atol=1e-14)
+            u = np.array(spec.law.function(x, ca.DM(0, 1))[0]).ravel()
+            n = np.linalg.norm(u)
+            u_sat = u * min(1.0, 1.0 / n)
+            np.testing.assert_allclose([*u_sat, 0.0], ctrl(1.0, obs), rtol=0, atol=1e-12)
+
+
+# --- closed loop ------------------------------------------------------------------------------
+@needs_gcc
+def test_closed_loop_compiled_matches_python(compiled, spec):
+    """Paper nominal scenario: trapezoid 6 s, wait 2 s, then the step at 25 Hz; 12 s."""
+    plant = Plant(SYSTEM)
+    res_py, c_py = verify.nominal_closed_loop(SYSTEM, PythonStep(spec), duration=12.0, plant=plant)
+    res_c, c_c = verify.nominal_closed_loop(SYSTEM, compiled, duration=12.0, plant=plant)
+    dev = max(np.max(np.abs(getattr(res_py, k) - getattr(res_c, k))) for k in ("r", "r_dot", "rotvec", "omega", "u"))
+    assert dev < 1e-9
+    assert [e["status"] for e in c_py.log] == [e["status"] for e in c_c.log]
+    assert c_c.log[0]["status"] == STATUS_STARTUP and all(e["status"] == 0 for e in c_c.log[1:])
+    assert len(c_c.log) == 100  # 4 s at 25 Hz
+    # and it does attenuate the swing: relative tray speed at the end vs no stabilizer
+    res_none = simulate(SYSTEM, Schedule([(0.0, Trapezoid(1.0, 2.0, 2.0)), (8.0, Hold())]), duration=12.0,
+                        plant=plant)
+    assert res_c.relative_tray_speed()[-1] < 0.05 * res_none.relative_tray_speed()[-50:].max()
+    v = np.array([e["v_world"] for e in c_c.log])
+    assert np.all(np.linalg.norm(np.diff(v, axis=0), axis=1) <= 1.0 * 0.04 * (1 + 1e-9))
+
+
+# --- invalid measurements ---------------------------------------------------------------------
+def _running_state(ev, v_cmd=(0.5, 0.0)):
+    """A state after two valid steps, with the command set to ``v_cmd``."""
+    s = ev.init(None, v_cmd)
+    rp, rt = np.zeros(3), np.array([0.01, 0.0, -0.3])
+    for _ in range(2):
+        _, _, s, st = ev.step(rt, rp, 0.0, 0.04, s)
+    return s
+
+
+def _evaluators(spec, request):
+    evs = [PythonStep(spec)]
+    if HAVE_GCC:
+        evs.append(request.getfixturevalue("compiled"))
+    return evs
+
+
+NAN, INF = math.nan, math.inf
+BAD_CASES = [  # (r_tray, r_pivot, yaw, dt, expected status bit, dt used for the decay)
+    ([NAN, 0, -0.3], [0, 0, 0], 0.0, 0.04, STATUS_BAD_MEASUREMENT, 0.04),
+    ([0.01, 0, -0.3], [0, INF, 0], 0.0, 0.04, STATUS_BAD_MEASUREMENT, 0.04),
+    ([0.01, 0, -0.3], [0, 0, 0], NAN, 0.04, STATUS_BAD_MEASUREMENT, 0.04),
+    ([0.0, 0, 0.0], [0, 0, 0], 0.0, 0.04, STATUS_BAD_MEASUREMENT, 0.04),  # tray at the pivot
+    ([0.01, 0, -0.3], [0, 0, 0], 0.0, 0.0, STATUS_BAD_DT, 0.04),
+    ([0.01, 0, -0.3], [0, 0, 0], 0.0, -0.04, STATUS_BAD_DT, 0.04),
+    ([0.01, 0, -0.3], [0, 0, 0], 0.0, 1.5, STATUS_BAD_DT, 0.04),
+    ([0.01, 0, -0.3], [0, 0, 0], 0.0, NAN, STATUS_BAD_DT, 0.04),
+    ([0.02, 0, -0.3], [0, 0, 0], 0.0, 0.02, 0, None),  # control: a valid step is not a hold
+]
+
+
+@pytest.mark.parametrize("rt, rp, yaw, dt, bit, dt_decay", BAD_CASES)
+def test_invalid_measurement_holds(spec, request, rt, rp, yaw, dt, bit, dt_decay):
+    for ev in _evaluators(spec, request):
+        s = _running_state(ev)
+        v_in = spec.field(s, "v_cmd").copy()
+        vw, vb, s2, status = ev.step(rt, rp, yaw, dt, s)
+        assert np.all(np.isfinite(vw)) and np.all(np.isfinite(vb)) and np.all(np.isfinite(s2))
+        if bit == 0:  # the estimator moved on
+            assert status == 0 and not np.array_equal(spec.field(s2, "v_tray_hat"), spec.field(s, "v_tray_hat"))
+            continue
+        assert status & bit
+        # zero-acceleration hold: the command decays toward zero at a_max over dt (or the period)
+        np.testing.assert_allclose(vw[:2], v_in * (1 - 1.0 * dt_decay / np.linalg.norm(v_in)), atol=1e-15)
+        assert vw[2] == 0.0
+        # estimator and integral frozen
+        for name in ("v_tray_hat", "v_pivot_hat", "gamma", "r_tray_prev", "r_pivot_prev", "target"):
+            np.testing.assert_array_equal(spec.field(s2, name), spec.field(s, name))
+
+
+def test_hold_decays_to_zero_then_recovers(spec):
+    ev = PythonStep(spec)
+    s = _running_state(ev, (0.1, 0.05))
+    bad = np.array([NAN, NAN, NAN])
+    speeds = []
+    for _ in range(5):
+        vw, _, s, st = ev.step(bad, np.zeros(3), 0.0, 0.04, s)
+        speeds.append(np.linalg.norm(vw))
+        assert st == STATUS_BAD_MEASUREMENT
+    assert speeds[-1] == 0.0 and all(a >= b for a, b in zip(speeds, speeds[1:]))  # no overshoot past zero
+    # measurement back within the gap limit: control resumes at once (no startup step)
+    vw, _, s, st = ev.step([0.01, 0, -0.3], np.zeros(3), 0.0, 0.04, s)
+    assert st == 0
+    # a gap longer than DT_MAX restarts the estimator: one STARTUP step
+    for _ in range(30):
+        _, _, s, st = ev.step(bad, np.zeros(3), 0.0, 0.04, s)
+    _, _, s, st = ev.step([0.01, 0, -0.3], np.zeros(3), 0.0, 0.04, s)
+    assert st == STATUS_STARTUP
+
+
+def test_corrupt_state_is_reinitialized(spec):
+    ev = PythonStep(spec)
+    s = _running_state(ev)
+    s[spec.layout["v_tray_hat"][0]] = NAN
+    vw, vb, s2, st = ev.step([0.01, 0, -0.3], np.zeros(3), 0.0, 0.04, s)
+    assert st == STATUS_BAD_STATE | STATUS_STARTUP
+    assert np.all(np.isfinite(s2)) and np.all(np.isfinite(vw))
+    np.testing.assert_allclose(vw[:2], spec.field(s, "v_cmd"))  # the finite command is kept
+
+
+def test_init_target_and_startup(spec):
+    ev = PythonStep(spec)
+    s = ev.init([1.0, 2.0], [0.3, -0.1])
+    np.testing.assert_array_equal(spec.field(s, "target"), [1.0, 2.0])
+    assert spec.field(s, "target_set")[0] == 1.0
+    vw, vb, s, st = ev.step([1.0, 2.0, 0.7], [1.0, 2.0, 1.0], math.pi / 2, 0.04, s)
+    assert st == STATUS_STARTUP
+    np.testing.assert_array_equal(vw, [0.3, -0.1, 0.0])  # zero acceleration at startup
+    # base frame: yaw = 90 deg, world +x is base -y (right), world -y is base -x
+    np.testing.assert_allclose(vb, [-0.1, -0.3, 0.0], atol=1e-15)
+
+
+# --- hypothesis: never non-finite, never above the limits ------------------------------------
+_any = st.one_of(st.floats(allow_nan=True, allow_infinity=True),
+                 st.floats(min_value=-2.0, max_value=2.0))
+
+
+@needs_gcc
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(rt=st.lists(_any, min_size=3, max_size=3), rp=st.lists(_any, min_size=3, max_size=3), yaw=_any,
+       dt=st.one_of(_any, st.floats(min_value=1e-6, max_value=1.0)),
+       state=st.lists(st.one_of(_any, st.sampled_from([0.0, 1.0, 2.0])), min_size=22, max_size=22))
+def test_random_inputs_finite_and_within_limits(compiled, py_step, spec, rt, rp, yaw, dt, state):
+    py = py_step
+    out_c = compiled.step(rt, rp, yaw, dt, state)
+    out_p = py.step(rt, rp, yaw, dt, state)
+    for a, b in zip(out_c[:3], out_p[:3]):
+        np.testing.assert_array_equal(a, b)  # same bits, NaN handling included
+    assert out_c[3] == out_p[3] and out_c[3] >= 0
+    vw, vb, s2, status = out_c
+    assert np.all(np.isfinite(vw)) and np.all(np.isfinite(vb)) and np.all(np.isfinite(s2))
+    o = spec.options
+    assert np.linalg.norm(vw) <= o.v_max * (1 + 1e-12) and vw[2] == 0.0 and vb[2] == 0.0
+    assert abs(np.linalg.norm(vb) - np.linalg.norm(vw)) <= 1e-12
+    v_prev = np.asarray(state, float)[spec.layout["v_cmd"][0]:][:2]
+    if np.all(np.abs(v_prev) <= 1e6):  # a finite command in the state: the step is acceleration limited
+        v_prev = v_prev * (o.v_max / max(np.linalg.norm(v_prev), o.v_max))
+        dt_eff = dt if 0 < dt <= 1.0 else o.period
+        assert np.linalg.norm(vw[:2] - v_prev) <= o.a_max * dt_eff * (1 + 1e-9) + 1e-15
+
+
+# --- heap, example, CMake ---------------------------------------------------------------------
+@needs_gcc
+@pytest.mark.skipif(shutil.which("valgrind") is None, reason="valgrind not installed")
+def test_no_heap_allocation_per_step_under_valgrind(folder, tmp_path):
+    out, _ = folder
+    log = emit.read_csv(out / emit.INPUT_LOG)
+    counts = []
+    for reps in (1, 10):
+        path = tmp_path / f"log{reps}.csv"
+        path.write_text(emit.log_csv(np.vstack([log] * reps)))
+        p = subprocess.run(["valgrind", str(out / emit.EXAMPLE), str(path)], capture_output=True, text=True)
+        assert p.returncode == 0
+        line = [ln for ln in p.stderr.splitlines() if "total heap usage" in ln][0]
+        counts.append(int(line.split("total heap usage:")[1].split("allocs")[0].replace(",", "")))
+    assert counts[0] == counts[1]  # stdio buffers only: the count does not grow with the steps
+    assert counts[0] <= 5
+
+
+@needs_gcc
+def test_example_reproduces_python_on_the_recorded_log(folder, spec):
+    out, _ = folder
+    log = emit.read_csv(out / emit.INPUT_LOG)
+    assert np.isnan(log[:, 1]).sum() == 5  # the recorded dropout
+    p = subprocess.run([str(out / emit.EXAMPLE), str(out / emit.INPUT_LOG)], capture_output=True, text=True)
+    assert p.returncode == 0
+    printed = emit.read_csv_text(p.stdout)
+    vw, vb, st, _ = verify.replay(PythonStep(spec), log)
+    assert printed.shape == (len(log), 8)
+    assert np.max(np.abs(printed[:, 1:4] - vw)) <= 1e-12 and np.max(np.abs(printed[:, 4:7] - vb)) <= 1e-12
+    np.testing.assert_array_equal(printed[:, 7].astype(int), st)
+    # make check passes on the emitted files, and fails on a tampered expectation
+    assert subprocess.run(["make", "-s", "-C", str(out), "check"], capture_output=True).returncode == 0
+    exp = (out / emit.EXPECTED).read_text().splitlines()
+    cols = exp[40].split(",")
+    cols[1] = repr(float(cols[1]) + 1e-9)
+    exp[40] = ",".join(cols)
+    bad = out.parent / "tampered.csv"
+    bad.write_text("\n".join(exp) + "\n")
+    p = subprocess.run([str(out / emit.EXAMPLE), str(out / emit.INPUT_LOG), str(bad)], capture_output=True, text=True)
+    assert p.returncode == 1 and "max |error|" in p.stderr
+
+
+@needs_gcc
+@pytest.mark.skipif(shutil.which("cmake") is None, reason="cmake not installed")
+def test_cmake_build_and_ctest(folder, tmp_path):
+    out, _ = folder
+    build = tmp_path / "build"
+    for cmd in (["cmake", "-S", str(out), "-B", str(build)], ["cmake", "--build", str(build)],
+                ["ctest", "--test-dir", str(build), "--output-on-failure"]):
+        p = subprocess.run(cmd, capture_output=True, text=True)
+        assert p.returncode == 0, p.stdout + p.stderr
+    assert (build / "libtraydesign_ctrl.a").is_file() and (build / "libtraydesign_ctrl.so").is_file()
+
+
+# --- extension points -------------------------------------------------------------------------
+class _NumpyLaw(ca.Callback):
+    """A law CasADi cannot generate (a Python callback)."""
+
+    def __init__(self):
+        ca.Callback.__init__(self)
+        self.K = design_lqr(SYSTEM.length).K
+        self.construct("numpy_law", {})
+
+    def get_n_in(self):
+        return 1
+
+    def get_n_out(self):
+        return 1
+
+    def get_sparsity_in(self, i):
+        return ca.Sparsity.dense(10, 1)
+
+    def get_sparsity_out(self, i):
+        return ca.Sparsity.dense(2, 1)
+
+    def eval(self, arg):
+        return [ca.DM(-self.K @ np.array(arg[0]).ravel())]
+
+
+def test_unsupported_law_is_refused_at_generation():
+    cb = _NumpyLaw()
+    x, z = ca.MX.sym("x", 10), ca.MX.sym("z", 0)
+    law = LawSpec("numpy", ca.Function("numpy_law_fn", [x, z], [cb(x), z], ["x", "z"], ["u", "z_next"]))
+    spec = build_step("numpy", SYSTEM, OPTIONS, law=law)
+    # the Python path still runs (same numbers as the LQR step) ...
+    ref = PythonStep(build_step("lqr", SYSTEM, OPTIONS))
+    s = _running_state(PythonStep(spec))
+    np.testing.assert_allclose(PythonStep(spec).step([0.02, 0, -0.3], np.zeros(3), 0.0, 0.04, s)[0],
+                               ref.step([0.02, 0, -0.3], np.zeros(3), 0.0, 0.04, s)[0], atol=1e-14)
+    # ... but the generated C would hold "#error": refused
+    with pytest.raises(ValueError, match="#error"):
+        emit.generate_sources(spec)
+
+
+def test_unknown_controller_is_one_line_error(capsys):
+    assert main(["codegen", "--controller", "nosuch", "--out", "/nonexistent/x"]) == 2
+    err = capsys.readouterr().err
+    assert "unknown controller 'nosuch'" in err and len(err.strip().splitlines()) == 1
+
+
+@needs_gcc
+def test_bench_codegen_reports_all_paths():
+    from traydesign.codegen import bench_codegen
+
+    b = bench_codegen(calls_c=2000, calls_python=20)
+    for k in ("ns_per_call_c", "ns_per_call_c_generated", "ns_per_call_python_binding", "ns_per_call_python_casadi"):
+        assert b[k] > 0
+    assert b["ratio_casadi_over_c"] == pytest.approx(b["ns_per_call_python_casadi"] / b["ns_per_call_c"])
+    assert b["goal_ns_per_call_c"] == 1000.0 and b["sx"] is True
+
+
+def _qp_codegen_law(system, a_max, period, bound=0.7):
+    """A solver-based law (as an MPC would give): the LQR input projected onto a box by CasADi's
+    ``qrqp`` QP solver; returned as a dict, the way a controller module provides it."""
+    K = design_lqr(system.length).K
+    u, p = ca.SX.sym("u", 2), ca.SX.sym("p", 2)
+    qp = ca.qpsol("box_qp", "qrqp", {"x": u, "p": p, "f": 0.5 * ca.sumsqr(u - p), "g": u},
+                  {"print_iter": False, "print_header": False, "print_info": False, "error_on_fail": False})
+    x, z = ca.MX.sym("x", 10), ca.MX.sym("z", 0)
+    sol = qp(p=-ca.DM(K) @ x, lbg=-bound * a_max, ubg=bound * a_max, x0=ca.DM.zeros(2))
+    return {"function": ca.Function("box_law", [x, z], [sol["x"], z], ["x", "z"], ["u", "z_next"]),
+            "heap": "none", "reentrant": False, "parameters": {"bound": bound}}
+
+
+@needs_gcc
+def test_plugin_controller_with_a_qp_solver_generates_and_matches(monkeypatch, tmp_path):
+    import sys
+    import types
+
+    mod = types.ModuleType("traydesign.controllers.boxlaw")
+    mod.codegen_law = _qp_codegen_law
+    monkeypatch.setitem(sys.modules, "traydesign.controllers.boxlaw", mod)
+    spec = build_step("boxlaw", SYSTEM, OPTIONS)
+    assert spec.law.name == "boxlaw" and spec.law.parameters == {"bound": 0.7}
+    # the law is the box projection of the LQR input
+    x = np.linspace(-0.3, 0.4, 10)
+    u = np.array(spec.law.function(x, ca.DM(0, 1))[0]).ravel()
+    np.testing.assert_allclose(u, np.clip(-design_lqr(SYSTEM.length).K @ x, -0.7, 0.7), atol=1e-9)
+    emit.emit(spec, SYSTEM, tmp_path)
+    lib = emit.build(tmp_path)
+    assert "malloc(" not in (tmp_path / "traydesign_gen.c").read_text()
+    res = verify.compare(CompiledStep(lib), spec, verify.random_cases(spec, 1000, seed=4))
+    assert res["max_abs_err"] <= 1e-12 and res["status_mismatches"] == 0

@@ -1,0 +1,80 @@
+"""``traydesign codegen``: the controller's 25 Hz step as a dependency-free C library, verified."""
+
+from __future__ import annotations
+
+import argparse
+
+from .common import add_system_args, load_system, positive_float, print_json
+
+
+def _positive_int(text: str) -> int:
+    try:
+        val = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"verify must be an integer, got {text!r}") from None
+    if val <= 0:
+        raise argparse.ArgumentTypeError(f"verify must be positive, got {text}")
+    return val
+
+
+def _nonneg_float(text: str) -> float:
+    try:
+        val = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"tau must be a number, got {text!r}") from None
+    if not (val >= 0 and val < float("inf")):
+        raise argparse.ArgumentTypeError(f"tau must be a non-negative number, got {text}")
+    return val
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "codegen", help="generate, build and verify the controller as a C library",
+        description="Generate the controller's base-loop step with CasADi's code generator, write a "
+                    "folder with the C sources, a documented API header, Makefile, CMakeLists.txt, "
+                    "controller.json and an example that replays a recorded log; build it with make and "
+                    "verify the compiled step against the Python evaluation.")
+    p.add_argument("--controller", default="lqr",
+                   help="controller to generate: lqr, lqr-noint, or a module traydesign.controllers.NAME "
+                        "with codegen_law (default lqr)")
+    add_system_args(p)
+    p.add_argument("--out", default=None, metavar="DIR", help="output folder (default codegen/<controller>)")
+    p.add_argument("--period", type=positive_float("period"), default=0.04,
+                   help="nominal base period, s (default 0.04 = 25 Hz)")
+    p.add_argument("--a-max", type=positive_float("a-max"), default=1.0, help="acceleration limit, m/s^2 (default 1)")
+    p.add_argument("--v-max", type=positive_float("v-max"), default=1.0, help="velocity limit, m/s (default 1)")
+    p.add_argument("--tau", type=_nonneg_float, default=0.02,
+                   help="velocity smoothing time constant, s (default 0.02; 0 = raw finite difference)")
+    p.add_argument("--pivot-velocity", choices=("measured", "command"), default="measured",
+                   help="pivot velocity in the state: finite difference of the measured pivot (default) "
+                        "or the last velocity command")
+    p.add_argument("--verify", type=_positive_int, default=10_000, metavar="N",
+                   help="random valid inputs on which compiled and Python must agree (default 10000)")
+    p.add_argument("--no-bench", action="store_true", help="skip the timing")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from ..codegen import StepOptions, codegen
+
+    system = load_system(args)
+    options = StepOptions(period=args.period, a_max=args.a_max, v_max=args.v_max, tau=args.tau,
+                          pivot_velocity=args.pivot_velocity)
+    out = args.out or f"codegen/{args.controller}"
+    res = codegen(args.controller, system, out, options, n_verify=args.verify, bench=not args.no_bench)
+    if args.json:
+        print_json(res)
+    else:
+        rc, lg = res["random_cases"], res["log"]
+        print(f"{res['controller']} controller for {system.name}: {len(res['files'])} files in {res['out']}")
+        print(f"  library            {res['library']} (and libtraydesign_ctrl.a; API traydesign_ctrl.h)")
+        print(f"  verified           max |C - Python| = {res['verified_max_abs_err']:.3g} on {rc['n']} random "
+              f"inputs and a {lg['rows']}-step log ({'ok' if res['verified'] else 'FAILED'}, "
+              f"tolerance {res['tolerance']:g})")
+        if res["ns_per_call_c"] is not None:
+            print(f"  step time          C {res['ns_per_call_c']:.0f} ns/call, ctypes binding "
+                  f"{res['ns_per_call_python_binding'] / 1000:.1f} us/call")
+        print(f"  heap allocation    {res['heap_allocation']}")
+        print(f"  replay             make -C {res['out']} check")
+    return 0 if res["verified"] else 1

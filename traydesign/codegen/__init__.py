@@ -1,0 +1,97 @@
+"""Code generation of the controller's hardware step: a dependency-free C function, verified.
+
+Modules: :mod:`.step` (the step as a CasADi Function), :mod:`.emit` (the output folder and
+``make``), :mod:`.binding` (ctypes loader, Python evaluator, simulator adapter), :mod:`.verify`
+(cross-checks and the recorded log), :mod:`.bench` (:func:`bench_codegen`).
+
+:func:`codegen` is the whole pipeline behind ``traydesign codegen``: build the step, record an
+input log from the nominal closed loop (Python step in the loop, with a motion-capture
+dropout), emit, ``make``, verify the compiled step against Python on random inputs and on the
+log, and time it.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import time
+from pathlib import Path
+from typing import Any
+
+from ..io import atomic_write_json
+from ..params import TraySystem
+from .bench import bench_codegen, time_c
+from .binding import CompiledStep, PythonStep, StepController
+from .step import BUILTIN, LawSpec, StepOptions, StepSpec, build_step
+
+#: the verification tolerance (max abs error of any output, compiled vs Python)
+TOLERANCE = 1e-12
+#: dropout recorded in the example log: tray position reads NaN for these times (s)
+LOG_DROPOUT = (9.0, 9.2)
+
+
+def codegen(controller: str, system: TraySystem, out_dir: str | Path, options: StepOptions | None = None,
+            n_verify: int = 10_000, bench: bool = True, log_duration: float = 12.0,
+            **law_options) -> dict[str, Any]:
+    """Generate, build, verify and time ``controller`` for ``system`` into ``out_dir``.
+
+    Returns the JSON of ``traydesign codegen``: ``controller``, ``out``, ``files``, ``library``,
+    ``verified_max_abs_err`` (max over ``n_verify`` random valid cases and the log replay),
+    ``ns_per_call_c``, ``ns_per_call_python_binding`` (None without ``bench``) and details.
+    """
+    from . import emit, verify
+
+    if not (isinstance(n_verify, int) and n_verify > 0):
+        raise ValueError(f"verify must be a positive integer, got {n_verify}")
+    t0 = time.perf_counter()
+    spec = build_step(controller, system, options, **law_options)
+    py = PythonStep(spec)
+    # the log: the Python step in the nominal closed loop, with a dropout
+    _, ctrl = verify.nominal_closed_loop(system, py, duration=log_duration, dropout=LOG_DROPOUT)
+    log = verify.log_array(ctrl)
+    vw, vb, st, _ = verify.replay(py, log)
+    expected = emit.commands_csv(log[:, 0], vw, vb, st)
+    out = Path(out_dir)
+    written = emit.emit(spec, system, out, log=log, expected=expected)
+    lib = emit.build(out)
+    compiled = CompiledStep(lib)
+    if compiled.nx != spec.nx:
+        raise RuntimeError(f"compiled state size {compiled.nx} != {spec.nx}")
+    cmp_random = verify.compare(compiled, spec, verify.random_cases(spec, n_verify))
+    p = subprocess.run([str(out / emit.EXAMPLE), str(out / emit.INPUT_LOG)], capture_output=True, text=True)
+    if p.returncode != 0:
+        raise RuntimeError(f"example failed: {p.stderr.strip()}")
+    printed = emit.read_csv_text(p.stdout)
+    err_log = float(max(abs(printed[:, 1:7] - [[*a, *b] for a, b in zip(vw, vb)]).max(), 0.0))
+    log_status_ok = bool((printed[:, 7].astype(int) == st).all())
+    err = max(cmp_random["max_abs_err"], err_log)
+    verified = err <= TOLERANCE and cmp_random["status_mismatches"] == 0 and log_status_ok
+    result: dict[str, Any] = {
+        "controller": controller, "out": str(out), "files": written["files"] + ["verification.json"],
+        "library": str(lib), "verified_max_abs_err": err, "ns_per_call_c": None,
+        "ns_per_call_python_binding": None,
+    }
+    details = {"verified": verified, "tolerance": TOLERANCE, "random_cases": cmp_random,
+               "log": {"rows": int(len(log)), "max_abs_err": err_log, "status_match": log_status_ok,
+                       "dropout_s": list(LOG_DROPOUT),
+                       "status_counts": {int(k): int((st == k).sum()) for k in sorted(set(st.tolist()))}},
+               "heap_allocation": spec.law.heap, "sha256_generated_c": written["manifest"]["sha256"][f"{emit.GEN}.c"]}
+    if bench:
+        tc = time_c(out)
+        result["ns_per_call_c"] = tc["ns_per_call"]
+        result["ns_per_call_python_binding"] = _time_binding(compiled, log)
+        details["bench_c"] = tc
+    details["wall_s"] = time.perf_counter() - t0
+    result.update(details)
+    atomic_write_json(out / "verification.json", result)
+    return result
+
+
+def _time_binding(compiled: CompiledStep, log, calls: int = 20_000) -> float:
+    """ns per call of the ctypes binding (the full Python-side call) over the log's inputs."""
+    from .bench import time_evaluator
+
+    return time_evaluator(compiled, log, calls)
+
+
+__all__ = ["BUILTIN", "CompiledStep", "LawSpec", "PythonStep", "StepController", "StepOptions", "StepSpec",
+           "TOLERANCE", "bench_codegen", "build_step", "codegen"]

@@ -1,0 +1,93 @@
+"""Speed of the step on three paths, side by side: raw C (timed in C), the ctypes binding, and
+the Python/CasADi evaluation.  :func:`bench_codegen` is what ``traydesign bench`` reports."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+#: goals of the issue: a straight-line (SX) step like the LQR at most 1 us; a solver-based step
+#: (an MPC) at most 2 ms, 5 % of the 40 ms period
+GOAL_NS_C_SX = 1_000.0
+GOAL_NS_C_SOLVER = 2_000_000.0
+
+
+def bench_inputs(n: int, period: float = 0.04) -> np.ndarray:
+    """The inputs ``bench.c`` cycles through, as a log (n, 9): a tray swinging 0.1 rad with a
+    1.1 s period on a 0.3 m rope under a pivot at rest at (0, 0, 1) m."""
+    i = np.arange(n) % 1024
+    th = 0.1 * np.sin(2.0 * math.pi * i * period / 1.1)
+    log = np.zeros((n, 9))
+    log[:, 0] = np.arange(n) * period
+    log[:, 1], log[:, 2], log[:, 3] = 0.3 * np.sin(th), 0.05 * th, 1.0 - 0.3 * np.cos(th)
+    log[:, 6] = 1.0
+    log[:, 8] = period
+    return log
+
+
+def time_c(out_dir: str | Path, calls: int = 1_000_000) -> dict[str, Any]:
+    """Run the emitted ``traydesign_ctrl_bench`` (built by ``make``): ns per call of the API and
+    of the generated function alone, timed in C with ``clock_gettime``."""
+    exe = Path(out_dir) / "traydesign_ctrl_bench"
+    p = subprocess.run([str(exe), str(int(calls))], capture_output=True, text=True, check=True)
+    return json.loads(p.stdout)
+
+
+def time_evaluator(evaluator, log: np.ndarray, calls: int = 20_000) -> float:
+    """ns per call of ``evaluator.step`` (Python-side call included) cycling over ``log`` rows."""
+    log = np.asarray(log, float)
+    state = evaluator.init(None, None)
+    rows = [(r[1:4].copy(), r[4:7].copy(), float(r[7]), float(r[8])) for r in log]
+    m = len(rows)
+    step = evaluator.step
+    for k in range(min(200, calls)):  # warm up
+        _, _, state, _ = step(*rows[k % m], state)
+    t0 = time.perf_counter_ns()
+    for k in range(calls):
+        _, _, state, _ = step(*rows[k % m], state)
+    return (time.perf_counter_ns() - t0) / calls
+
+
+def bench_codegen(controller: str = "lqr", preset: str = "paper", calls_c: int = 1_000_000,
+                  calls_python: int = 20_000, out_dir: str | Path | None = None) -> dict[str, Any]:
+    """Generate and build ``controller`` (in a temporary folder unless ``out_dir``) and time it.
+
+    Returns ns per call of the raw C step (``traydesign_ctrl_step`` and the generated function
+    alone, timed in C over ``calls_c`` calls), of the ctypes binding and of the CasADi Function
+    evaluated in Python (``calls_python`` calls each, same inputs), the ratios to C, and whether
+    the C goal (1 us for the LQR, 2 ms for a solver-based step) is met.
+    """
+    from ..params import preset as get_preset
+    from . import emit
+    from .binding import CompiledStep, PythonStep
+    from .step import build_step
+
+    system = get_preset(preset)
+    spec = build_step(controller, system)
+    log = bench_inputs(1024, spec.options.period)
+    with tempfile.TemporaryDirectory(prefix="traydesign-bench-") as tmp:
+        out = Path(out_dir) if out_dir is not None else Path(tmp)
+        emit.emit(spec, system, out)
+        lib = emit.build(out)
+        c = time_c(out, calls_c)
+        compiled = CompiledStep(lib)
+        ns_binding = time_evaluator(compiled, log, calls_python)
+        ns_python = time_evaluator(PythonStep(spec), log, calls_python)
+    goal = GOAL_NS_C_SX if spec.is_sx else GOAL_NS_C_SOLVER
+    ns_c = float(c["ns_per_call"])
+    return {
+        "controller": controller, "preset": preset, "sx": spec.is_sx,
+        "ns_per_call_c": ns_c, "ns_per_call_c_generated": float(c["ns_per_call_generated"]),
+        "ns_per_call_python_binding": ns_binding, "ns_per_call_python_casadi": ns_python,
+        "ratio_binding_over_c": ns_binding / ns_c, "ratio_casadi_over_c": ns_python / ns_c,
+        "calls_c": int(c["calls"]), "calls_python": int(calls_python),
+        "goal_ns_per_call_c": goal, "meets_goal": ns_c <= goal,
+        "period_s": spec.options.period, "fraction_of_period_c": ns_c * 1e-9 / spec.options.period,
+    }

@@ -1,0 +1,436 @@
+"""The controller's hardware step as one pure CasADi ``Function`` (the thing that is code-generated).
+
+A step runs once per base period (25 Hz on the robot).  It takes what the robot measures,
+keeps everything it remembers in an explicit state vector, and returns the base velocity
+command::
+
+    (r_tray[3], r_pivot[3], yaw, dt, state[nx]) -> (v_world[3], v_base[3], state_next[nx], status)
+
+What it does, in order (all world frame, z up, except ``v_base``):
+
+1. Sanitize: measurements with NaN/inf or out of range (``|r| > POS_MAX``, ``|yaw| > YAW_MAX``,
+   tray within ``L_MIN`` of the pivot) or a bad ``dt`` (NaN, ``<= 0`` or ``> DT_MAX``) select the
+   *hold*: the velocity command ramps toward zero at the acceleration limit, the estimator and
+   the integral are frozen, and the status is non-zero.  A corrupt state (non-finite or out of
+   range) is re-initialized (status bit ``BAD_STATE``).  Every branch is a select
+   (``if_else``), and invalid values are replaced before any arithmetic, so no NaN reaches the
+   outputs.
+2. Estimate: tray and pivot velocities by finite difference over the time since the stored
+   previous positions, clamped to ``V_EST_MAX`` and exponentially smoothed with time constant
+   ``tau`` (``alpha = h / (tau + h)``).  The first valid step only stores the positions (status
+   ``STARTUP``, command unchanged); the second seeds the filter with the raw difference.
+3. Control law: the reduced error state ``x' = [gamma, r - r_d, delta_xy, r_dot_xy,
+   delta_dot_xy]`` of :class:`traydesign.controllers.lqr.LQRController` (same formulas: the
+   measured unit vector from the pivot to the tray centre; the integral ``gamma`` of the pivot
+   error, clamped to ``+-gamma_max``) goes into the law (``u = -K x'`` for the LQR).
+4. Command: the acceleration is saturated to ``||u|| <= a_max``, integrated over ``dt`` into the
+   velocity command, which is clamped to ``||v|| <= v_max`` (the same as
+   :class:`traydesign.controllers.base.VelocityCommandLoop`).
+
+A new controller plugs in by giving a :class:`LawSpec` (its law as a CasADi Function
+``(x[10], z[nz]) -> (u[2], z_next[nz])``, ``z`` being the law's own memory, e.g. an MPC warm
+start).  Controllers other than the built-in ``lqr``/``lqr-noint`` are looked up as
+``traydesign.controllers.<name>.codegen_law(system, a_max=..., period=..., **options)``
+returning a :class:`LawSpec` or a dict of its fields without ``name`` (so the controller
+module need not import this package: imports flow controllers -> codegen).  A law that is not SX-expandable (e.g. a solver call) makes the
+step an MX Function; the LQR step is pure SX.
+"""
+
+from __future__ import annotations
+
+import importlib
+import math
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from ..controllers.lqr import GAMMA_MAX_DEFAULT, design_lqr
+from ..models import STATE_NAMES, model_length
+from ..params import TraySystem
+
+#: Built-in controllers (others are looked up as ``traydesign.controllers.<name>.codegen_law``).
+BUILTIN = ("lqr", "lqr-noint")
+
+# --- validity bounds: a value outside is a bad measurement (or a corrupt state) -------------
+POS_MAX = 1.0e4  #: m, largest accepted |component| of a measured position
+YAW_MAX = 1.0e4  #: rad, largest accepted |yaw| (odometry yaw may be unwrapped)
+DT_MAX = 1.0  #: s, longest accepted time since the last step (and longest finite-difference gap)
+L_MIN = 1.0e-3  #: m, smallest accepted pivot-to-tray distance (the unit vector needs it)
+V_EST_MAX = 50.0  #: m/s, clamp of each component of a finite-difference velocity
+STATE_BOUND = 1.0e6  #: largest |value| accepted in the integral / command / law-memory entries
+
+# --- status bits (0 = normal operation) ------------------------------------------------------
+STATUS_OK = 0
+STATUS_STARTUP = 1  #: first valid step after init or a restart: positions stored, command held
+STATUS_BAD_MEASUREMENT = 2  #: NaN/inf/out-of-range position or yaw, or tray at the pivot: hold
+STATUS_BAD_DT = 4  #: dt NaN, <= 0 or > DT_MAX: hold (decay over the nominal period), restart
+STATUS_BAD_STATE = 8  #: the state passed in was corrupt: re-initialized
+STATUS_CODES = {
+    "OK": STATUS_OK,
+    "STARTUP": STATUS_STARTUP,
+    "BAD_MEASUREMENT": STATUS_BAD_MEASUREMENT,
+    "BAD_DT": STATUS_BAD_DT,
+    "BAD_STATE": STATUS_BAD_STATE,
+}
+
+#: Common state fields: (name, size, meaning).  The law's memory ``z`` follows them.
+STATE_FIELDS = (
+    ("phase", 1, "0: no stored position, 1: positions stored, 2: running (velocity estimate valid)"),
+    ("target_set", 1, "1 once the target r_d is set (at init, or the first valid pivot position)"),
+    ("target", 2, "target pivot position r_d, world xy, m"),
+    ("r_tray_prev", 3, "tray centre at the last valid step, world, m"),
+    ("r_pivot_prev", 3, "pivot at the last valid step, world, m"),
+    ("v_tray_hat", 3, "smoothed tray velocity, world, m/s"),
+    ("v_pivot_hat", 3, "smoothed pivot velocity, world, m/s"),
+    ("gamma", 2, "integral of the pivot error r_xy - r_d, m s (clamped to +-gamma_max)"),
+    ("v_cmd", 2, "velocity command sent at the last step, world xy, m/s"),
+    ("t_gap", 1, "time accumulated over invalid steps since the stored positions, s"),
+    ("yaw_prev", 1, "base yaw at the last valid step, rad"),
+)
+
+PIVOT_VELOCITY = ("measured", "command")
+
+
+@dataclass(frozen=True)
+class LawSpec:
+    """A control law ready to be wrapped into a step.
+
+    ``function``: CasADi Function ``(x[10], z[nz]) -> (u[2], z_next[nz])``, ``x`` the reduced
+    error state in :data:`traydesign.models.STATE_NAMES` order, ``u`` the pivot acceleration
+    (world xy, m/s^2; saturated afterwards).  ``z0``: initial law memory (nz,).
+    ``uses_integral``: if False, ``gamma`` stays zero.  ``parameters``/``gains``: for the
+    manifest.  ``heap``: ``'none'`` or ``'init-only'`` (a solver that allocates once).
+    ``reentrant``: True if the generated law has no static memory.
+    """
+
+    name: str
+    function: ca.Function
+    z0: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    uses_integral: bool = True
+    parameters: dict[str, Any] = field(default_factory=dict)
+    gains: dict[str, Any] = field(default_factory=dict)
+    heap: str = "none"
+    reentrant: bool = True
+    notes: str = ""
+
+
+@dataclass(frozen=True)
+class StepOptions:
+    """Parameters of the hardware loop around the law.
+
+    ``period``: nominal base period (s; 0.04 = 25 Hz), used for the hold when ``dt`` is bad.
+    ``a_max`` (m/s^2), ``v_max`` (m/s): command limits.  ``gamma_max``: anti-windup bound (m s).
+    ``tau``: velocity smoothing time constant (s; 0 = raw finite difference).
+    ``pivot_velocity``: ``'measured'`` (smoothed finite difference of the pivot) or
+    ``'command'`` (the last velocity command: the base is velocity controlled) as ``r_dot``.
+    """
+
+    period: float = 0.04
+    a_max: float = 1.0
+    v_max: float = 1.0
+    gamma_max: float = GAMMA_MAX_DEFAULT
+    tau: float = 0.02
+    pivot_velocity: str = "measured"
+
+    def __post_init__(self):
+        for name in ("period", "a_max", "v_max", "gamma_max"):
+            val = getattr(self, name)
+            if not (isinstance(val, (int, float)) and math.isfinite(val) and val > 0):
+                raise ValueError(f"{name} must be a positive number, got {val}")
+        if self.period > DT_MAX:
+            raise ValueError(f"period must be at most {DT_MAX} s, got {self.period}")
+        if not (math.isfinite(self.tau) and self.tau >= 0):
+            raise ValueError(f"tau must be a non-negative number, got {self.tau}")
+        if self.pivot_velocity not in PIVOT_VELOCITY:
+            raise ValueError(f"pivot_velocity: unknown source {self.pivot_velocity!r} "
+                             f"(choose from {', '.join(PIVOT_VELOCITY)})")
+
+
+@dataclass(frozen=True)
+class StepSpec:
+    """A built step: the Functions to generate and what the manifest and bindings need.
+
+    ``step``: ``(r_tray, r_pivot, yaw, dt, state) -> (v_world, v_base, state_next, status)``.
+    ``init``: ``(target[2], has_target, v0[2]) -> state``: the state after
+    ``traydesign_ctrl_init``.  ``layout``: field name -> (offset, size).
+    """
+
+    controller: str
+    step: ca.Function
+    init: ca.Function
+    options: StepOptions
+    law: LawSpec
+    layout: dict[str, tuple[int, int]]
+    nx: int
+
+    @property
+    def is_sx(self) -> bool:
+        return self.step.is_a("SXFunction")
+
+    def field(self, state: np.ndarray, name: str) -> np.ndarray:
+        """The slice of ``state`` (..., nx) holding field ``name``."""
+        o, n = self.layout[name]
+        return np.asarray(state)[..., o:o + n]
+
+
+# --- the LQR law -----------------------------------------------------------------------------
+def lqr_law(system: TraySystem, integral: bool = True, q=1.0, r=0.1, length: float | None = None,
+            length_model: str = "configured") -> LawSpec:
+    """``u = -K x'`` with the gain of :func:`traydesign.controllers.lqr.design_lqr` (paper eq. 12).
+
+    ``length`` overrides the model length (m); else ``model_length(system, length_model)``, as
+    :func:`traydesign.controllers.make_stabilizer` does.
+    """
+    ell = model_length(system, length_model) if length is None else float(length)
+    if not (math.isfinite(ell) and ell > 0):
+        raise ValueError(f"length must be positive, got {ell}")
+    design = design_lqr(ell, q, r, integral)
+    x = ca.SX.sym("x", 10)
+    z = ca.SX.sym("z", 0)
+    xs = x if integral else x[2:]
+    u = -ca.DM(design.K) @ xs
+    fn = ca.Function("lqr_law", [x, z], [u, z], ["x", "z"], ["u", "z_next"])
+    name = "lqr" if integral else "lqr-noint"
+    return LawSpec(name, fn, np.zeros(0), integral,
+                   parameters={"length_m": ell, "length_model": length_model if length is None else "given",
+                               "Q_diag": np.diag(design.Q).tolist(), "R_diag": np.diag(design.R).tolist()},
+                   gains={"K": design.K.tolist(), "states": list(design.states),
+                          "closed_loop_eigenvalues_real": design.eigenvalues.real.tolist(),
+                          "closed_loop_eigenvalues_imag": design.eigenvalues.imag.tolist()},
+                   heap="none", reentrant=True,
+                   notes="pure SX: straight-line arithmetic, work arrays sized at generation time")
+
+
+def law_for(name: str, system: TraySystem, options: StepOptions, **law_options) -> LawSpec:
+    """The :class:`LawSpec` of controller ``name``."""
+    if name in BUILTIN:
+        return lqr_law(system, integral=(name == "lqr"), **law_options)
+    if not name or not all(c.isalnum() or c in "-_" for c in name):
+        raise ValueError(f"controller: invalid name {name!r}")
+    modname = f"traydesign.controllers.{name.replace('-', '_')}"
+    try:
+        mod = importlib.import_module(modname)
+    except ModuleNotFoundError as exc:
+        if exc.name != modname:  # the module exists but one of its imports is missing
+            raise
+        mod = None
+    build = getattr(mod, "codegen_law", None)
+    if build is None:
+        raise ValueError(f"controller: unknown controller {name!r} (built in: {', '.join(BUILTIN)}; "
+                         f"others need {modname}.codegen_law)")
+    spec = build(system, a_max=options.a_max, period=options.period, **law_options)
+    if isinstance(spec, dict):  # lets a controller module provide a law without importing codegen
+        try:
+            spec = LawSpec(name=name, **spec)
+        except TypeError as exc:
+            raise ValueError(f"controller: {modname}.codegen_law returned a bad dict ({exc})") from None
+    if not isinstance(spec, LawSpec):
+        raise ValueError(f"controller: {modname}.codegen_law must return a LawSpec or a dict of its fields")
+    return spec
+
+
+# --- symbolic helpers (work for SX and MX) ---------------------------------------------------
+def _all(conds):
+    out = conds[0]
+    for c in conds[1:]:
+        out = ca.logic_and(out, c)
+    return out
+
+
+def _within(v, bound):
+    """1 if every entry of ``v`` has ``|v_i| <= bound`` (0 for NaN/inf: comparisons fail)."""
+    return _all([ca.fabs(v[i]) <= bound for i in range(v.shape[0])])
+
+
+def _sel(c, a, b):
+    """``a`` where ``c`` else ``b``; the unselected side may be NaN/inf without harm."""
+    return ca.if_else(c, a, b)
+
+
+def _clamp(v, lo, hi):
+    return ca.fmin(ca.fmax(v, lo), hi)
+
+
+def _sat_norm(v, limit):
+    """Scale ``v`` so that ``||v|| <= limit`` (direction kept; exact identity inside)."""
+    n = ca.sqrt(ca.sumsqr(v))
+    return v * (limit / ca.fmax(n, limit))
+
+
+def reduced_state_function(sym=ca.SX) -> ca.Function:
+    """The error state ``x'`` the law multiplies, from positions and (estimated) velocities.
+
+    Inputs ``r_tray``, ``r_pivot``, ``v_tray``, ``v_pivot``, ``r_dot`` (3 each, world; ``r_dot``
+    is the pivot velocity used as the state's ``r_dot``), ``gamma`` (2), ``target`` (2).
+    Output ``x`` (10) in :data:`STATE_NAMES` order.  Same formulas as
+    :func:`traydesign.controllers.lqr.measured_state` and ``LQRController.state_vector``.
+    """
+    r_t, r_p, v_t, v_p, r_dot = (sym.sym(n, 3) for n in ("r_tray", "r_pivot", "v_tray", "v_pivot", "r_dot"))
+    gamma, target = sym.sym("gamma", 2), sym.sym("target", 2)
+    d = r_t - r_p
+    L = ca.sqrt(ca.sumsqr(d))
+    delta = d / L
+    rel = v_t - v_p
+    delta_dot = (rel - delta * ca.dot(delta, rel)) / L
+    x = ca.vertcat(gamma, r_p[:2] - target, delta[:2], r_dot[:2], delta_dot[:2])
+    return ca.Function("reduced_state", [r_t, r_p, v_t, v_p, r_dot, gamma, target], [x],
+                       ["r_tray", "r_pivot", "v_tray", "v_pivot", "r_dot", "gamma", "target"], ["x"])
+
+
+def state_layout(nz: int) -> dict[str, tuple[int, int]]:
+    layout, off = {}, 0
+    for name, n, _ in STATE_FIELDS:
+        layout[name] = (off, n)
+        off += n
+    layout["z"] = (off, nz)
+    return layout
+
+
+def _build(sym, law: LawSpec, opt: StepOptions, prefix: str):
+    """Build (step, init) with symbols of type ``sym`` (SX or MX)."""
+    nz = int(np.size(law.z0))
+    layout = state_layout(nz)
+    nx = sum(n for _, n in layout.values())
+    r_t, r_p = sym.sym("r_tray", 3), sym.sym("r_pivot", 3)
+    yaw, dt = sym.sym("yaw"), sym.sym("dt")
+    s = sym.sym("state", nx)
+    f = {k: s[o:o + n] for k, (o, n) in layout.items()}
+    z0 = ca.DM(np.asarray(law.z0, float).reshape(-1, 1)) if nz else sym(0, 1)
+
+    # 1. validity ------------------------------------------------------------------------------
+    state_ok = _all([
+        _within(f["phase"] - 1.0, 1.0), _within(f["target_set"] - 0.5, 0.5),
+        _within(f["target"], POS_MAX), _within(f["r_tray_prev"], POS_MAX),
+        _within(f["r_pivot_prev"], POS_MAX), _within(f["v_tray_hat"], V_EST_MAX),
+        _within(f["v_pivot_hat"], V_EST_MAX), _within(f["gamma"], STATE_BOUND),
+        _within(f["v_cmd"], STATE_BOUND), _within(f["t_gap"] - DT_MAX / 2, DT_MAX / 2),
+        _within(f["yaw_prev"], YAW_MAX)] + ([_within(f["z"], STATE_BOUND)] if nz else []))
+    zero = lambda n: ca.DM.zeros(n, 1)  # noqa: E731
+    # a corrupt state restarts from scratch; a finite command is kept (clamped) for continuity
+    v_in = _sat_norm(_sel(_within(f["v_cmd"], STATE_BOUND), f["v_cmd"], zero(2)), opt.v_max)
+    phase = _sel(state_ok, f["phase"], 0.0)
+    target_set = _sel(state_ok, f["target_set"], 0.0)
+    target_in = _sel(state_ok, f["target"], zero(2))
+    rt_prev = _sel(state_ok, f["r_tray_prev"], zero(3))
+    rp_prev = _sel(state_ok, f["r_pivot_prev"], zero(3))
+    vt_hat = _sel(state_ok, f["v_tray_hat"], zero(3))
+    vp_hat = _sel(state_ok, f["v_pivot_hat"], zero(3))
+    gamma_in = _clamp(_sel(state_ok, f["gamma"], zero(2)), -opt.gamma_max, opt.gamma_max)
+    t_gap = _sel(state_ok, f["t_gap"], 0.0)
+    yaw_prev = _sel(state_ok, f["yaw_prev"], 0.0)
+    z_in = _sel(state_ok, f["z"], z0) if nz else f["z"]
+
+    pos_ok = ca.logic_and(_within(r_t, POS_MAX), _within(r_p, POS_MAX))
+    yaw_ok = ca.fabs(yaw) <= YAW_MAX
+    dt_ok = ca.logic_and(dt > 0, dt <= DT_MAX)
+    # replace invalid inputs before any arithmetic: no NaN/inf beyond this point
+    r_ts = _sel(pos_ok, r_t, rt_prev)
+    r_ps = _sel(pos_ok, r_p, rp_prev)
+    d_len = ca.sqrt(ca.sumsqr(r_ts - r_ps))
+    geom_ok = d_len >= L_MIN
+    meas_ok = _all([pos_ok, yaw_ok, geom_ok])
+    valid = ca.logic_and(meas_ok, dt_ok)
+    r_ts = _sel(geom_ok, r_ts, r_ps + ca.DM([0.0, 0.0, -1.0]))  # any safe geometry; unused if invalid
+    yaw_s = _sel(yaw_ok, yaw, yaw_prev)
+    dts = _sel(dt_ok, dt, opt.period)
+
+    # 2. estimator -----------------------------------------------------------------------------
+    h = t_gap + dts  # time since the stored positions
+    have_prev = ca.logic_and(phase > 0.5, h <= DT_MAX)  # a too old position does not count
+    running = ca.logic_and(have_prev, phase > 1.5)
+    vt_raw = _clamp((r_ts - rt_prev) / h, -V_EST_MAX, V_EST_MAX)
+    vp_raw = _clamp((r_ps - rp_prev) / h, -V_EST_MAX, V_EST_MAX)
+    alpha = h / (opt.tau + h)
+    vt_new = _sel(running, vt_hat + alpha * (vt_raw - vt_hat), vt_raw)
+    vp_new = _sel(running, vp_hat + alpha * (vp_raw - vp_hat), vp_raw)
+    target = _sel(target_set > 0.5, target_in, r_ps[:2])
+
+    # 3. law -----------------------------------------------------------------------------------
+    e = r_ps[:2] - target
+    gamma_new = _clamp(gamma_in + h * e, -opt.gamma_max, opt.gamma_max) if law.uses_integral else zero(2)
+    r_dot = vp_new if opt.pivot_velocity == "measured" else ca.vertcat(v_in, 0.0)
+    x = reduced_state_function(sym)(r_ts, r_ps, vt_new, vp_new, r_dot, gamma_new, target)
+    u_law, z_law = law.function(x, z_in)
+
+    # 4. command -------------------------------------------------------------------------------
+    u = _sat_norm(u_law, opt.a_max)
+    v_ctrl = _sat_norm(v_in + dts * u, opt.v_max)
+    v_hold = v_in - _sat_norm(v_in, opt.a_max * dts)  # toward zero within the acceleration limit
+    compute = ca.logic_and(valid, have_prev)
+    v_out = _sel(compute, v_ctrl, _sel(valid, v_in, v_hold))  # startup: zero acceleration
+
+    # next state -------------------------------------------------------------------------------
+    n_phase = _sel(valid, _sel(have_prev, 2.0, 1.0), _sel(dt_ok, phase, 0.0))
+    n_phase = _sel(ca.logic_and(ca.logic_not(valid), h > DT_MAX), 0.0, n_phase)
+    n_target_set = _sel(valid, 1.0, target_set)
+    n_target = _sel(valid, target, target_in)
+    n_rt = _sel(valid, r_ts, rt_prev)
+    n_rp = _sel(valid, r_ps, rp_prev)
+    n_vt = _sel(compute, vt_new, vt_hat)
+    n_vp = _sel(compute, vp_new, vp_hat)
+    n_gamma = _sel(compute, gamma_new, gamma_in)
+    n_gap = _sel(valid, 0.0, _sel(ca.logic_and(dt_ok, h <= DT_MAX), h, 0.0))
+    n_yaw = _sel(meas_ok, yaw_s, yaw_prev)
+    n_z = _sel(compute, z_law, z_in) if nz else z_in
+    state_next = ca.vertcat(n_phase, n_target_set, n_target, n_rt, n_rp, n_vt, n_vp, n_gamma, v_out,
+                            n_gap, n_yaw, n_z)
+
+    status = (_sel(ca.logic_and(valid, ca.logic_not(have_prev)), STATUS_STARTUP, 0)
+              + _sel(meas_ok, 0, STATUS_BAD_MEASUREMENT) + _sel(dt_ok, 0, STATUS_BAD_DT)
+              + _sel(state_ok, 0, STATUS_BAD_STATE))
+    c, sn = ca.cos(yaw_s), ca.sin(yaw_s)
+    v_world = ca.vertcat(v_out, 0.0)
+    v_base = ca.vertcat(c * v_out[0] + sn * v_out[1], -sn * v_out[0] + c * v_out[1], 0.0)
+    step = ca.Function(f"{prefix}_step", [r_t, r_p, yaw, dt, s], [v_world, v_base, state_next, status],
+                       ["r_tray", "r_pivot", "yaw", "dt", "state"], ["v_world", "v_base", "state_next", "status"])
+
+    # init: the state traydesign_ctrl_init writes ------------------------------------------------
+    tg, has_t, v0 = sym.sym("target", 2), sym.sym("has_target"), sym.sym("v0", 2)
+    has = ca.logic_and(has_t > 0.5, _within(tg, POS_MAX))
+    v0s = _sat_norm(_sel(_within(v0, STATE_BOUND), v0, zero(2)), opt.v_max)
+    s0 = ca.vertcat(0.0, _sel(has, 1.0, 0.0), _sel(has, tg, zero(2)), zero(3), zero(3), zero(3), zero(3),
+                    zero(2), v0s, 0.0, 0.0, z0)
+    init = ca.Function(f"{prefix}_init", [tg, has_t, v0], [s0], ["target", "has_target", "v0"], ["state"])
+    return step, init, layout, nx
+
+
+def build_step(controller: str, system: TraySystem, options: StepOptions | None = None,
+               prefix: str = "traydesign_gen", law: LawSpec | None = None, **law_options) -> StepSpec:
+    """Build the step and init Functions of ``controller`` for ``system``.
+
+    ``law_options`` go to the law builder (for the LQR: ``q``, ``r``, ``length``,
+    ``length_model``); ``law`` gives the :class:`LawSpec` directly instead.  The step is SX
+    when the law expands to SX (the LQR), else MX.
+    """
+    options = options or StepOptions()
+    if law is None:
+        law = law_for(controller, system, options, **law_options)
+    fn = law.function
+    if fn.n_in() != 2 or fn.n_out() != 2 or fn.size1_in(0) != 10 or fn.size1_out(0) != 2:
+        raise ValueError(f"controller: law of {controller!r} must map (x[10], z[nz]) -> (u[2], z_next[nz])")
+    law_sx = law
+    if not fn.is_a("SXFunction"):
+        try:
+            law_sx = replace(law, function=fn.expand())
+        except RuntimeError:  # not expandable (e.g. a solver call): the step stays MX
+            law_sx = None
+    if law_sx is not None:
+        step, init, layout, nx = _build(ca.SX, law_sx, options, prefix)
+    else:
+        step, init, layout, nx = _build(ca.MX, law, options, prefix)
+    return StepSpec(controller, step, init, options, law, layout, nx)
+
+
+def state_names(spec: StepSpec) -> list[str]:
+    """One name per state entry, e.g. ``r_tray_prev[2]``."""
+    out = []
+    for name, (o, n) in spec.layout.items():
+        out += [name] if n == 1 else [f"{name}[{i}]" for i in range(n)]
+    return out
+
+
+__all__ = ["BUILTIN", "LawSpec", "StepOptions", "StepSpec", "build_step", "lqr_law", "law_for",
+           "reduced_state_function", "state_layout", "state_names", "STATUS_CODES", "STATE_FIELDS",
+           "STATE_NAMES"]

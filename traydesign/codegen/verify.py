@@ -1,0 +1,134 @@
+"""Cross-checks of the compiled step against the Python (CasADi) evaluation, and the recorded log.
+
+* :func:`random_cases`: random valid measurements and states (every phase of the estimator).
+* :func:`compare`: compiled vs Python on those cases, max abs error of every output.
+* :func:`nominal_closed_loop`: the paper's nominal scenario with a step in the loop (trapezoid
+  profile along +x, wait, then the step at the base rate), optionally with a motion-capture
+  dropout; it gives the log that ``input_log.csv`` records.
+* :func:`replay`: the Python step over a log (what the C example does).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..controllers.base import Observation, Schedule, Trapezoid
+from ..params import TraySystem
+from ..sim import Plant, SimResult, simulate
+from . import step as stepmod
+from .binding import PythonStep, StepController
+
+
+def random_cases(spec: stepmod.StepSpec, n: int, seed: int = 0) -> dict[str, np.ndarray]:
+    """``n`` random valid inputs and states: arrays ``r_tray`` (n, 3), ``r_pivot`` (n, 3),
+    ``yaw`` (n,), ``dt`` (n,), ``state`` (n, nx).
+
+    Pivots within 5 m of the origin, trays 0.1-0.6 m below them tilted up to 0.5 rad, dt in
+    [0.005, 0.2] s, yaw in [-pi, pi]; states with random phase 0/1/2, set or unset target,
+    velocity estimates up to 2 m/s, integrals up to the clamp (and 20 % beyond, to exercise
+    it), commands up to 1.2 v_max (clamped on entry), small gaps.
+    """
+    rng = np.random.default_rng(seed)
+    o = spec.options
+    rp = rng.uniform(-5, 5, (n, 3))
+    length = rng.uniform(0.1, 0.6, n)
+    tilt, az = rng.uniform(0, 0.5, n), rng.uniform(-math.pi, math.pi, n)
+    dirn = np.stack([np.sin(tilt) * np.cos(az), np.sin(tilt) * np.sin(az), -np.cos(tilt)], axis=1)
+    rt = rp + length[:, None] * dirn
+    yaw = rng.uniform(-math.pi, math.pi, n)
+    dt = rng.uniform(0.005, 0.2, n)
+    S = np.zeros((n, spec.nx))
+
+    def put(name, val):
+        off, size = spec.layout[name]
+        S[:, off:off + size] = np.asarray(val).reshape(n, size)
+
+    put("phase", rng.integers(0, 3, n))
+    put("target_set", rng.integers(0, 2, n))
+    put("target", rp[:, :2] + rng.normal(0, 0.2, (n, 2)))
+    # the previous positions: a small motion back in time
+    put("r_tray_prev", rt - rng.normal(0, 0.05, (n, 3)))
+    put("r_pivot_prev", rp - rng.normal(0, 0.03, (n, 3)))
+    put("v_tray_hat", rng.normal(0, 0.7, (n, 3)).clip(-2, 2))
+    put("v_pivot_hat", rng.normal(0, 0.4, (n, 3)).clip(-2, 2))
+    put("gamma", rng.uniform(-1.2, 1.2, (n, 2)) * o.gamma_max)
+    put("v_cmd", rng.uniform(-1.2, 1.2, (n, 2)) * o.v_max / math.sqrt(2))
+    put("t_gap", np.where(rng.random(n) < 0.2, rng.uniform(0, 0.5, n), 0.0))
+    put("yaw_prev", rng.uniform(-math.pi, math.pi, n))
+    nz = spec.layout["z"][1]
+    if nz:
+        put("z", np.tile(np.asarray(spec.law.z0, float), (n, 1)) + rng.normal(0, 0.01, (n, nz)))
+    return {"r_tray": rt, "r_pivot": rp, "yaw": yaw, "dt": dt, "state": S}
+
+
+def compare(compiled, spec: stepmod.StepSpec, cases: dict[str, np.ndarray], raw: bool = False) -> dict:
+    """Max abs difference of each output, compiled (API, or the raw generated function if
+    ``raw``) vs the Python evaluation (vectorized with ``Function.map``)."""
+    py = PythonStep(spec).step_many(cases["r_tray"], cases["r_pivot"], cases["yaw"], cases["dt"], cases["state"])
+    call = compiled.step_raw if raw else compiled.step
+    n = len(cases["dt"])
+    c = [np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, spec.nx)), np.zeros(n, dtype=int)]
+    for i in range(n):
+        out = call(cases["r_tray"][i], cases["r_pivot"][i], cases["yaw"][i], cases["dt"][i], cases["state"][i])
+        for k in range(4):
+            c[k][i] = out[k]
+    errs = {name: float(np.max(np.abs(a - b))) for name, a, b in
+            zip(("v_world", "v_base", "state_next"), c[:3], py[:3])}
+    errs["status_mismatches"] = int(np.sum(c[3] != py[3]))
+    errs["max_abs_err"] = max(errs["v_world"], errs["v_base"], errs["state_next"])
+    errs["n"] = n
+    errs["status_counts"] = {int(k): int(v) for k, v in zip(*np.unique(py[3], return_counts=True))}
+    return errs
+
+
+class Dropout:
+    """Motion-capture dropout: ``r_tray`` reads NaN for steps with ``t0 <= t < t1``."""
+
+    def __init__(self, t0: float, t1: float):
+        self.t0, self.t1 = t0, t1
+
+    def __call__(self, t: float, obs: Observation):
+        rt = np.asarray(obs.r_tray_world, float).copy()
+        if self.t0 - 1e-9 <= t < self.t1 - 1e-9:
+            rt[:] = np.nan
+        return rt, np.asarray(obs.r_pivot_world, float)
+
+
+def nominal_closed_loop(system: TraySystem, evaluator, duration: float = 12.0, dt: float = 0.01,
+                        accel: float = 1.0, t_acc: float = 2.0, t_cruise: float = 2.0, wait: float = 2.0,
+                        yaw: float = 0.0, dropout: tuple[float, float] | None = None,
+                        plant: Plant | None = None) -> tuple[SimResult, StepController]:
+    """The paper's nominal run with ``evaluator`` (Python or compiled step) in the loop.
+
+    Trapezoid along +x (``accel``, ``t_acc``, ``t_cruise``), ``wait`` s, then the step every
+    base period inside :class:`StepController`.  Returns the result and the controller (its
+    ``log`` holds the step inputs/outputs).
+    """
+    prof = Trapezoid(accel, t_acc, t_cruise)
+    t_stab = prof.duration + wait
+    ctrl = StepController(evaluator, yaw=yaw,
+                          measure=None if dropout is None else Dropout(*dropout))
+    sched = Schedule([(0.0, prof), (t_stab, ctrl)])
+    res = simulate(system, sched, duration=duration, dt=dt, plant=plant,
+                   target_world=np.array([prof.distance, 0.0, 0.0]), meta={"t_stabilize": t_stab})
+    return res, ctrl
+
+
+def log_array(ctrl: StepController) -> np.ndarray:
+    """The controller's step inputs as a log (N, 9): t, r_tray, r_pivot, yaw, dt."""
+    return np.array([[e["t"], *e["r_tray"], *e["r_pivot"], e["yaw"], e["dt"]] for e in ctrl.log])
+
+
+def replay(evaluator, log: np.ndarray, target_xy=None, v0_xy=None):
+    """Run ``evaluator`` over a log from a fresh init (as the C example does):
+    ``(v_world (N, 3), v_base (N, 3), status (N,), states (N, nx))``."""
+    state = evaluator.init(target_xy, v0_xy)
+    n = len(log)
+    vw, vb, st = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros(n, dtype=int)
+    states = np.zeros((n, len(state)))
+    for i, row in enumerate(np.asarray(log, float)):
+        vw[i], vb[i], state, st[i] = evaluator.step(row[1:4], row[4:7], row[7], row[8], state)
+        states[i] = state
+    return vw, vb, st, states
