@@ -1,0 +1,271 @@
+"""``traydesign bench``: speed of the simulator, as a list of named sections.
+
+Each section is a function ``fn(cfg: BenchConfig) -> dict`` registered in :data:`SECTIONS`
+(with :func:`section`); :func:`run` merges their dicts, in order, into one flat result.  To add
+one (e.g. code generation)::
+
+    from traydesign.bench import section
+
+    @section("codegen")
+    def bench_codegen(cfg):
+        return {"codegen_step_ns": ...}
+
+Sections
+--------
+``environment``
+    Versions and core count (timings are only comparable on the same machine and load).
+``step``
+    The paper's nominal experiment (16 s, 1600 steps, trapezoid + wait + LQR) through the same
+    :func:`traydesign.sim.simulate` loop with the fast contact path (Clarabel's API) and the
+    CVXPY reference, runs interleaved in this process.  Each step's wall time is taken from
+    the simulator's progress callback (called once per step, identically on both paths);
+    ``step_us_*`` is the median over all steps of all runs, ``speedup`` their ratio.  Per-phase
+    medians (open loop 0-8 s, stabilizer 8-16 s) are given too, because the controller's cost
+    differs between the phases and the median falls between them.
+``contact``
+    The contact solve alone (``solve_us_*``) on the demands recorded along the nominal run, and
+    the demand evaluation (``demand_us``): where a step's time goes.
+``nominal``
+    ``nominal_sim_s``: wall time of one default simulation (the CLI's default experiment,
+    building the plant included; warm caches), median of ``cfg.repeats_fast`` runs;
+    ``nominal_cpu_s`` the process CPU time of the same runs (less sensitive to other load).
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import time
+from dataclasses import dataclass
+from typing import Any, Callable
+
+import numpy as np
+
+SECTIONS: list[tuple[str, Callable[["BenchConfig"], dict[str, Any]]]] = []
+DURATION, DT = 16.0, 0.01  #: the nominal experiment (simulate's defaults)
+
+
+def section(name: str):
+    """Decorator: append ``fn`` to :data:`SECTIONS` under ``name`` (replacing one of that name)."""
+
+    def deco(fn):
+        SECTIONS[:] = [(n, f) for n, f in SECTIONS if n != name]
+        SECTIONS.append((name, fn))
+        return fn
+
+    return deco
+
+
+@dataclass(frozen=True)
+class BenchConfig:
+    """``repeats_fast``/``repeats_cvxpy``: nominal runs per path in the step section;
+    ``preset``: the system; ``contact_every``: use every k-th recorded demand for the CVXPY
+    solve-only timing."""
+
+    repeats_fast: int = 5
+    repeats_cvxpy: int = 3
+    preset: str = "paper"
+    contact_every: int = 2
+
+    def __post_init__(self):
+        for name in ("repeats_fast", "repeats_cvxpy", "contact_every"):
+            val = getattr(self, name)
+            if isinstance(val, bool) or int(val) != val or val < 1:
+                raise ValueError(f"{name} must be an integer >= 1, got {val!r}")
+
+
+def _nominal(system):
+    """The CLI's default experiment: (controller, target, t_stabilize)."""
+    from .controllers import paper_schedule
+
+    return paper_schedule(system, 1.0, "lqr")
+
+
+def _timed_run(system, plant) -> tuple[np.ndarray, Any]:
+    """One nominal run on ``plant``; per-step wall times (s, shape (n,)) and the result."""
+    from .sim import simulate
+
+    ctrl, target, _ = _nominal(system)
+    stamps = np.zeros(int(round(DURATION / DT)) + 1)
+    clock = time.perf_counter
+
+    def stamp(k: int, n: int) -> None:
+        stamps[k] = clock()
+
+    stamps[0] = clock()
+    # the first interval also holds simulate()'s set-up; it is one sample of 1600
+    res = simulate(system, ctrl, duration=DURATION, dt=DT, plant=plant, target_world=target, progress=stamp)
+    return np.diff(stamps[: len(res.t) + 1]), res
+
+
+@section("environment")
+def bench_environment(cfg: BenchConfig) -> dict[str, Any]:
+    import casadi
+    import clarabel
+    import cvxpy
+
+    from . import __version__
+
+    return {"traydesign": __version__, "python": platform.python_version(), "numpy": np.__version__,
+            "casadi": casadi.__version__, "clarabel": clarabel.__version__, "cvxpy": cvxpy.__version__,
+            "cpus": os.cpu_count(), "load_avg_1min": os.getloadavg()[0] if hasattr(os, "getloadavg") else None}
+
+
+@section("step")
+def bench_step(cfg: BenchConfig) -> dict[str, Any]:
+    from .params import preset
+    from .sim import Plant
+
+    system = preset(cfg.preset)
+    plants = {"fast": Plant(system, "hanging", "clarabel"), "cvxpy": Plant(system, "hanging", "cvxpy")}
+    for p in plants.values():  # warm-up: caches, CVXPY's first canonicalization
+        _timed_run(system, p)
+    times: dict[str, list[np.ndarray]] = {"fast": [], "cvxpy": []}
+    s_min: dict[str, float] = {}
+    t_split = _nominal(system)[2]
+    order = []  # interleaved, so that a change of machine load hits both paths
+    for i in range(max(cfg.repeats_fast, cfg.repeats_cvxpy)):
+        order += (["fast"] if i < cfg.repeats_fast else []) + (["cvxpy"] if i < cfg.repeats_cvxpy else [])
+    for name in order:
+        dt_steps, res = _timed_run(system, plants[name])
+        times[name].append(dt_steps)
+        s_min[name] = res.s_min
+    n_open = int(round(t_split / DT))
+    out: dict[str, Any] = {}
+    for name, label in (("fast", "fast"), ("cvxpy", "cvxpy")):
+        all_t = np.concatenate(times[name]) * 1e6
+        open_t = np.concatenate([t[:n_open] for t in times[name]]) * 1e6
+        stab_t = np.concatenate([t[n_open:] for t in times[name]]) * 1e6
+        out[f"step_us_{label}"] = float(np.median(all_t))
+        out[f"step_us_{label}_open_loop"] = float(np.median(open_t))
+        out[f"step_us_{label}_stabilizer"] = float(np.median(stab_t))
+        out[f"step_us_{label}_mean"] = float(np.mean(all_t))
+        out[f"runs_{label}"] = len(times[name])
+    out["speedup"] = out["step_us_cvxpy"] / out["step_us_fast"]
+    out["speedup_open_loop"] = out["step_us_cvxpy_open_loop"] / out["step_us_fast_open_loop"]
+    out["speedup_stabilizer"] = out["step_us_cvxpy_stabilizer"] / out["step_us_fast_stabilizer"]
+    out["s_min_fast"], out["s_min_cvxpy"] = s_min["fast"], s_min["cvxpy"]
+    out["s_min_abs_diff"] = abs(s_min["fast"] - s_min["cvxpy"])
+    return out
+
+
+def _recorded_demands(system, plant) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The (w_object, w_total) pairs along one nominal run."""
+    from .sim import simulate
+
+    rec: list[tuple[np.ndarray, np.ndarray]] = []
+    inner = plant.contact.solve_raw
+
+    def recording(w_obj, w_tot):
+        rec.append((w_obj.copy(), w_tot.copy()))
+        return inner(w_obj, w_tot)
+
+    plant.contact.solve_raw = recording
+    try:
+        ctrl, target, _ = _nominal(system)
+        simulate(system, ctrl, duration=DURATION, dt=DT, plant=plant, target_world=target)
+    finally:
+        del plant.contact.solve_raw
+    return rec
+
+
+@section("contact")
+def bench_contact(cfg: BenchConfig) -> dict[str, Any]:
+    from .contact import make_solver
+    from .params import preset
+    from .sim import Plant
+
+    system = preset(cfg.preset)
+    plant = Plant(system, "hanging", "clarabel")
+    demands = _recorded_demands(system, plant)
+    out: dict[str, Any] = {}
+    for name, every in (("fast", 1), ("cvxpy", cfg.contact_every)):
+        solver = make_solver(plant.geometry, "clarabel" if name == "fast" else "cvxpy")
+        sub = demands[::every]
+        solver.solve_raw(*sub[0])
+        per = []
+        for w_obj, w_tot in sub:
+            t0 = time.perf_counter()
+            solver.solve_raw(w_obj, w_tot)
+            per.append(time.perf_counter() - t0)
+        out[f"solve_us_{name}"] = float(np.median(per) * 1e6)
+    C, w, rd, u = np.eye(3), np.array([0.1, 0.2, 0.0]), np.array([0.5, 0.0, 0.0]), np.array([1.0, 0.0, 0.0])
+    n = 20000
+    t0 = time.perf_counter()
+    for _ in range(n):
+        plant.eval_demand(C, w, rd, u)
+    out["demand_us"] = (time.perf_counter() - t0) / n * 1e6
+    return out
+
+
+@section("nominal")
+def bench_nominal(cfg: BenchConfig) -> dict[str, Any]:
+    from .params import preset
+    from .sim import simulate
+
+    system = preset(cfg.preset)
+    walls, cpus, steps = [], [], 0
+    for _ in range(cfg.repeats_fast):
+        ctrl, target, _ = _nominal(system)
+        t0, c0 = time.perf_counter(), time.process_time()
+        res = simulate(system, ctrl, duration=DURATION, dt=DT, target_world=target)
+        walls.append(time.perf_counter() - t0)
+        cpus.append(time.process_time() - c0)
+        steps = len(res.t)
+    return {"nominal_sim_s": float(np.median(walls)), "nominal_cpu_s": float(np.median(cpus)),
+            "nominal_steps": steps}
+
+
+def run(cfg: BenchConfig | None = None, sections: list[str] | None = None,
+        progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """Run the named ``sections`` (all by default, in :data:`SECTIONS` order); one flat dict
+    plus ``sections`` (names run) and ``bench_wall_s``."""
+    cfg = cfg or BenchConfig()
+    names = [n for n, _ in SECTIONS]
+    if sections is not None:
+        unknown = [s for s in sections if s not in names]
+        if unknown:
+            raise ValueError(f"sections: unknown section {unknown[0]!r} (choose from {', '.join(names)})")
+    todo = [(n, f) for n, f in SECTIONS if sections is None or n in sections]
+    out: dict[str, Any] = {}
+    t0 = time.perf_counter()
+    for name, fn in todo:
+        if progress is not None:
+            progress(name)
+        out.update(fn(cfg))
+    out["sections"] = [n for n, _ in todo]
+    out["bench_wall_s"] = time.perf_counter() - t0
+    return out
+
+
+def format_text(res: dict[str, Any]) -> str:
+    """A short human report of :func:`run`'s result."""
+    lines = []
+    if "step_us_fast" in res:
+        lines += [
+            "per simulation step (median, nominal 16 s run, same loop, only the contact solver differs):",
+            f"  fast path (Clarabel API)  {res['step_us_fast']:8.1f} us   "
+            f"(open loop {res['step_us_fast_open_loop']:.1f}, stabilizer {res['step_us_fast_stabilizer']:.1f})",
+            f"  CVXPY reference           {res['step_us_cvxpy']:8.1f} us   "
+            f"(open loop {res['step_us_cvxpy_open_loop']:.1f}, stabilizer {res['step_us_cvxpy_stabilizer']:.1f})",
+            f"  speedup                   {res['speedup']:8.1f} x    "
+            f"(open loop {res['speedup_open_loop']:.1f}, stabilizer {res['speedup_stabilizer']:.1f}); "
+            f"s_min differs by {res['s_min_abs_diff']:.1e} N",
+        ]
+    if "solve_us_fast" in res:
+        lines.append(f"contact solve alone: fast {res['solve_us_fast']:.1f} us, CVXPY {res['solve_us_cvxpy']:.1f} us; "
+                     f"demand evaluation {res['demand_us']:.2f} us")
+    if "nominal_sim_s" in res:
+        lines.append(f"nominal simulation ({res['nominal_steps']} steps): {res['nominal_sim_s']:.3f} s wall, "
+                     f"{res['nominal_cpu_s']:.3f} s CPU")
+    known = {"step", "contact", "nominal", "environment"}
+    extra = [n for n in res.get("sections", []) if n not in known]
+    if extra:
+        lines.append(f"other sections: {', '.join(extra)} (see --json)")
+    if "python" in res:
+        load = res["load_avg_1min"]
+        lines.append(f"python {res['python']}, numpy {res['numpy']}, casadi {res['casadi']}, "
+                     f"clarabel {res['clarabel']}, cvxpy {res['cvxpy']}; {res['cpus']} cpus, "
+                     f"load {'?' if load is None else f'{load:.2f}'}; "
+                     f"bench {res['bench_wall_s']:.1f} s")
+    return "\n".join(lines)
