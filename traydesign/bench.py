@@ -29,6 +29,10 @@ Sections
     ``nominal_sim_s``: wall time of one default simulation (the CLI's default experiment,
     building the plant included; warm caches), median of ``cfg.repeats_fast`` runs;
     ``nominal_cpu_s`` the process CPU time of the same runs (less sensitive to other load).
+``codegen``
+    The generated controller step (:func:`traydesign.codegen.bench_codegen`): raw C timed in C,
+    the ctypes binding and the CasADi Function evaluated in Python, side by side; keys
+    ``codegen_*``.
 """
 
 from __future__ import annotations
@@ -216,6 +220,15 @@ def bench_nominal(cfg: BenchConfig) -> dict[str, Any]:
             "nominal_steps": steps}
 
 
+@section("codegen")
+def bench_codegen_section(cfg: BenchConfig) -> dict[str, Any]:
+    """The generated controller step: raw C vs ctypes binding vs CasADi in Python."""
+    from .codegen import bench_codegen
+
+    res = bench_codegen(preset=cfg.preset)
+    return {f"codegen_{k}": v for k, v in res.items()}
+
+
 def run(cfg: BenchConfig | None = None, sections: list[str] | None = None,
         progress: Callable[[str], None] | None = None) -> dict[str, Any]:
     """Run the named ``sections`` (all by default, in :data:`SECTIONS` order); one flat dict
@@ -258,7 +271,14 @@ def format_text(res: dict[str, Any]) -> str:
     if "nominal_sim_s" in res:
         lines.append(f"nominal simulation ({res['nominal_steps']} steps): {res['nominal_sim_s']:.3f} s wall, "
                      f"{res['nominal_cpu_s']:.3f} s CPU")
-    known = {"step", "contact", "nominal", "environment"}
+    if "codegen_ns_per_call_c" in res:
+        lines.append(f"generated {res['codegen_controller']} step: C {res['codegen_ns_per_call_c']:.0f} ns/call, "
+                     f"ctypes binding {res['codegen_ns_per_call_python_binding'] / 1e3:.1f} us "
+                     f"({res['codegen_ratio_binding_over_c']:.0f}x), CasADi in Python "
+                     f"{res['codegen_ns_per_call_python_casadi'] / 1e3:.1f} us "
+                     f"({res['codegen_ratio_casadi_over_c']:.0f}x); goal <= {res['codegen_goal_ns_per_call_c']:.0f} ns: "
+                     f"{'met' if res['codegen_meets_goal'] else 'NOT met'}")
+    known = {"step", "contact", "nominal", "environment", "codegen"}
     extra = [n for n in res.get("sections", []) if n not in known]
     if extra:
         lines.append(f"other sections: {', '.join(extra)} (see --json)")
