@@ -1,0 +1,158 @@
+"""Linear MPC: LQR equivalence, constraints, QP cross-check with CVXPY/Clarabel, safety filter."""
+
+import numpy as np
+import pytest
+import control
+
+from traydesign.contact import ClarabelContact, ContactGeometry
+from traydesign.controllers import pump_schedule
+from traydesign.controllers.base import Observation, Sampled
+from traydesign.controllers.lqr import design_lqr
+from traydesign.controllers.mpc import (LinearMPC, MPCConfig, default_blocks, discretize, make_safety_filter,
+                                        shear_model)
+from traydesign.models import contact_demand
+from traydesign.params import preset
+from traydesign.sim import simulate, so3_exp
+
+L = 0.3
+SYSTEM = preset("paper")
+
+
+def obs_at(r_pivot, tilt_y=0.0, v_pivot=(0, 0, 0)):
+    """Observation of the tray tilted ``tilt_y`` rad about y, at rest, pivot at ``r_pivot``."""
+    r = np.asarray(r_pivot, float)
+    c = SYSTEM.tray_body.c
+    return Observation(0.0, r, np.asarray(v_pivot, float), r + so3_exp(np.array([0, tilt_y, 0])) @ c, np.zeros(3))
+
+
+def test_unconstrained_mpc_is_the_sampled_lqr():
+    mpc = LinearMPC(MPCConfig(L, horizon=1.0), target_world=(0, 0, 0))
+    x0 = np.zeros(10)
+    x0[2], x0[5], x0[9] = -0.01, 0.002, -0.001  # small: no constraint active
+    z, stats = mpc.solve(x0)
+    assert stats["success"]
+    A, B = design_lqr(L).A, design_lqr(L).B
+    Ad, Bd, Qd, Rd, Nd = discretize(A, B, np.eye(10), 0.1 * np.eye(2), 0.04)
+    K, _, _ = control.dlqr(Ad, Bd, Qd, Rd, Nd)  # independent Riccati solve
+    np.testing.assert_allclose(z[:2], -K @ x0, atol=1e-9)
+
+
+@pytest.mark.parametrize("blocks", [False, True])
+def test_first_move_direction_matches_continuous_lqr(blocks):
+    cfg = MPCConfig(L, blocks=default_blocks(50) if blocks else None)
+    mpc = LinearMPC(cfg, target_world=(0, 0, 0))
+    K = design_lqr(L).K
+    for x0 in (np.r_[0, 0, 0.01, -0.02, 0, 0, 0, 0, 0, 0], np.r_[0, 0, 0, 0, 0.01, 0.003, 0, 0, 0.01, 0]):
+        u = mpc.solve(x0)[0][:2]
+        ul = -K @ x0
+        assert u @ ul / np.linalg.norm(u) / np.linalg.norm(ul) > 0.99
+
+
+def test_tight_bound_is_never_exceeded():
+    a_max = 0.05
+    mpc = LinearMPC(MPCConfig(L, a_max=a_max, horizon=1.0, blocks=default_blocks(25)), target_world=(0, 0, 0))
+    x0 = mpc.state_vector(obs_at((-0.5, 0.2, 0), tilt_y=0.15))
+    assert np.linalg.norm(mpc.solve(x0)[0][:2]) <= a_max + 1e-9  # the QP itself, before saturation
+    res = simulate(SYSTEM, Sampled(mpc, 0.04), duration=3.0, initial_rotvec=[0, 0.15, 0])
+    norms = np.linalg.norm(res.u, axis=1)
+    assert norms.max() <= a_max + 1e-9 and norms.max() > 0.9 * a_max
+
+
+def _cvxpy_solve(mpc, x0):
+    import cvxpy as cp
+
+    qp, a = mpc.qp, mpc.qp_arguments(x0)
+    z = cp.Variable(len(qp.H))
+    cons = [qp.A @ z <= a["uba"], z >= qp.lbx, z[:qp.n_u] <= qp.ubx[:qp.n_u]]
+    prob = cp.Problem(cp.Minimize(0.5 * cp.quad_form(z, cp.psd_wrap(qp.H)) + a["g"] @ z), cons)
+    prob.solve(solver=cp.CLARABEL, tol_gap_abs=1e-10, tol_gap_rel=1e-10, tol_feas=1e-10)
+    assert prob.status == cp.OPTIMAL
+    return z.value, prob.value
+
+
+@pytest.mark.parametrize("friction", [False, True])
+def test_qp_solutions_match_cvxpy_clarabel(friction):
+    cfg = MPCConfig(L, horizon=1.2, blocks=default_blocks(30), friction=shear_model(SYSTEM) if friction else None,
+                    v_max=0.3)
+    mpc = LinearMPC(cfg, target_world=(0, 0, 0))
+    rng = np.random.default_rng(1)
+    active = 0
+    for _ in range(6):
+        x0 = mpc.state_vector(obs_at(rng.uniform(-1, 1, 3) * [1, 1, 0], tilt_y=rng.uniform(-0.2, 0.2),
+                                     v_pivot=rng.uniform(-0.2, 0.2, 3) * [1, 1, 0]))
+        z, stats = mpc.solve(x0)
+        assert stats["success"]
+        zc, cost_c = _cvxpy_solve(mpc, x0)
+        qp, a = mpc.qp, mpc.qp_arguments(x0)
+        cost = 0.5 * z @ qp.H @ z + a["g"] @ z
+        assert cost == pytest.approx(cost_c, rel=1e-6, abs=1e-6)
+        np.testing.assert_allclose(z, zc, atol=1e-5)
+        active += np.linalg.norm(z[:2]) > 0.99 * cfg.a_max * np.cos(np.pi / cfg.sides)
+    assert active >= 1  # some of the states saturate the input
+
+
+def test_step_function_equals_direct_solve():
+    mpc = LinearMPC(MPCConfig(L, horizon=1.0, blocks=default_blocks(25), friction=shear_model(SYSTEM)),
+                    target_world=(0.3, 0, 0))
+    ob = obs_at((0, 0.05, 0), tilt_y=0.1)
+    x0 = mpc.state_vector(ob)
+    u, g_next = mpc.step(mpc.measurement(ob), np.zeros(2), [0.3, 0.0], np.zeros(2))
+    np.testing.assert_allclose(np.asarray(u).ravel(), mpc.solve(x0)[0][:2], atol=1e-10)
+    assert mpc.step.name_in() == ["meas", "gamma", "target", "u_ref"]
+
+
+def test_step_generates_c_without_errors(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # CasADi writes into the working directory
+    mpc = LinearMPC(MPCConfig(L, horizon=0.4), target_world=(0, 0, 0))
+    cg = mpc.step.generate("mpc_step.c", {"with_header": True})
+    text = (tmp_path / cg).read_text()
+    assert "mpc_step" in text and "daqp" in text.lower() and "#error" not in text
+
+
+def test_shear_model_agrees_with_the_contact_socp():
+    sm = shear_model(SYSTEM)
+    geom = ContactGeometry(SYSTEM.contact_points_body, SYSTEM.anchor_points_body, SYSTEM.mu)
+    socp = ClarabelContact(geom)
+    fn = contact_demand(SYSTEM.tray_body, SYSTEM.object_body, False)
+    rng = np.random.default_rng(2)
+    for _ in range(20):
+        phi = np.r_[rng.uniform(-0.05, 0.05, 2), 0.0]
+        u = np.r_[rng.uniform(-1, 1, 2), 0.0]
+        C = so3_exp(phi)
+        _, _, w_obj, w_tot = (np.asarray(v).ravel() for v in fn(C, np.zeros(3), np.zeros(3), u))
+        s_star = socp.solve(w_obj, w_tot).s_star
+        delta = C @ np.array([0, 0, -1.0])
+        x = np.zeros(10)
+        x[4:6] = delta[:2]
+        assert sm.margin(x, u) == pytest.approx(s_star, abs=2e-3)
+
+
+def test_integral_state_removes_the_offset_error():
+    off = SYSTEM.with_(offset_x=0.05)
+    errors = {}
+    for integral in (True, False):
+        mpc = LinearMPC(MPCConfig(L, integral=integral, horizon=1.0, blocks=default_blocks(25)),
+                        target_world=(0, 0, 0))
+        res = simulate(off, Sampled(mpc, 0.04), duration=12.0, target_world=np.zeros(3))
+        errors[integral] = res.pivot_error_final
+    assert errors[True] < 0.01 < 0.05 < errors[False]
+
+
+def test_safety_filter_keeps_the_margin_where_pumping_fails():
+    raw = simulate(SYSTEM, Sampled(pump_schedule(0.5, 2.0), 0.04), duration=7.0)
+    assert raw.t_fail is not None and raw.s_min < 0
+    filt = make_safety_filter(SYSTEM, pump_schedule(0.5, 2.0), a_max=0.5, horizon=2.0)
+    res = simulate(SYSTEM, Sampled(filt, 0.04), duration=7.0)
+    assert res.t_fail is None and res.s_min >= 0
+    assert np.max(np.linalg.norm(res.u, axis=1)) <= 0.5 + 1e-9
+    # the filter passes the reference while it is safe: the first push is untouched
+    np.testing.assert_allclose(res.u[res.t < 1.9], raw.u[raw.t < 1.9], atol=1e-3)
+
+
+def test_bad_config():
+    with pytest.raises(ValueError, match="horizon"):
+        MPCConfig(L, horizon=-1)
+    with pytest.raises(ValueError, match="plugin"):
+        MPCConfig(L, plugin="clarabel")
+    with pytest.raises(ValueError, match="blocks"):
+        MPCConfig(L, horizon=0.4, blocks=(1, 2))

@@ -1,0 +1,163 @@
+"""Registry of the transport controllers the ``controllers`` study compares.
+
+Every candidate solves the same task -- move the pivot from the origin by ``distance`` along
++x under the same :class:`~traydesign.controllers.shaping.MotionLimits` and leave the tray at
+rest there -- and runs on the base's control grid (25 Hz):
+
+* ``ruckig``                     plain time-optimal ruckig move, open loop;
+* ``ruckig-zv``, ``ruckig-zvd``  the move shaped with ZV / ZVD impulses at the identified swing period;
+* ``ruckig-scurve``              the period-matched S-curve (move averaged over one period);
+* ``lqr``, ``lqr-noint``, ``mpc`` the plain ruckig move, then the stabilizer at arrival
+  (paper's integral LQR, LQR without the integral, the constrained MPC);
+* ``ruckig-zv+lqr``, ``ruckig-zvd+lqr``  the shaped move, then the integral LQR at arrival.
+
+A candidate only sees a :class:`ControllerModel` -- what the designer believes about the tray
+(possibly wrong) -- never the simulated system.  :func:`wrap_loop` adds the loop: an ideal
+25 Hz zero-order hold, or the hardware-like loop (noisy differentiated tray measurement and a
+velocity-controlled base).  :class:`Timed` records the compute time of every controller call.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..params import GRAVITY, TraySystem
+from . import make_stabilizer
+from .base import Controller, Observation, Sampled, Schedule, VelocityCommandLoop
+from .measurement import Measured
+from .mpc import LinearMPC, MPCConfig, default_blocks, shear_model
+from .shaping import Feedforward, MotionLimits, make_move, swing_period
+
+CANDIDATES = ("lqr", "lqr-noint", "mpc", "ruckig", "ruckig-zv", "ruckig-zvd", "ruckig-scurve", "ruckig-zv+lqr",
+              "ruckig-zvd+lqr")
+LOOPS = ("ideal", "hardware")
+
+
+@dataclass(frozen=True)
+class Task:
+    """Rest-to-rest pivot move of ``distance`` (m) along +x under ``limits``, on a control
+    grid of ``control_period`` (s)."""
+
+    distance: float
+    limits: MotionLimits = field(default_factory=MotionLimits)
+    control_period: float = 0.04
+
+    def __post_init__(self):
+        if not (isinstance(self.distance, (int, float)) and math.isfinite(self.distance) and self.distance > 0):
+            raise ValueError(f"distance must be a positive number, got {self.distance}")
+        if not (self.control_period > 0):
+            raise ValueError(f"control_period must be positive, got {self.control_period}")
+
+    @property
+    def target_world(self) -> np.ndarray:
+        return np.array([self.distance, 0.0, 0.0])
+
+
+@dataclass(frozen=True)
+class ControllerModel:
+    """What a candidate believes: the tray ``system`` (its period is identified from it) and a
+    ``length_scale`` applied to every model length (1.2 = the model is 20 % too long)."""
+
+    system: TraySystem
+    length_scale: float = 1.0
+
+    def __post_init__(self):
+        if not (math.isfinite(self.length_scale) and self.length_scale > 0):
+            raise ValueError(f"length_scale must be positive, got {self.length_scale}")
+
+    @property
+    def period(self) -> float:
+        """Believed swing period (s) for a move along x: the identified period scaled by
+        ``sqrt(length_scale)`` (the period of a pendulum of the scaled length)."""
+        return swing_period(self.system, (1.0, 0.0, 0.0)) * math.sqrt(self.length_scale)
+
+    @property
+    def length(self) -> float:
+        """Believed equivalent pendulum length (m): ``g (T / 2 pi)^2`` of :attr:`period`."""
+        return GRAVITY * (self.period / (2 * math.pi)) ** 2
+
+
+class Timed:
+    """Wraps a controller and keeps the wall time (s) of each call in :attr:`samples`."""
+
+    def __init__(self, inner: Controller):
+        self.inner = inner
+        self.name = getattr(inner, "name", "controller")
+        self.samples: list[float] = []
+
+    def reset(self) -> None:
+        self.inner.reset()
+        self.samples = []
+
+    def __call__(self, t: float, obs: Observation) -> np.ndarray:
+        t0 = time.perf_counter()
+        u = self.inner(t, obs)
+        self.samples.append(time.perf_counter() - t0)
+        return u
+
+    @property
+    def median_us(self) -> float:
+        return float(np.median(self.samples) * 1e6) if self.samples else math.nan
+
+
+def _stabilizer(name: str, task: Task, model: ControllerModel, mpc_options: dict | None):
+    if name in ("lqr", "lqr-noint"):
+        return make_stabilizer(name, model.system, a_max=task.limits.a_max, length=model.length,
+                               target_world=task.target_world)
+    opts = {"horizon": 2.0, "friction": True, "s_min": 0.0}
+    opts.update(mpc_options or {})
+    friction = shear_model(model.system) if opts.pop("friction") else None
+    n_steps = int(round(opts["horizon"] / task.control_period))
+    opts.setdefault("blocks", default_blocks(n_steps))
+    cfg = MPCConfig(length=model.length, dt=task.control_period, a_max=task.limits.a_max,
+                    v_max=task.limits.v_max, friction=friction, **opts)
+    return LinearMPC(cfg, target_world=task.target_world)
+
+
+def build(name: str, task: Task, model: ControllerModel, mpc_options: dict | None = None) -> tuple[Controller, dict]:
+    """The candidate ``name`` for ``task`` under the belief ``model`` (no loop wrapper).
+
+    Returns ``(controller, info)`` with ``info``: ``move`` (kind), ``t_arrival`` (s, end of
+    the planned move on the control grid), ``stabilizer`` (name or ``None``), ``period``
+    (the believed swing period, s) and ``length`` (the believed model length, m).
+    """
+    if name not in CANDIDATES:
+        raise ValueError(f"candidate: unknown candidate {name!r} (choose from {', '.join(CANDIDATES)})")
+    move_kind, stab = {
+        "lqr": ("plain", "lqr"), "lqr-noint": ("plain", "lqr-noint"), "mpc": ("plain", "mpc"),
+        "ruckig": ("plain", None), "ruckig-zv": ("zv", None), "ruckig-zvd": ("zvd", None),
+        "ruckig-scurve": ("scurve", None), "ruckig-zv+lqr": ("zv", "lqr"), "ruckig-zvd+lqr": ("zvd", "lqr"),
+    }[name]
+    P = task.control_period
+    move = make_move(move_kind, task.distance, task.limits, model.period, P)
+    ff = Feedforward(move, P, name=f"ruckig-{move_kind}")
+    info = {"move": move_kind, "t_arrival": ff.duration, "stabilizer": stab, "period": model.period,
+            "length": model.length}
+    if stab is None:
+        return ff, info
+    ctrl = Schedule([(0.0, ff), (ff.duration, _stabilizer(stab, task, model, mpc_options))])
+    ctrl.name = name
+    return ctrl, info
+
+
+def wrap_loop(ctrl: Controller, loop: str, task: Task, seed: int = 0, noise_std: float = 1e-3,
+              smoothing: float = 0.3) -> tuple[Controller, Timed]:
+    """Put ``ctrl`` in its loop; returns the outer controller and the :class:`Timed` layer.
+
+    ``ideal``: zero-order hold at the control period with exact measurements.
+    ``hardware``: the base is velocity-controlled at the control period
+    (:class:`~traydesign.controllers.base.VelocityCommandLoop`, clamped to the task's a/v
+    limits) and the tray is measured with ``noise_std`` (m) position noise, its velocity by
+    finite differences smoothed with weight ``smoothing`` (:class:`Measured`, seeded).
+    """
+    if loop not in LOOPS:
+        raise ValueError(f"loop: unknown loop {loop!r} (choose from {', '.join(LOOPS)})")
+    timed = Timed(ctrl)
+    if loop == "ideal":
+        return Sampled(timed, task.control_period), timed
+    meas = Measured(timed, noise_std=noise_std, smoothing=smoothing, seed=seed)
+    return VelocityCommandLoop(meas, task.control_period, task.limits.a_max, task.limits.v_max), timed
