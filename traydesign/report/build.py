@@ -1,0 +1,680 @@
+"""``traydesign report``: every study turned into one page of claims, figures and tables.
+
+:func:`build_report` runs (or reuses from the cache) each available study, draws the figures,
+checks the paper's claims, and writes into ``out``::
+
+    index.html   self-contained (figures embedded as base64 PNG; no network needed)
+    README.md    the same content as Markdown, figures linked from figures/
+    figures/     <stem>.png and <stem>.svg
+    data/        <study>.json (each study's summary), build.json (how it was built)
+
+The build is atomic: everything is written into a temporary folder next to ``out`` and renamed
+over it at the end, so a build that fails midway leaves the previous report as it was.  The cache
+(default ``out/.cache``, git-ignored by the ``.gitignore`` the build writes) is carried over into
+the new folder, so it survives the swap; a failed build keeps the results it already computed.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import platform
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+import uuid
+from dataclasses import dataclass, field
+from importlib import metadata
+from pathlib import Path
+from typing import Any, Callable, Mapping
+
+from .. import __version__
+from .. import study as study_mod
+from ..io import atomic_write_json, dumps, jsonable
+from . import claims as claims_mod
+from . import figures as F
+from .cache import CachedResult, StudyCache, cache_key, code_hash
+from .render import Block, Fig, Heading, Note, Para, Pre, Table, to_html, to_markdown
+
+#: the paper's studies in the order the report shows their figures (Sec. VI, then VII-A)
+PAPER_STUDIES = ("swing-attenuation", "param-variation", "integral-term", "pump-failure", "hardware-profiles")
+#: the controller comparison (issue 5)
+SCOREBOARD = "controllers"
+#: a file that marks a folder as a traydesign report (so the swap never replaces anything else)
+MARKER = ".traydesign-report"
+CACHE_DIRNAME = ".cache"
+#: packages whose versions the report records
+PACKAGES = ("traydesign", "numpy", "scipy", "casadi", "clarabel", "cvxpy", "control", "matplotlib", "ruckig",
+            "tqdm")
+TITLE = "traydesign report: the hanging-tray paper's simulations, reproduced"
+
+
+@dataclass
+class StudyRun:
+    """How one study's result was obtained in this build."""
+
+    name: str
+    title: str
+    result: CachedResult | None
+    cached: bool = False
+    status: str = "built"  # built | not built
+
+
+@dataclass
+class BuildResult:
+    out: Path
+    runs: dict[str, StudyRun]
+    claims: list[dict[str, Any]]
+    figures: list[str]
+    wall_s: float
+    computed: list[str] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
+
+
+# --------------------------------------------------------------------------- helpers
+def fmt(x: Any, digits: int = 4, unit: str = "", signed: bool = False) -> str:
+    """A number for a table cell ('–' when absent)."""
+    if x is None or isinstance(x, bool):
+        return "–" if x is None else ("yes" if x else "no")
+    try:
+        f = float(x)
+    except (TypeError, ValueError):
+        return str(x)
+    if not math.isfinite(f):
+        return "–"
+    s = f"{f:+.{digits}g}" if signed else f"{f:.{digits}g}"
+    return f"{s} {unit}".strip()
+
+
+def fmt_value(v: Any) -> str:
+    """A claim's paper/measured value, whatever its JSON type (number, list, text)."""
+    if isinstance(v, list):
+        return ", ".join(fmt_value(x) for x in v) if v else "none"
+    if isinstance(v, dict):
+        return ", ".join(f"{k}: {fmt_value(x)}" for k, x in v.items())
+    if isinstance(v, str):
+        return v
+    return fmt(v)
+
+
+def holds_text(h: Any) -> str:
+    return "n/a" if h is None else ("yes ✓" if h else "NO ✗")
+
+
+def _check_out(out: Path) -> None:
+    """``out`` must be new, empty, or an earlier report: the swap replaces it wholesale."""
+    if not out.exists():
+        return
+    if not out.is_dir():
+        raise ValueError(f"out: {out} exists and is not a folder")
+    names = {p.name for p in out.iterdir()}
+    if names - {CACHE_DIRNAME, ".gitkeep"} and MARKER not in names:
+        raise ValueError(f"out: {out} is not empty and is not a traydesign report (no {MARKER}); "
+                         "choose a new or empty folder")
+
+
+def environment() -> dict[str, Any]:
+    """Package versions and the machine (for "how it was built")."""
+    versions = {}
+    for p in PACKAGES:
+        try:
+            versions[p] = metadata.version(p)
+        except metadata.PackageNotFoundError:
+            versions[p] = None
+    versions["traydesign"] = __version__
+    cpu = platform.processor() or ""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    mem_gb = None
+    try:
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemTotal"):
+                mem_gb = round(int(line.split()[1]) / 1024 ** 2, 1)
+    except (OSError, ValueError):
+        pass
+    return {"python": platform.python_version(), "packages": versions, "platform": platform.platform(),
+            "cpu": cpu, "cores": os.cpu_count(), "memory_gb": mem_gb}
+
+
+def _stderr(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
+# --------------------------------------------------------------------------- studies
+def obtain(name: str, mod, cache: StudyCache, quick: bool, force: bool, jobs: int | None,
+           progress: bool | None, log: Callable[[str], None]) -> tuple[CachedResult, bool]:
+    """The study's result from the cache, or run it (via :func:`traydesign.study.run_study`) and
+    store it.  Returns ``(result, cached)``."""
+    cfg = mod.config(quick)
+    key = cache_key(name, cfg, __version__, code_hash(mod))
+    if not force:
+        hit = cache.load(name, key)
+        if hit is not None:
+            log(f"  {name:20s} cached (computed in {hit.meta.get('wall_s', float('nan')):.1f} s)")
+            return hit, True
+    log(f"  {name:20s} running{' (quick grids)' if quick else ''} ...")
+
+    def compute(folder: Path) -> float:
+        _, wall = study_mod.run_study(name, folder, jobs=jobs, quick=quick, progress=progress, config=cfg)
+        return wall
+
+    res = cache.store(name, key, compute, {"study": name, "version": __version__, "quick": quick})
+    log(f"  {name:20s} done in {res.meta['wall_s']:.1f} s")
+    return res, False
+
+
+#: controller the report generates when the scoreboard has no (generatable) winner
+DEFAULT_CODEGEN = "lqr"
+
+
+def codegen_summary(cache: StudyCache, quick: bool, force: bool, log: Callable[[str], None],
+                    winner: str | None = None) -> tuple[StudyRun | None, str | None]:
+    """The code-generation result (its summary is the JSON of ``traydesign codegen --json``), or
+    ``(None, reason)`` when ``traydesign.codegen`` is absent.
+
+    Calls the function behind ``traydesign codegen --json`` (:func:`traydesign.codegen.codegen`) for
+    the scoreboard's winner (falling back to the LQR when the winner has no code generator) on the
+    paper preset: quick builds verify on 1,000 random inputs without timing, full builds on 10,000
+    with timing.  Cached like a study, keyed by the code generator's and the controllers' source.
+    """
+    try:
+        from .. import codegen
+    except ImportError:
+        return None, None
+    fn = getattr(codegen, "codegen", None)
+    if fn is None:
+        return None, "`traydesign.codegen` does not expose codegen() yet"
+    import hashlib
+
+    from ..params import preset
+
+    h = hashlib.sha256(code_hash(codegen).encode())
+    for p in sorted(Path(codegen.__file__).parent.rglob("*.py")):
+        h.update(p.read_bytes())
+    cfg = {"preset": "paper", "n_verify": 1000 if quick else 10_000, "bench": not quick}
+    note = None
+    for controller in dict.fromkeys([winner or DEFAULT_CODEGEN, DEFAULT_CODEGEN]):
+        key = cache_key("codegen", {**cfg, "controller": controller}, __version__, h.hexdigest())
+        hit = None if force else cache.load("codegen", key)
+        if hit is not None:
+            log(f"  {'codegen':20s} cached ({controller})")
+            return _cg_run(hit, True, note), None
+        log(f"  {'codegen':20s} running ({controller}) ...")
+
+        def compute(folder: Path) -> float:
+            t0 = time.perf_counter()
+            res = fn(controller, preset(cfg["preset"]), folder / "generated", n_verify=cfg["n_verify"],
+                     bench=cfg["bench"])
+            wall = time.perf_counter() - t0
+            # paths into the cache mean nothing to a reader of the report
+            res = {**res, "out": "generated", "library": Path(res.get("library") or "").name or None}
+            atomic_write_json(folder / "summary.json", res)
+            atomic_write_json(folder / "config.json", {**cfg, "controller": controller})
+            import numpy as np
+
+            with open(folder / "series.npz", "wb") as fh:
+                np.savez(fh)
+            return wall
+
+        try:
+            res = cache.store("codegen", key, compute, {"study": "codegen", "version": __version__, "quick": quick})
+        except ValueError as exc:
+            if controller == DEFAULT_CODEGEN:
+                raise
+            note = f"the winner {controller!r} has no code generator ({exc}); generated {DEFAULT_CODEGEN!r}"
+            log(f"  {'codegen':20s} {note}")
+            continue
+        except (RuntimeError, OSError, subprocess.SubprocessError) as exc:
+            # a missing or failing C toolchain must not take the paper's results down with it: the
+            # section says what failed (not cached, so the next build tries again)
+            msg = f"code generation failed for {controller!r}: {type(exc).__name__}: {str(exc).splitlines()[0]}"
+            log(f"  {'codegen':20s} {msg}")
+            return None, msg
+        log(f"  {'codegen':20s} done in {res.meta['wall_s']:.1f} s")
+        return _cg_run(res, False, note), None
+    return None, note  # pragma: no cover - the loop returns or raises
+
+
+def _cg_run(res: CachedResult, cached: bool, note: str | None) -> StudyRun:
+    if note:
+        res = CachedResult(res.name, {**res.summary, "note": note}, res.series, res.config, res.meta, res.path)
+    return StudyRun("codegen", "Code generation of the controller's base-loop step", res, cached)
+
+
+# --------------------------------------------------------------------------- sections
+class Doc:
+    """Blocks plus the figures drawn so far (numbered in order of appearance)."""
+
+    def __init__(self):
+        self.blocks: list[Block] = []
+        self.figures: list[F.RenderedFigure] = []
+        self.warnings: list[str] = []
+
+    def add(self, *blocks: Block) -> None:
+        self.blocks.extend(blocks)
+
+    def figure(self, draw: Callable[[], Any], stem: str, title: str, caption: str) -> None:
+        """Draw a figure; a study whose series lack a key the contract promises gets a visible note
+        instead of a crash (the rest of the report is still useful)."""
+        try:
+            fig = draw()
+        except KeyError as exc:
+            msg = f"figure {stem} not drawn: the study's results lack {exc}"
+            self.warnings.append(msg)
+            self.add(Note(msg, "warn"))
+            return
+        rf = F.render(fig, stem, title, caption)
+        self.figures.append(rf)
+        self.add(Fig(rf, len(self.figures)))
+
+
+def _not_built(doc: Doc, name: str) -> None:
+    doc.add(Note(f"Not built: the study `{name}` is not available in this build "
+                 f"(no module in `studies/` defines NAME = \"{name}\")."))
+
+
+def _data_link(name: str) -> Para:
+    return Para(f"Numbers: `data/{name}.json`.")
+
+
+def sec_swing(doc: Doc, r: CachedResult) -> None:
+    s = r.summary
+    doc.figure(lambda: F.swing_attenuation(s, r.series), "swing_attenuation",
+               "Pivot and tray velocities with and without LQR swing attenuation",
+               f"Nominal run; the LQR starts at the dashed line (t = {fmt(s.get('t_stabilize'))} s). "
+               "Dashed coloured lines: no stabilizer, solid: LQR.")
+    speed, settle = s.get("tray_speed_final") or {}, s.get("settling_time") or {}
+    delay = s.get("settling_delay") or {}
+    rows = [[label, fmt(speed.get(k), 3, "m/s"), fmt(settle.get(k), 4, "s"), fmt(delay.get(k), 3, "s")]
+            for k, label in (("none", "no stabilizer"), ("lqr", "LQR"))]
+    doc.add(Table(["run", "final tray speed", "settled at (tray < 1 cm/s relative to the pivot from then on)",
+                   "after the LQR starts"], rows), _data_link(r.name))
+
+
+def sec_param(doc: Doc, r: CachedResult) -> None:
+    s = r.summary
+    mu_g = s.get("mu_g")
+    doc.figure(lambda: F.param_variation(s, r.series, mu_g=mu_g), "param_variation",
+               "Friction constraint margin s_min vs a, h and l for every tray variant",
+               "s_min is the smallest friction margin s* along the trajectory (trapezoid a for 2 s, cruise 2 s, "
+               "-a for 2 s; LQR variants stabilize from t = 8 s for 8 s). Below zero no feasible contact forces "
+               "exist: the object slides.")
+    for key, label, unit in (("accel", "a", "m/s²"), ("height", "h", "m"), ("length", "l", "m")):
+        block = s.get(key)
+        if not block:
+            continue
+        rows = [[fmt(float(k), 3, unit)] + [fmt(v.get(var), 4, signed=True) for var in F.VARIANTS]
+                for k, v in sorted(block.items(), key=lambda kv: float(kv[0]))]
+        doc.add(Table([label] + [f"s_min (N), {F.LABELS[v]}" for v in F.VARIANTS], rows,
+                      caption=f"s_min vs {label} (others nominal)"))
+    doc.add(_data_link(r.name))
+
+
+def sec_integral(doc: Doc, r: CachedResult) -> None:
+    s = r.summary
+    doc.figure(lambda: F.integral_term(s, r.series), "integral_term",
+               "Pivot position error vs time for each object CoM offset, with and without γ",
+               "The controller measures the tray's centre, not the combined CoM, so an off-centre object is a "
+               "model error; the integral (absement) state γ removes the steady-state error it causes.")
+    rows = [[fmt(100 * float(o), 3, "cm"), fmt(None if a is None else 100 * a, 3, "cm"),
+             fmt(None if b is None else 100 * b, 3, "cm")]
+            for o, a, b in zip(s.get("offsets", []), s.get("error_without_integral", []),
+                               s.get("error_with_integral", []))]
+    doc.add(Table(["object x-offset", "final pivot error, LQR without γ", "final pivot error, LQR with γ"], rows),
+            _data_link(r.name))
+
+
+def sec_pump(doc: Doc, r: CachedResult) -> None:
+    s = r.summary
+    t_push = (r.config.get("t_push") if isinstance(r.config, dict) else None)
+    doc.figure(lambda: F.pump_failure(s, r.series, t_push=t_push), "pump_failure",
+               "Friction margin s*(t) under energy pumping, with the failure time marked",
+               "The pivot accelerates at a = 0.5 m/s² for 2 s, then follows eq. (11) with the same magnitude; "
+               "the hanging run stops at the first violation (s* < 0). The static tray under the same |a| stays "
+               "feasible.")
+    doc.add(Table(["quantity", "this build", "paper"],
+                  [["failure time t_fail", fmt(s.get("t_fail"), 4, "s"), fmt(s.get("paper_t_fail", 4.69), 3, "s")],
+                   ["static tray s_min", fmt(s.get("static_s_min"), 4, "N", signed=True), "≥ 0 (no sliding)"]]),
+            _data_link(r.name))
+
+
+def sec_hardware(doc: Doc, r: CachedResult) -> None:
+    s = r.summary
+    t_stab = s.get("t_stabilize") or {}
+    doc.figure(lambda: F.hardware_profiles(s, r.series), "hardware_profiles",
+               "Velocity response of the base and the hanging tray for the slow and fast profiles",
+               "Slow: 0.5 m/s² for 2 s then -0.5 m/s² for 2 s; fast: 1 m/s² for 1 s, 1 m/s for 2 s, -1 m/s² for 1 s. "
+               "25 Hz control loop, acceleration integrated into a base velocity command; the LQR starts 1 s "
+               "after the base stops (dashed line: "
+               + ", ".join(f"{p} t = {fmt(v)} s" for p, v in t_stab.items()) + ").")
+    smin, settle = s.get("s_min") or {}, s.get("settling_time") or {}
+    delay = s.get("settling_delay") or {}
+    order = {n: i for i, n in enumerate(F.HW_PROFILES + F.HW_OBJECTS + ("static", "hanging"))}
+    rows = []
+    for k in sorted(smin, key=lambda k: [order.get(p, 99) for p in k.split("_")] + [k]):
+        parts = k.split("_")
+        rows.append(parts[:3] + [fmt(smin[k], 4, "N", signed=True),
+                                 fmt(settle.get(k), 4, "s") if k in settle else "–",
+                                 fmt(delay.get(k), 3, "s") if k in delay else "–"])
+    if rows:
+        doc.add(Table(["profile", "object", "tray", "s_min", "settled at", "after the LQR starts"], rows))
+    doc.add(_data_link(r.name))
+
+
+def sec_scoreboard(doc: Doc, r: CachedResult) -> None:
+    s = r.summary
+    res = s.get("results") or {}
+    cands = list(s.get("candidates") or res)
+    scens = list(s.get("scenarios") or sorted({sc for c in res.values() for sc in c}))
+    if s.get("winner") is not None:
+        doc.add(Para(f"Winner: **{s['winner']}**. Rule: {s.get('rule', '(not stated)')}"))
+    doc.figure(lambda: F.scoreboard(s, r.series), "scoreboard",
+               "Controller scoreboard: task time relative to the minimum-time bound",
+               "Each candidate solves the same transport task in every scenario on the full tray-object simulator; "
+               "1.0 is the minimum-time bound of the same task with the true parameters.")
+
+    if F._runs_scenarios(s, r.series):
+        doc.figure(lambda: F.controller_runs(s, r.series), "controller_runs",
+                   "Pivot and tray velocities of every candidate on the nominal transport",
+                   "Each candidate moves the pivot 1 m (and 3 m) from rest to rest on the full simulator; the dotted "
+                   "line is the minimum-time bound of the task (the tray at rest at arrival).")
+
+    def metric(c, sc, m):
+        return ((res.get(c) or {}).get(sc) or {}).get(m)
+
+    rows = []
+    for c in cands:
+        ratios = [metric(c, sc, "ratio_to_bound") for sc in scens]
+        smins = [metric(c, sc, "s_min") for sc in scens]
+        errs = [metric(c, sc, "final_pivot_error") for sc in scens]
+        us = [metric(c, sc, "compute_us") for sc in scens]
+        fin = [x for x in ratios if x is not None]
+        worst = max(fin) if len(fin) == len(ratios) and fin else None
+        feas = all(x is not None and x >= 0 for x in smins)
+        err_ok = all(x is not None and x < 0.01 for x in errs)
+        us_f = sorted(x for x in us if x is not None)
+        rows.append([c + (" (winner)" if c == s.get("winner") else ""), fmt(worst, 3),
+                     "yes" if feas else "no", fmt(max((x for x in errs if x is not None), default=None), 3, "m"),
+                     "yes" if err_ok else "no", fmt(us_f[len(us_f) // 2] if us_f else None, 3, "µs")])
+    doc.add(Table(["candidate", "worst ratio to bound", "s_min ≥ 0 everywhere", "largest final error",
+                   "final error < 1 cm everywhere", "median compute per step"], rows,
+                  row_cls=["pass" if c == s.get("winner") else "" for c in cands]))
+    bounds = s.get("bounds") or {}
+    for m, label, scale, unit in (("task_time", "task time", 1, "s"), ("s_min", "s_min", 1, "N"),
+                                  ("peak_swing_deg", "peak swing", 1, "°"),
+                                  ("final_pivot_error", "final pivot error", 100, "cm")):
+        rows = [[c] + [fmt(None if metric(c, sc, m) is None else scale * metric(c, sc, m), 4) for sc in scens]
+                for c in cands]
+        if m == "task_time" and bounds:
+            rows.insert(0, ["minimum-time bound"] + [fmt(bounds.get(sc), 4) for sc in scens])
+        doc.add(Table(["candidate"] + scens, rows, caption=f"{label} ({unit}) per scenario"))
+    doc.add(_data_link(r.name))
+
+
+def sec_codegen(doc: Doc, summary: Mapping[str, Any]) -> None:
+    if summary.get("note"):
+        doc.add(Note(summary["note"], "warn"))
+    rc, lg = summary.get("random_cases") or {}, summary.get("log") or {}
+    ns_b = summary.get("ns_per_call_python_binding")
+    rows = [["controller", str(summary.get("controller"))],
+            ["verified (compiled C = Python)", fmt(summary.get("verified"))],
+            ["max |C − Python| over all outputs", fmt(summary.get("verified_max_abs_err"), 3)
+             + f" (tolerance {fmt(summary.get('tolerance'), 3)})"],
+            ["random valid inputs checked", fmt(rc.get("n"), 6)],
+            ["recorded log replayed by the C example", f"{fmt(lg.get('rows'), 6)} steps, status codes "
+             + ("match" if lg.get("status_match") else "differ")],
+            ["C step, per call", fmt(summary.get("ns_per_call_c"), 3, "ns") if summary.get("ns_per_call_c")
+             is not None else "not timed (quick build)"],
+            ["Python binding (ctypes), per call", fmt(None if ns_b is None else ns_b / 1000, 3, "µs")
+             if ns_b is not None else "not timed (quick build)"],
+            ["heap allocation", str(summary.get("heap_allocation", "–"))],
+            ["library", str(summary.get("library"))]]
+    doc.add(Table(["quantity", "value"], rows))
+    files = summary.get("files")
+    if files:
+        doc.add(Para("Generated files: " + ", ".join(f"`{Path(f).name}`" for f in files) + ". To get them: "
+                     f"`traydesign codegen --controller {summary.get('controller')} --out DIR`."))
+    doc.add(_data_link("codegen"))
+
+
+SECTIONS = {
+    "swing-attenuation": ("Swing attenuation with and without LQR (Sec. VI-B)", sec_swing),
+    "param-variation": ("Robustness to parameter variation (Sec. VI-A)", sec_param),
+    "integral-term": ("The integral term γ and an off-centre object (Sec. VI-B)", sec_integral),
+    "pump-failure": ("A failure case: energy pumping (Sec. VI-C)", sec_pump),
+    "hardware-profiles": ("Hardware motion profiles, simulated (Sec. VII-A)", sec_hardware),
+}
+
+
+def claims_section(doc: Doc, claims: list[dict[str, Any]], runs: Mapping[str, StudyRun]) -> None:
+    doc.add(Heading(2, "Paper claims vs this build", "claims"))
+    missing = [n for n in PAPER_STUDIES if runs[n].result is None]
+    if claims:
+        ok = sum(c["holds"] is True for c in claims)
+        bad = sum(c["holds"] is False for c in claims)
+        doc.add(Para(f"{ok} of {len(claims)} claims hold, {bad} do not, {len(claims) - ok - bad} cannot be checked "
+                     "on this build's grid. Numbers come from running the simulations; a claim that does not "
+                     "reproduce shows the measured value."))
+        rows = [[c.get("claim", ""), fmt_value(c.get("paper")), fmt_value(c.get("measured")),
+                 holds_text(c.get("holds")),
+                 c.get("study", "") + (" (rule of the report)" if c.get("source") == "report" else "")]
+                for c in claims]
+        cls = ["unknown" if c.get("holds") is None else ("pass" if c["holds"] else "fail") for c in claims]
+        doc.add(Table(["paper claim", "paper", "value in this build", "holds?", "study"], rows, cls="claims",
+                      row_cls=cls))
+    if missing:
+        doc.add(Note("Claims of studies not built are missing: " + ", ".join(f"`{n}`" for n in missing) + "."))
+
+
+def build_section(doc: Doc, runs: Mapping[str, StudyRun], env: Mapping[str, Any], quick: bool) -> None:
+    """Versions, machine and the wall time of each study's run.
+
+    Only stable facts go into the page (when each result was computed and how long it took), so a
+    rebuild with nothing changed writes byte-identical files; the assembly time is logged instead.
+    """
+    doc.add(Heading(2, "How this report was built", "build"))
+    doc.add(Para(f"Command: `traydesign report{' --quick' if quick else ''}` (traydesign {__version__}). "
+                 "A study runs again only when its configuration, the package version or the code it depends on "
+                 "changes; otherwise its cached result is used, so the wall times below are those of the run "
+                 "that computed each result. Rendering the page takes a few seconds more."))
+    rows, total = [], 0.0
+    for n, run in runs.items():
+        if run.result is None:
+            rows.append([n, "not built", "–", "–"])
+            continue
+        w = run.result.meta.get("wall_s")
+        total += w or 0.0
+        rows.append([n, str(run.result.meta.get("created", "–")), fmt(w, 3, "s"),
+                     run.result.meta.get("key", "")[:12]])
+    rows.append(["total", "", fmt(total, 3, "s"), ""])
+    doc.add(Table(["study", "computed at", "wall time", "cache key"], rows))
+    pk = env["packages"]
+    doc.add(Table(["package", "version"], [[p, pk[p] or "not installed"] for p in pk]))
+    doc.add(Table(["machine", ""], [["Python", env["python"]], ["platform", env["platform"]], ["CPU", env["cpu"]],
+                                    ["cores", str(env["cores"])], ["memory", fmt(env["memory_gb"], 3, "GB")]]))
+
+
+# --------------------------------------------------------------------------- the build
+def build_report(out: str | Path = "reports", quick: bool = False, force: bool = False, jobs: int | None = None,
+                 progress: bool | None = None, cache_dir: str | Path | None = None,
+                 log: Callable[[str], None] | None = None) -> BuildResult:
+    """Build the report into ``out`` (atomically); see the module docstring.
+
+    Parameters
+    ----------
+    out : folder of the report; replaced as a whole (it must be new, empty or an earlier report).
+    quick : reduced grids (each study's ``config(quick=True)``).
+    force : recompute every study even if cached.
+    jobs : worker processes per study (default: all cores).
+    cache_dir : where results are cached (default ``out/.cache``).
+    """
+    log = log or _stderr
+    t0 = time.perf_counter()
+    if jobs is not None and jobs < 1:
+        raise ValueError(f"jobs must be >= 1, got {jobs}")
+    out = Path(out).absolute()
+    _check_out(out)
+    for stale in out.parent.glob(f".{out.name}.old-*"):  # left by a build killed mid-swap
+        shutil.rmtree(stale, ignore_errors=True)
+    cache_root = Path(cache_dir).absolute() if cache_dir is not None else out / CACHE_DIRNAME
+    cache = StudyCache(cache_root)
+
+    available = study_mod.available()
+    order = list(PAPER_STUDIES) + [SCOREBOARD] + sorted(n for n in available
+                                                       if n not in PAPER_STUDIES and n != SCOREBOARD)
+    log(f"traydesign report -> {out}{' (quick grids)' if quick else ''}")
+    runs: dict[str, StudyRun] = {}
+    computed = []
+    for name in order:
+        mod = available.get(name)
+        if mod is None:
+            runs[name] = StudyRun(name, name, None, status="not built")
+            log(f"  {name:20s} not built (no such study in studies/)")
+            continue
+        res, cached = obtain(name, mod, cache, quick, force, jobs, progress, log)
+        runs[name] = StudyRun(name, getattr(mod, "TITLE", name), res, cached)
+        if not cached:
+            computed.append(name)
+    board = runs[SCOREBOARD].result
+    winner = board.summary.get("winner") if board is not None else None
+    cg_run, cg_note = codegen_summary(cache, quick, force, log, winner)
+    cg_failed = cg_run is None and cg_note is not None and cg_note.startswith("code generation failed")
+    cg_summary = cg_run.result.summary if cg_run is not None else None
+    if cg_run is not None and not cg_run.cached:
+        computed.append("codegen")
+
+    summaries = {n: r.result.summary for n, r in runs.items() if r.result is not None}
+    pv = summaries.get("param-variation", {})
+    mu_g = pv.get("mu_g") or _paper_mu_g()
+    claims = claims_mod.collect(summaries, mu_g)
+
+    doc = Doc()
+    doc.add(Heading(1, TITLE, "top"))
+    doc.add(Para("Each number, table and figure below comes from running the simulations of this package "
+                 f"(traydesign {__version__}) for the paper's Sec. VI experiments (and the Sec. VII-A motion "
+                 "profiles). `index.html` is self-contained; `README.md` shows the same content with the figures "
+                 "in `figures/`; `data/` holds each study's JSON summary."))
+    if quick:
+        doc.add(Note("Quick build (`--quick`): reduced grids for tests and smoke runs. Some claims cannot be "
+                     "checked on a reduced grid; run `traydesign report` (or `make report`) for the full one.",
+                     "warn"))
+    claims_section(doc, claims, runs)
+    for name in PAPER_STUDIES:
+        title, fn = SECTIONS[name]
+        doc.add(Heading(2, title, name))
+        run = runs[name]
+        if run.result is None:
+            _not_built(doc, name)
+        else:
+            fn(doc, run.result)
+    doc.add(Heading(2, "Controller scoreboard (issue 5)", "scoreboard"))
+    if runs[SCOREBOARD].result is None:
+        _not_built(doc, SCOREBOARD)
+    else:
+        sec_scoreboard(doc, runs[SCOREBOARD].result)
+    doc.add(Heading(2, "Code generation (issue 6)", "codegen"))
+    if cg_summary is not None:
+        sec_codegen(doc, cg_summary)
+    else:
+        if cg_failed:
+            doc.warnings.append(cg_note)
+        doc.add(Note(("" if cg_failed else "Not built: ") + (cg_note or "`traydesign.codegen` is not part of this "
+                                                              "build."), "warn" if cg_failed else "info"))
+    others = [n for n in order if n not in PAPER_STUDIES and n != SCOREBOARD]
+    if others:
+        doc.add(Heading(2, "Other studies", "other"))
+        for n in others:
+            run = runs[n]
+            doc.add(Heading(3, f"{n}: {run.title}", n))
+            try:
+                doc.add(Pre(available[n].table(run.result.summary)))
+            except Exception as exc:  # a table is a courtesy; the JSON is in data/
+                doc.add(Note(f"table not available ({type(exc).__name__}: {exc})", "warn"))
+            doc.add(_data_link(n))
+    env = environment()
+    all_runs = {**runs, **({"codegen": cg_run} if cg_run is not None else {})}
+    build_section(doc, all_runs, env, quick)
+
+    build_info = {"version": __version__, "quick": quick, "environment": env,
+                  "studies": {n: (None if r.result is None else
+                                  {"created": r.result.meta.get("created"), "wall_s": r.result.meta.get("wall_s"),
+                                   "key": r.result.meta.get("key"), "config": r.result.config})
+                              for n, r in all_runs.items()},
+                  "total_wall_s": sum((r.result.meta.get("wall_s") or 0.0) for r in all_runs.values()
+                                      if r.result is not None),
+                  "claims": claims}
+    _write_and_swap(out, cache_root, doc, summaries, cg_summary, build_info)
+    for w in doc.warnings:
+        log(f"warning: {w}")
+    log(f"report written to {out} ({len(doc.figures)} figures, {len(claims)} claims, "
+        f"{time.perf_counter() - t0:.1f} s)")
+    return BuildResult(out, runs, claims, [f.stem for f in doc.figures], time.perf_counter() - t0, computed,
+                       doc.warnings)
+
+
+def _paper_mu_g() -> float:
+    from ..params import GRAVITY, preset
+
+    return preset("paper", tray="static").mu * GRAVITY
+
+
+def _write_and_swap(out: Path, cache_root: Path, doc: Doc, summaries: Mapping[str, Any],
+                    cg_summary: Mapping[str, Any] | None, build_info: Mapping[str, Any]) -> None:
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.build-"))
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp, 0o777 & ~umask)  # mkdtemp makes it 0700; the report is an ordinary folder
+    try:
+        (tmp / "figures").mkdir()
+        (tmp / "data").mkdir()
+        for f in doc.figures:
+            (tmp / "figures" / f"{f.stem}.png").write_bytes(f.png)
+            (tmp / "figures" / f"{f.stem}.svg").write_bytes(f.svg)
+        for n, s in summaries.items():
+            (tmp / "data" / f"{n}.json").write_text(dumps(s) + "\n")
+        if cg_summary is not None:
+            (tmp / "data" / "codegen.json").write_text(dumps(cg_summary) + "\n")
+        (tmp / "data" / "build.json").write_text(dumps(jsonable(build_info)) + "\n")
+        (tmp / "index.html").write_text(to_html(TITLE, doc.blocks), encoding="utf-8")
+        (tmp / "README.md").write_text(to_markdown(doc.blocks), encoding="utf-8")
+        (tmp / ".gitignore").write_text(f"{CACHE_DIRNAME}/\n")
+        (tmp / MARKER).write_text(json.dumps({"generator": "traydesign report", "version": __version__}) + "\n")
+        _swap(tmp, out, cache_root)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+
+def _swap(tmp: Path, out: Path, cache_root: Path) -> None:
+    """Rename ``tmp`` over ``out``, carrying the cache along when it lives inside ``out``."""
+    carried = None
+    if cache_root.parent == out and cache_root.exists():
+        carried = tmp / cache_root.name
+        os.rename(cache_root, carried)
+    if not out.exists():
+        os.rename(tmp, out)
+        return
+    old = out.parent / f".{out.name}.old-{uuid.uuid4().hex[:8]}"
+    try:
+        os.rename(out, old)
+    except BaseException:
+        if carried is not None:
+            os.rename(carried, cache_root)
+        raise
+    try:
+        os.rename(tmp, out)
+    except BaseException:
+        os.rename(old, out)
+        if carried is not None:
+            os.rename(carried, cache_root)
+        raise
+    shutil.rmtree(old, ignore_errors=True)

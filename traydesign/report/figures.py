@@ -1,0 +1,394 @@
+"""The report's figures: the paper's Sec. VI / VII-A plots regenerated from study results.
+
+Every function takes a study's ``summary`` (the JSON object) and ``series`` (name -> array, the
+series contract of ``notes/context.md``) and returns a matplotlib ``Figure``; :func:`render`
+turns it into PNG and SVG bytes.  One palette (:data:`PALETTE`) colours each variant the same way
+in every figure; the signal (pivot vs tray) is told apart by line style, so the plots also read
+in grey-scale print.  Axes are in SI units except where a figure says otherwise (cm).
+"""
+
+from __future__ import annotations
+
+import io
+import zlib
+from dataclasses import dataclass
+from typing import Any, Mapping
+
+import matplotlib
+
+matplotlib.use("Agg")  # no display, no network; must precede pyplot
+
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+#: colour of each variant, the same in every figure (Okabe-Ito, colour-blind safe)
+PALETTE: dict[str, str] = {
+    "static": "#D55E00",       # static tray (held rigidly by the end effector)
+    "hanging": "#56B4E9",      # hanging tray, no stabilizer
+    "hanging_lqr": "#0072B2",  # hanging tray with the integral LQR
+    "point_mass": "#009E73",   # hanging point-mass tray with the LQR
+    "lqr": "#0072B2",          # the integral LQR (with gamma) = hanging_lqr
+    "lqr-noint": "#CC79A7",    # LQR without gamma
+    "mpc": "#E69F00",
+    "base": "#000000",         # the robot's base / pivot velocity where one variant is shown
+    "reference": "#444444",    # paper values, thresholds, markers
+}
+#: colours for variants the palette does not name (controller candidates), in a fixed order
+_EXTRA = ("#882255", "#44AA99", "#332288", "#999933", "#117733", "#AA4499", "#661100", "#888888")
+#: offsets (integral-term study) use one sequential map so 0 -> 5 cm reads as an order
+OFFSET_CMAP = "viridis"
+
+LABELS: dict[str, str] = {
+    "static": "static tray",
+    "hanging": "hanging tray, no stabilizer",
+    "hanging_lqr": "hanging tray + LQR",
+    "point_mass": "hanging point-mass tray + LQR",
+    "lqr": "LQR with γ",
+    "lqr-noint": "LQR without γ",
+}
+VARIANTS = ("static", "hanging", "hanging_lqr", "point_mass")
+MARKERS = {"static": "s", "hanging": "o", "hanging_lqr": "^", "point_mass": "D"}
+
+STYLE = {
+    "font.size": 10, "axes.titlesize": 10.5, "axes.labelsize": 10, "legend.fontsize": 8.5,
+    "xtick.labelsize": 9, "ytick.labelsize": 9, "figure.titlesize": 11.5,
+    "axes.grid": True, "grid.alpha": 0.35, "grid.linewidth": 0.6, "lines.linewidth": 1.6,
+    "axes.spines.top": False, "axes.spines.right": False, "legend.framealpha": 0.9,
+    "svg.fonttype": "path", "figure.dpi": 100,
+}
+PNG_DPI = 150
+
+
+def color(name: str, others: tuple[str, ...] = ()) -> str:
+    """Colour of a variant; names outside :data:`PALETTE` take the next free extra colour by
+    their position in ``others`` (pass the sorted list of all such names for stable colours)."""
+    if name in PALETTE:
+        return PALETTE[name]
+    extra = [n for n in others if n not in PALETTE]
+    i = extra.index(name) if name in extra else zlib.crc32(name.encode())  # stable across runs
+    return _EXTRA[i % len(_EXTRA)]
+
+
+@dataclass(frozen=True)
+class RenderedFigure:
+    """One figure ready for the report: file stem, title, caption and the bytes of both formats."""
+
+    stem: str
+    title: str
+    caption: str
+    png: bytes
+    svg: bytes
+
+
+def render(fig, stem: str, title: str, caption: str) -> RenderedFigure:
+    """PNG (``PNG_DPI``) and SVG bytes of ``fig``, without timestamps so a rebuild is identical."""
+    with plt.rc_context({"svg.hashsalt": stem}):
+        buf = io.BytesIO()
+        fig.savefig(buf, format="png", dpi=PNG_DPI, bbox_inches="tight", metadata={"Software": None})
+        png = buf.getvalue()
+        buf = io.BytesIO()
+        fig.savefig(buf, format="svg", bbox_inches="tight", metadata={"Date": None, "Creator": None})
+        svg = buf.getvalue()
+    plt.close(fig)
+    return RenderedFigure(stem, title, caption, png, svg)
+
+
+def _styled(fn):
+    """Run a figure function under :data:`STYLE`."""
+
+    def wrapper(*args, **kw):
+        with plt.rc_context(STYLE):
+            return fn(*args, **kw)
+
+    wrapper.__name__ = fn.__name__
+    wrapper.__doc__ = fn.__doc__
+    return wrapper
+
+
+def _vline(ax, x: float, label: str | None, style: str = "--", color: str | None = None) -> None:
+    ax.axvline(x, color=color or PALETTE["reference"], linestyle=style, linewidth=1.1, label=label)
+
+
+def _zero(ax) -> None:
+    ax.axhline(0.0, color="black", linewidth=0.9, zorder=1)
+
+
+def _sorted_grid(block: Mapping[str, Any]) -> list[tuple[float, Mapping[str, Any]]]:
+    return sorted(((float(k), v) for k, v in block.items()), key=lambda kv: kv[0])
+
+
+# --------------------------------------------------------------------------- Sec. VI-A
+PARAM_AXES = (("accel", "pivot acceleration a (m/s²)", 1.0),
+              ("height", "object height h (m)", 0.10),
+              ("length", "pendulum length l (m)", 0.30))
+
+
+@_styled
+def param_variation(summary: Mapping[str, Any], series: Mapping[str, np.ndarray], *, mu_g: float | None = None):
+    """s_min vs a, h and l (one panel each), one line per tray variant; zero line = violation."""
+    blocks = [(k, xl, nom) for k, xl, nom in PARAM_AXES if k in summary]
+    fig, axes = plt.subplots(1, len(blocks), figsize=(4.0 * len(blocks), 4.3), squeeze=False)
+    for ax, (key, xlabel, nominal) in zip(axes[0], blocks):
+        grid = _sorted_grid(summary[key])
+        xs = np.array([x for x, _ in grid])
+        for var in VARIANTS:
+            ys = np.array([np.nan if row.get(var) is None else float(row[var]) for _, row in grid])
+            if np.all(np.isnan(ys)):
+                continue
+            ax.plot(xs, ys, marker=MARKERS[var], markersize=5, color=PALETTE[var], label=LABELS[var])
+        _zero(ax)
+        _vline(ax, nominal, "nominal value", style=":")
+        if key == "accel" and mu_g is not None:
+            _vline(ax, mu_g, f"μ|g| = {mu_g:.3f} m/s²", style="-.", color=PALETTE["static"])
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel("friction margin s_min (N)")
+        ax.set_title(f"s_min vs {xlabel.split(' (')[0]}")
+    # one legend for all panels (the first panel has every entry), below the axes
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 3), frameon=False)
+    fig.suptitle("Friction constraint margin s_min over the trajectory (s_min < 0: object slides)")
+    fig.tight_layout(rect=(0, 0.14, 1, 1))
+    return fig
+
+
+# --------------------------------------------------------------------------- Sec. VI-B
+#: the integral-term figure starts this long before the stabilizer (the end of the move), s
+TRANSPORT_TAIL_S = 2.0
+
+@_styled
+def swing_attenuation(summary: Mapping[str, Any], series: Mapping[str, np.ndarray]):
+    """Pivot (top) and tray-CoM (bottom) x-velocity, with and without the LQR."""
+    t = series["t"]
+    fig, (ax_p, ax_t) = plt.subplots(2, 1, figsize=(8.0, 5.6), sharex=True)
+    # LQR first so the dashed no-stabilizer line stays visible where the two runs coincide (t < t_stab)
+    runs = (("lqr", "hanging_lqr", "LQR"), ("none", "hanging", "no stabilizer"))
+    for suffix, var, lab in runs:
+        ax_p.plot(t, series[f"v_pivot_{suffix}"], color=PALETTE[var], label=f"pivot, {lab}",
+                  linestyle="--" if suffix == "none" else "-")
+        ax_t.plot(t, series[f"v_tray_{suffix}"], color=PALETTE[var], label=f"tray CoM, {lab}",
+                  linestyle="--" if suffix == "none" else "-")
+    t_stab = summary.get("t_stabilize")
+    for ax in (ax_p, ax_t):
+        if t_stab is not None:
+            _vline(ax, float(t_stab), f"LQR on (t = {float(t_stab):g} s)")
+        _zero(ax)
+        ax.legend(loc="upper right")
+    ax_p.set_ylabel("pivot velocity ẋ (m/s)")
+    ax_t.set_ylabel("tray CoM velocity (m/s)")
+    ax_t.set_xlabel("time t (s)")
+    ax_p.set_title("Pivot (end effector) x-velocity")
+    ax_t.set_title("Tray CoM x-velocity")
+    fig.suptitle("Swing attenuation: nominal run (a = 1 m/s², h = 0.10 m, l = 0.30 m) with and without LQR")
+    fig.tight_layout()
+    return fig
+
+
+@_styled
+def integral_term(summary: Mapping[str, Any], series: Mapping[str, np.ndarray]):
+    """Pivot error vs time per CoM offset without / with gamma, and the final error vs offset."""
+    t = series["t"]
+    offsets = np.asarray(summary["offsets"], dtype=float)
+    with_i = np.atleast_2d(series["error_with_integral"])
+    without_i = np.atleast_2d(series["error_without_integral"])
+    cmap = plt.get_cmap(OFFSET_CMAP)
+    shades = [cmap(0.05 + 0.85 * i / max(len(offsets) - 1, 1)) for i in range(len(offsets))]
+    fig, axes = plt.subplots(1, 3, figsize=(13.0, 4.0), gridspec_kw={"width_ratios": [1.2, 1.2, 1.0]})
+    t_stab = summary.get("t_stabilize")
+    # during the move the error is just the distance still to go; show the end of the move onward
+    t0 = max(float(t_stab) - TRANSPORT_TAIL_S, float(t[0])) if t_stab is not None else float(t[0])
+    win = t >= t0
+    top = max(float(np.nanmax(without_i[:, win])), float(np.nanmax(with_i[:, win])), 1e-3) * 100 * 1.1
+    for ax, data, name in ((axes[0], without_i, "lqr-noint"), (axes[1], with_i, "lqr")):
+        for off, row, c in zip(offsets, data, shades):
+            ax.plot(t[win], 100 * row[win], color=c, label=f"offset {100 * off:g} cm")
+        if t_stab is not None:
+            _vline(ax, float(t_stab), f"LQR on (t = {float(t_stab):g} s)")
+        ax.set_ylim(0, top)
+        ax.set_xlim(t0, float(t[-1]))
+        ax.set_xlabel("time t (s)")
+        ax.set_ylabel("horizontal pivot position error (cm)")
+        ax.set_title(f"{LABELS[name]}: pivot error vs time")
+    ax = axes[2]
+    for key, name in (("error_without_integral", "lqr-noint"), ("error_with_integral", "lqr")):
+        final = np.array([np.nan if v is None else float(v) for v in summary[key]])
+        ax.plot(100 * offsets, 100 * final, marker="o", color=PALETTE[name], label=LABELS[name])
+    ax.axhline(25.0, color=PALETTE["reference"], linestyle=":", linewidth=1.1, label="paper: > 25 cm at 5 cm")
+    _zero(ax)
+    ax.set_xlabel("object CoM x-offset (cm)")
+    ax.set_ylabel("final pivot position error (cm)")
+    ax.set_title("Final pivot error vs object offset")
+    ax.legend(loc="upper left")
+    # the offsets' legend (shared by the two time panels) goes below them, clear of the curves
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower left", bbox_to_anchor=(0.05, 0.0), ncol=min(len(labels), 7),
+               frameon=False)
+    fig.suptitle("Integral term γ: steady-state pivot error when the object sits off the tray's centre")
+    fig.tight_layout(rect=(0, 0.08, 1, 1))
+    return fig
+
+
+# --------------------------------------------------------------------------- Sec. VI-C
+@_styled
+def pump_failure(summary: Mapping[str, Any], series: Mapping[str, np.ndarray], *, t_push: float | None = None):
+    """s*(t) of the energy-pumping run (hanging tray) and of the static tray, failure time marked."""
+    fig, ax = plt.subplots(figsize=(8.0, 3.9))
+    ax.plot(series["t"], series["s_star"], color=PALETTE["hanging"], label="hanging tray, eq. (11) pumping")
+    if "t_static" in series and "s_star_static" in series:
+        ax.plot(series["t_static"], series["s_star_static"], color=PALETTE["static"],
+                label="static tray, same |a|", linestyle="--")
+    _zero(ax)
+    t_fail = summary.get("t_fail")
+    if t_fail is not None:
+        _vline(ax, float(t_fail), f"first violation, this build: t = {float(t_fail):.2f} s",
+               color=PALETTE["hanging_lqr"])
+    paper = summary.get("paper_t_fail", 4.69)
+    if paper is not None:
+        _vline(ax, float(paper), f"paper: t = {float(paper):.2f} s", style=":")
+    if t_push is not None:
+        _vline(ax, float(t_push), f"pumping law on (t = {float(t_push):g} s)", style="-.", color="#999999")
+    ends = [float(series["t"][-1])] + [float(x) for x in (t_fail, paper) if x is not None]
+    ax.set_xlim(float(series["t"][0]), max(ends) + 0.04 * max(ends))
+    ax.set_xlabel("time t (s)")
+    ax.set_ylabel("friction margin s* (N)")
+    ax.set_title("Failure case: energy pumping (a = 0.5 m/s², μ = 0.1) until the object slides")
+    ax.legend(loc="lower left")
+    fig.tight_layout()
+    return fig
+
+
+# --------------------------------------------------------------------------- Sec. VII-A
+HW_PROFILES = ("slow", "fast")
+HW_OBJECTS = ("cup", "bottle")
+
+
+@_styled
+def hardware_profiles(summary: Mapping[str, Any], series: Mapping[str, np.ndarray], *, tray: str = "hanging"):
+    """Base and tray x-velocity for the slow/fast profiles (rows) and each object present (columns)."""
+    objects = [o for o in HW_OBJECTS if any(f"{p}_{o}_{tray}_t" in series for p in HW_PROFILES)]
+    if not objects:
+        raise KeyError(f"{HW_PROFILES[0]}_{HW_OBJECTS[0]}_{tray}_t")
+    fig, axes = plt.subplots(2, len(objects), figsize=(max(8.0, 5.0 * len(objects)), 6.2), sharex=True, sharey=True,
+                             squeeze=False)
+    t_stab = summary.get("t_stabilize", {}) or {}
+    var = "hanging_lqr" if tray == "hanging" else "static"
+    for i, prof in enumerate(HW_PROFILES):
+        for j, obj in enumerate(objects):
+            ax = axes[i][j]
+            k = f"{prof}_{obj}_{tray}"
+            if f"{k}_t" not in series:
+                ax.text(0.5, 0.5, f"no series for {k}", ha="center", transform=ax.transAxes)
+                continue
+            t = series[f"{k}_t"]
+            ax.plot(t, series[f"{k}_v_base"], color=PALETTE["base"], linestyle=(0, (6, 2, 1, 2)), linewidth=1.2,
+                    label="base (pivot)")
+            ax.plot(t, series[f"{k}_v_tray"], color=PALETTE[var], label="tray CoM")
+            if t_stab.get(prof) is not None:
+                _vline(ax, float(t_stab[prof]), f"LQR on (t = {float(t_stab[prof]):g} s)",
+                       color=PALETTE["reference"])
+            _zero(ax)
+            ax.set_title(f"{prof} profile, {obj}")
+            if i == 1:
+                ax.set_xlabel("time t (s)")
+            if j == 0:
+                ax.set_ylabel("x-velocity (m/s)")
+            ax.legend(loc="upper right")
+    fig.suptitle(f"Hardware-like runs (25 Hz, velocity-controlled base): {tray} tray velocity response")
+    fig.tight_layout()
+    return fig
+
+
+# --------------------------------------------------------------------------- controllers
+#: ratios above this are drawn in the darkest colour (the number is still printed)
+RATIO_CLIP = 3.0
+
+
+@_styled
+def scoreboard(summary: Mapping[str, Any], series: Mapping[str, np.ndarray]):
+    """Task time / minimum-time bound per candidate (rows) and scenario (columns) as an annotated
+    heat map; '–' did not settle, '!' settled but s_min < 0 or final pivot error >= 1 cm."""
+    res = summary["results"]
+    cands = list(summary.get("candidates") or res.keys())
+    scens = list(summary.get("scenarios") or sorted({s for c in cands for s in res.get(c, {})}))
+    ratio = np.full((len(cands), len(scens)), np.nan)
+    bad = np.zeros_like(ratio, dtype=bool)
+    for i, c in enumerate(cands):
+        for j, sc in enumerate(scens):
+            m = (res.get(c, {}) or {}).get(sc) or {}
+            if m.get("ratio_to_bound") is not None:
+                ratio[i, j] = float(m["ratio_to_bound"])
+            s_min, err = m.get("s_min"), m.get("final_pivot_error")
+            bad[i, j] = (s_min is not None and s_min < 0) or (err is not None and err >= 0.01)
+    fig, ax = plt.subplots(figsize=(max(7.0, 0.8 * len(scens) + 3.0), 0.42 * len(cands) + 2.4))
+    cmap = plt.get_cmap("YlOrRd").with_extremes(bad="#dddddd")  # grey: never settled
+    im = ax.imshow(np.ma.masked_invalid(np.minimum(ratio, RATIO_CLIP)), cmap=cmap, vmin=1.0, vmax=RATIO_CLIP,
+                   aspect="auto")
+    for i in range(len(cands)):
+        for j in range(len(scens)):
+            v = ratio[i, j]
+            txt = "–" if not np.isfinite(v) else f"{v:.2f}"
+            if bad[i, j]:
+                txt += "!"
+            dark = np.isfinite(v) and v > 1.0 + 0.6 * (RATIO_CLIP - 1.0)
+            ax.text(j, i, txt, ha="center", va="center", fontsize=8, color="white" if dark else "black")
+    ax.set_xticks(range(len(scens)), scens, rotation=35, ha="right")
+    ax.set_yticks(range(len(cands)), cands)
+    winner = summary.get("winner")
+    for lab in ax.get_yticklabels():
+        if lab.get_text() == winner:
+            lab.set_fontweight("bold")
+    ax.grid(False)
+    ax.set_xlabel("scenario")
+    ax.set_ylabel("candidate (winner in bold)")
+    cb = fig.colorbar(im, ax=ax, fraction=0.03, pad=0.02)
+    cb.set_label(f"task time / minimum-time bound (–), clipped at {RATIO_CLIP:g}")
+    ax.set_title("Controller scoreboard: task time relative to the minimum-time bound "
+                 "(–: never settled, !: s_min < 0 or final error ≥ 1 cm)")
+    fig.tight_layout()
+    return fig
+
+
+def _runs_scenarios(summary: Mapping[str, Any], series: Mapping[str, np.ndarray]) -> list[str]:
+    scens = list(summary.get("scenarios") or [])
+    return [s for s in scens if any(k.endswith(f"__{s}__v_tray") for k in series)]
+
+
+@_styled
+def controller_runs(summary: Mapping[str, Any], series: Mapping[str, np.ndarray]):
+    """Pivot (top) and tray (bottom) x-velocity of every candidate in the scenarios with series
+    (the nominal ones), the minimum-time bound marked."""
+    scens = _runs_scenarios(summary, series)
+    if not scens:
+        raise KeyError("<candidate>__<scenario>__v_tray")
+    cands = [c for c in (summary.get("candidates") or []) if any(k.startswith(f"{c}__") for k in series)]
+    others = tuple(sorted(c for c in cands if c not in PALETTE))
+    fig, axes = plt.subplots(2, len(scens), figsize=(max(8.0, 5.5 * len(scens)), 6.4), sharex="col",
+                             squeeze=False)
+    bounds = summary.get("bounds") or {}
+    for j, sc in enumerate(scens):
+        for c in cands:
+            k = f"{c}__{sc}"
+            if f"{k}__t" not in series:
+                continue
+            t = series[f"{k}__t"]
+            # families by line style (feedback solid, planned moves dashed, planned + LQR dash-dot)
+            ls = "-." if "+" in c else ("--" if c.startswith("ruckig") else "-")
+            for i, sig in enumerate(("v_pivot", "v_tray")):
+                axes[i][j].plot(t, series[f"{k}__{sig}"], color=color(c, others), label=c, linewidth=1.3,
+                                linestyle=ls)
+        for i in range(2):
+            if bounds.get(sc) is not None:
+                b = float(bounds[sc])
+                _vline(axes[i][j], b, f"minimum-time bound ({b:.2f} s)", style=":")
+                axes[i][j].set_xlim(0.0, min(float(axes[i][j].get_xlim()[1]), 2.5 * b + 2.0))
+            _zero(axes[i][j])
+        axes[0][j].set_title(f"{sc}: pivot x-velocity")
+        axes[1][j].set_title(f"{sc}: tray CoM x-velocity")
+        axes[1][j].set_xlabel("time t (s)")
+        axes[0][j].set_ylabel("pivot velocity (m/s)")
+        axes[1][j].set_ylabel("tray CoM velocity (m/s)")
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 5), frameon=False)
+    fig.suptitle("Controller candidates on the same rest-to-rest transport (nominal scenarios; the minimum-time "
+                 "bound dotted)")
+    fig.tight_layout(rect=(0, 0.1, 1, 1))
+    return fig

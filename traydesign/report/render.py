@@ -1,0 +1,182 @@
+"""One document model, two renderers: a self-contained HTML page and a Markdown README.
+
+The report is built once as a list of blocks (:class:`Heading`, :class:`Para`, :class:`Table`,
+:class:`Fig`, :class:`Note`, :class:`Pre`); :func:`to_html` embeds every figure as a base64 PNG
+(no network needed to view the page) and :func:`to_markdown` links the files in ``figures/``, so
+both carry the same content.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import re
+from dataclasses import dataclass, field
+from typing import Sequence, Union
+
+from .figures import RenderedFigure
+
+
+@dataclass(frozen=True)
+class Heading:
+    level: int
+    text: str
+    anchor: str = ""
+
+
+@dataclass(frozen=True)
+class Para:
+    text: str
+
+
+@dataclass(frozen=True)
+class Note:
+    """A highlighted remark (a study not built, a quick build, a failed figure)."""
+
+    text: str
+    kind: str = "info"  # info | warn
+
+
+@dataclass(frozen=True)
+class Pre:
+    text: str
+
+
+@dataclass(frozen=True)
+class Table:
+    header: Sequence[str]
+    rows: Sequence[Sequence[str]]
+    cls: str = ""
+    #: per-row CSS class (HTML only), e.g. "pass"/"fail"
+    row_cls: Sequence[str] = field(default_factory=tuple)
+    caption: str = ""
+
+
+@dataclass(frozen=True)
+class Fig:
+    fig: RenderedFigure
+    number: int
+
+
+Block = Union[Heading, Para, Note, Pre, Table, Fig]
+
+CSS = """
+body{font-family:-apple-system,"Segoe UI",Helvetica,Arial,sans-serif;max-width:1100px;margin:2em auto;
+padding:0 1em;color:#111;line-height:1.45}
+h1{font-size:1.7em;margin-bottom:.2em}h2{margin-top:2em;border-bottom:1px solid #ccc;padding-bottom:.2em}
+h3{margin-top:1.4em}
+table{border-collapse:collapse;margin:.8em 0;font-size:.92em}
+th,td{border:1px solid #bbb;padding:.3em .55em;text-align:left;vertical-align:top}
+th{background:#eef1f5}tr.pass td.holds{background:#dff3e3;font-weight:bold}
+tr.fail td.holds{background:#fbe0dc;font-weight:bold}tr.unknown td.holds{background:#f1f1f1}
+td.num{text-align:right;font-variant-numeric:tabular-nums}
+figure{margin:1.2em 0;page-break-inside:avoid;break-inside:avoid}
+figure img{max-width:100%;height:auto;border:1px solid #ddd}
+figcaption{font-size:.92em;color:#333;margin-top:.3em}
+.note{border-left:4px solid #0072B2;background:#eef5fb;padding:.5em .8em;margin:.8em 0}
+.note.warn{border-left-color:#D55E00;background:#fdf0e8}
+pre{background:#f6f8fa;padding:.6em;overflow-x:auto;font-size:.85em}
+nav ol{columns:2}
+@media print{body{max-width:none;margin:0}nav{display:none}h2{page-break-after:avoid}}
+"""
+
+
+def _slug(text: str) -> str:
+    return re.sub(r"[^a-z0-9]+", "-", text.lower()).strip("-")
+
+
+def anchor(h: Heading) -> str:
+    return h.anchor or _slug(h.text)
+
+
+# --------------------------------------------------------------------------- HTML
+def _inline(text: str) -> str:
+    """Escape, then turn `code` into <code> and **bold** into <b> (the Markdown subset we use)."""
+    esc = html.escape(text, quote=False)
+    esc = re.sub(r"`([^`]+)`", r"<code>\1</code>", esc)
+    return re.sub(r"\*\*([^*]+)\*\*", r"<b>\1</b>", esc)
+
+
+def _html_table(t: Table) -> str:
+    cls = f' class="{t.cls}"' if t.cls else ""
+    out = [f"<table{cls}>"]
+    if t.caption:
+        out.append(f"<caption>{_inline(t.caption)}</caption>")
+    out.append("<thead><tr>" + "".join(f"<th>{_inline(h)}</th>" for h in t.header) + "</tr></thead><tbody>")
+    for i, row in enumerate(t.rows):
+        rc = t.row_cls[i] if i < len(t.row_cls) and t.row_cls[i] else ""
+        out.append(f'<tr class="{rc}">' if rc else "<tr>")
+        for h, c in zip(t.header, row):
+            tdc = "holds" if h.lower().startswith("holds") else ("num" if _looks_numeric(c) else "")
+            out.append(f'<td class="{tdc}">{_inline(c)}</td>' if tdc else f"<td>{_inline(c)}</td>")
+        out.append("</tr>")
+    out.append("</tbody></table>")
+    return "".join(out)
+
+
+def _looks_numeric(c: str) -> bool:
+    return bool(re.fullmatch(r"[+\-−]?[0-9.]+(e[+\-]?[0-9]+)?( ?[a-zA-Z/²%]+)?", c.strip()))
+
+
+def to_html(title: str, blocks: Sequence[Block]) -> str:
+    """The whole page; figures as ``data:image/png;base64`` so the file stands alone."""
+    toc = [b for b in blocks if isinstance(b, Heading) and b.level == 2]
+    body = []
+    for b in blocks:
+        if isinstance(b, Heading):
+            body.append(f'<h{b.level} id="{anchor(b)}">{_inline(b.text)}</h{b.level}>')
+            if b.level == 1 and toc:
+                items = "".join(f'<li><a href="#{anchor(h)}">{_inline(h.text)}</a></li>' for h in toc)
+                body.append(f"<nav><ol>{items}</ol></nav>")
+        elif isinstance(b, Para):
+            body.append(f"<p>{_inline(b.text)}</p>")
+        elif isinstance(b, Note):
+            body.append(f'<div class="note {b.kind}">{_inline(b.text)}</div>')
+        elif isinstance(b, Pre):
+            body.append(f"<pre>{html.escape(b.text)}</pre>")
+        elif isinstance(b, Table):
+            body.append(_html_table(b))
+        elif isinstance(b, Fig):
+            f = b.fig
+            data = base64.b64encode(f.png).decode("ascii")
+            body.append(f'<figure id="fig-{f.stem}"><img alt="{html.escape(f.title)}" '
+                        f'src="data:image/png;base64,{data}">'
+                        f"<figcaption><b>Figure {b.number}: {_inline(f.title)}.</b> {_inline(f.caption)}"
+                        f"</figcaption></figure>")
+    return ("<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
+            "<meta name=\"viewport\" content=\"width=device-width, initial-scale=1\">"
+            f"<title>{html.escape(title)}</title><style>{CSS}</style></head><body>\n"
+            + "\n".join(body) + "\n</body></html>\n")
+
+
+# --------------------------------------------------------------------------- Markdown
+def _md_cell(c: str) -> str:
+    return c.replace("|", "\\|").replace("\n", " ")
+
+
+def to_markdown(blocks: Sequence[Block]) -> str:
+    """GitHub-flavoured Markdown; figures as ``figures/<stem>.png`` with a link to the SVG."""
+    out: list[str] = []
+    for b in blocks:
+        if isinstance(b, Heading):
+            out.append("#" * b.level + " " + b.text)
+        elif isinstance(b, Para):
+            out.append(b.text)
+        elif isinstance(b, Note):
+            out.append("> " + ("**Note:** " if b.kind == "info" else "**Warning:** ") + b.text)
+        elif isinstance(b, Pre):
+            out.append("```\n" + b.text.rstrip("\n") + "\n```")
+        elif isinstance(b, Table):
+            lines = []
+            if b.caption:
+                lines.append(f"*{b.caption}*\n")
+            lines.append("| " + " | ".join(_md_cell(h) for h in b.header) + " |")
+            lines.append("|" + "|".join("---" for _ in b.header) + "|")
+            for row in b.rows:
+                lines.append("| " + " | ".join(_md_cell(c) for c in row) + " |")
+            out.append("\n".join(lines))
+        elif isinstance(b, Fig):
+            f = b.fig
+            out.append(f"![{f.title}](figures/{f.stem}.png)\n\n**Figure {b.number}: {f.title}.** {f.caption} "
+                       f"([SVG](figures/{f.stem}.svg))")
+    return "\n\n".join(out) + "\n"
