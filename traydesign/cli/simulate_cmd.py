@@ -8,26 +8,11 @@ Sec. VI-C instead (a = 0.5 m/s^2 for 2 s, then eq. (11) with the same magnitude)
 
 from __future__ import annotations
 
-import argparse
-import math
 import sys
 
-from .common import add_system_args, load_system, positive_float, print_json
+from .common import add_system_args, float_arg, load_system, positive_float, print_json
 
 STABILIZE_HELP = "none, lqr (integral LQR, default for a hanging tray) or lqr-noint; a static tray defaults to none"
-
-
-def _float(name: str):
-    def parse(text: str) -> float:
-        try:
-            val = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be a number, got {text!r}") from None
-        if not math.isfinite(val):
-            raise argparse.ArgumentTypeError(f"{name} must be finite, got {text}")
-        return val
-
-    return parse
 
 
 def register(sub) -> None:
@@ -39,14 +24,14 @@ def register(sub) -> None:
                         "of the tray type for the hardware presets); default hanging")
     p.add_argument("--point-mass", action="store_true",
                    help="the paper's limiting case: tray and object as point masses at the tray's top centre")
-    p.add_argument("--accel", type=_float("accel"), default=None, metavar="A",
+    p.add_argument("--accel", type=float_arg("accel"), default=None, metavar="A",
                    help="profile acceleration a, m/s^2 (default 1, or 0.5 with --pump)")
     p.add_argument("--height", type=positive_float("height"), default=None, metavar="H", help="object height, m")
     p.add_argument("--length", type=positive_float("length"), default=None, metavar="L", help="pendulum length, m")
-    p.add_argument("--mu", type=_float("mu"), default=None, help="object-tray friction coefficient")
-    p.add_argument("--offset-x", type=_float("offset-x"), default=None, metavar="X",
+    p.add_argument("--mu", type=float_arg("mu"), default=None, help="object-tray friction coefficient")
+    p.add_argument("--offset-x", type=float_arg("offset-x"), default=None, metavar="X",
                    help="object offset from the tray centre along body x, m")
-    p.add_argument("--offset-y", type=_float("offset-y"), default=None, metavar="Y",
+    p.add_argument("--offset-y", type=float_arg("offset-y"), default=None, metavar="Y",
                    help="object offset from the tray centre along body y, m")
     p.add_argument("--stabilize", default=None, metavar="NAME", help=STABILIZE_HELP)
     p.add_argument("--pump", action="store_true",
