@@ -16,7 +16,7 @@ import pytest
 from traydesign import study
 from traydesign.cli import main
 from traydesign.report import build as B
-from traydesign.report import build_report, claims as C, figures as F, render
+from traydesign.report import build_report, figures as F, render
 from traydesign.report.cache import StudyCache, cache_key
 
 #: figure stem each paper study draws
@@ -408,46 +408,15 @@ def test_render_escapes_and_links():
     assert "1 \\| 2" in md and "](figures/x.png)" in md and "(figures/x.svg)" in md
 
 
-# --------------------------------------------------------------------------- claims derived here
-def _pv(static, hanging_lqr, hanging=None, point_mass=None, accel=(0.5, 1.0, 2.5, 3.0)):
-    rows = {}
-    for i, a in enumerate(accel):
-        rows[str(float(a))] = {"static": static[i], "hanging_lqr": hanging_lqr[i],
-                               "hanging": (hanging or hanging_lqr)[i], "point_mass": (point_mass or [0.1] * 4)[i]}
-    return {"accel": rows, "height": {"0.1": rows["1.0"], "0.3": {**rows["1.0"], "hanging_lqr": 0.01,
-                                                                  "hanging": 0.01}},
-            "length": {"0.3": rows["1.0"], "0.6": {**rows["1.0"], "hanging_lqr": 0.09, "hanging": 0.09}}}
+# --------------------------------------------------------------------------- claims
+def test_claims_come_from_the_studies_in_paper_order():
+    from traydesign.report.build import collect_claims
 
-
-def test_derived_param_claims_follow_the_numbers():
-    ok = C.param_variation(_pv([0.06, -0.002, -0.19, -0.25], [0.09, 0.06, 0.005, -0.01]), 0.981)
-    bad = C.param_variation(_pv([-0.01, -0.002, -0.19, -0.25], [0.09, 0.06, -0.005, -0.01]), 0.981)
-    by = lambda cs, word: next(c for c in cs if word in c["claim"])  # noqa: E731
-    assert by(ok, "Static tray: violation")["holds"] is True
-    assert by(bad, "Static tray: violation")["holds"] is False  # violates already at a = 0.5
-    assert by(ok, "first violation at a = 3")["holds"] is True
-    assert by(bad, "first violation at a = 3")["holds"] is False  # first violation at 2.5
-    assert "2.5" in by(bad, "first violation at a = 3")["measured"]
-    for c in ok + bad:
-        assert re.search(r"\d", c["measured"]), c
-
-
-def test_derived_claims_other_studies():
-    it = C.integral_term({"offsets": [0.0, 0.05], "error_with_integral": [0.0001, 0.0005],
-                          "error_without_integral": [0.0001, 0.276]})
-    assert [c["holds"] for c in it] == [True, True, True]
-    it = C.integral_term({"offsets": [0.0, 0.05], "error_with_integral": [0.0001, 0.02],
-                          "error_without_integral": [0.0001, 0.2]})
-    assert [c["holds"] for c in it] == [False, False, True]
-    assert C.pump_failure({"t_fail": 4.68, "static_s_min": 0.06})[0]["holds"] is True
-    assert C.pump_failure({"t_fail": 5.2, "static_s_min": -0.01})[0]["holds"] is False
-    assert C.pump_failure({"t_fail": None})[0]["holds"] is False
-    # a study's own claims win over the derived ones
     own = [{"claim": "x", "paper": 1, "measured": 2, "holds": False}]
-    got = C.collect({"pump-failure": {"t_fail": 4.69, "claims": own}}, 0.981)
-    assert got == [{"study": "pump-failure", **own[0], "source": "study"}]
-    got = C.collect({"pump-failure": {"t_fail": 4.69, "static_s_min": 0.06}}, 0.981)
-    assert [c["source"] for c in got] == ["report", "report"] and all(c["holds"] for c in got)
+    got = collect_claims({"pump-failure": {"claims": own}, "param-variation": {"claims": own * 2},
+                          "controllers": {"winner": "lqr"}})
+    assert [c["study"] for c in got] == ["param-variation", "param-variation", "pump-failure"]
+    assert got[-1] == {"study": "pump-failure", **own[0]}
 
 
 # --------------------------------------------------------------------------- screenshot

@@ -34,7 +34,6 @@ from typing import Any, Callable, Mapping
 from .. import __version__
 from .. import study as study_mod
 from ..io import atomic_write_json, dumps, jsonable
-from . import claims as claims_mod
 from . import figures as F
 from .cache import CachedResult, StudyCache, cache_key, code_hash
 from .render import Block, Fig, Heading, Note, Para, Pre, Table, to_html, to_markdown
@@ -75,6 +74,18 @@ class BuildResult:
 
 
 # --------------------------------------------------------------------------- helpers
+
+def collect_claims(summaries: Mapping[str, Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """The paper claims of the studies in ``summaries`` (name -> summary), in the paper's order.
+
+    The studies are the one place where a claim and its rule are defined: each paper study puts
+    ``{"claim", "paper", "measured", "holds"}`` rows in ``summary["claims"]``; the report only
+    gathers them and names the study.
+    """
+    order = ("param-variation", "swing-attenuation", "integral-term", "pump-failure", "hardware-profiles")
+    return [{"study": name, **{k: c.get(k) for k in ("claim", "paper", "measured", "holds")}}
+            for name in order if name in summaries for c in summaries[name].get("claims") or []]
+
 def fmt(x: Any, digits: int = 4, unit: str = "", signed: bool = False) -> str:
     """A number for a table cell ('–' when absent)."""
     if x is None or isinstance(x, bool):
@@ -465,7 +476,7 @@ def claims_section(doc: Doc, claims: list[dict[str, Any]], runs: Mapping[str, St
                      "reproduce shows the measured value."))
         rows = [[c.get("claim", ""), fmt_value(c.get("paper")), fmt_value(c.get("measured")),
                  holds_text(c.get("holds")),
-                 c.get("study", "") + (" (rule of the report)" if c.get("source") == "report" else "")]
+                 c.get("study", "")]
                 for c in claims]
         cls = ["unknown" if c.get("holds") is None else ("pass" if c["holds"] else "fail") for c in claims]
         doc.add(Table(["paper claim", "paper", "value in this build", "holds?", "study"], rows, cls="claims",
@@ -552,9 +563,7 @@ def build_report(out: str | Path = "reports", quick: bool = False, force: bool =
         computed.append("codegen")
 
     summaries = {n: r.result.summary for n, r in runs.items() if r.result is not None}
-    pv = summaries.get("param-variation", {})
-    mu_g = pv.get("mu_g") or _paper_mu_g()
-    claims = claims_mod.collect(summaries, mu_g)
+    claims = collect_claims(summaries)
 
     doc = Doc()
     doc.add(Heading(1, TITLE, "top"))
@@ -618,12 +627,6 @@ def build_report(out: str | Path = "reports", quick: bool = False, force: bool =
         f"{time.perf_counter() - t0:.1f} s)")
     return BuildResult(out, runs, claims, [f.stem for f in doc.figures], time.perf_counter() - t0, computed,
                        doc.warnings)
-
-
-def _paper_mu_g() -> float:
-    from ..params import GRAVITY, preset
-
-    return preset("paper", tray="static").mu * GRAVITY
 
 
 def _write_and_swap(out: Path, cache_root: Path, doc: Doc, summaries: Mapping[str, Any],
