@@ -35,8 +35,9 @@ def register(sub) -> None:
                     "controller.json and an example that replays a recorded log; build it with make and "
                     "verify the compiled step against the Python evaluation.")
     p.add_argument("--controller", default="lqr",
-                   help="controller to generate: lqr, lqr-noint, or a module traydesign.controllers.NAME "
-                        "with codegen_law (default lqr)")
+                   help="controller to generate: lqr, lqr-noint, mpc (the controllers study's MPC, solved "
+                        "by daqp, which is bundled and linked statically), or a module "
+                        "traydesign.controllers.NAME with codegen_law (default lqr)")
     add_system_args(p)
     p.add_argument("--out", default=None, metavar="DIR", help="output folder (default codegen/<controller>)")
     p.add_argument("--period", type=positive_float("period"), default=0.04,
@@ -48,6 +49,8 @@ def register(sub) -> None:
     p.add_argument("--pivot-velocity", choices=("measured", "command"), default="measured",
                    help="pivot velocity in the state: finite difference of the measured pivot (default) "
                         "or the last velocity command")
+    p.add_argument("--horizon", type=positive_float("horizon"), default=None, metavar="S",
+                   help="MPC prediction horizon, s (mpc only; default that of the controllers study, 2 s)")
     p.add_argument("--verify", type=_positive_int, default=10_000, metavar="N",
                    help="random valid inputs on which compiled and Python must agree (default 10000)")
     p.add_argument("--no-bench", action="store_true", help="skip the timing")
@@ -61,8 +64,14 @@ def run(args) -> int:
     system = load_system(args)
     options = StepOptions(period=args.period, a_max=args.a_max, v_max=args.v_max, tau=args.tau,
                           pivot_velocity=args.pivot_velocity)
+    law_options = {}
+    if args.horizon is not None:
+        if args.controller != "mpc":
+            raise ValueError(f"horizon: only for --controller mpc, not {args.controller!r}")
+        law_options["horizon"] = args.horizon
     out = args.out or f"codegen/{args.controller}"
-    res = codegen(args.controller, system, out, options, n_verify=args.verify, bench=not args.no_bench)
+    res = codegen(args.controller, system, out, options, n_verify=args.verify, bench=not args.no_bench,
+                  **law_options)
     if args.json:
         print_json(res)
     else:
@@ -73,8 +82,16 @@ def run(args) -> int:
               f"inputs and a {lg['rows']}-step log ({'ok' if res['verified'] else 'FAILED'}, "
               f"tolerance {res['tolerance']:g})")
         if res["ns_per_call_c"] is not None:
-            print(f"  step time          C {res['ns_per_call_c']:.0f} ns/call, ctypes binding "
-                  f"{res['ns_per_call_python_binding'] / 1000:.1f} us/call")
+            worst = res["bench_c"].get("ns_worst_input")
+            print(f"  step time          C {res['ns_per_call_c']:.0f} ns/call"
+                  + (f" (slowest bench input {worst:.0f} ns)" if worst is not None else "")
+                  + f", ctypes binding {res['ns_per_call_python_binding'] / 1000:.1f} us/call")
         print(f"  heap allocation    {res['heap_allocation']}")
+        sol = res.get("solver")
+        if sol:
+            ar = sol["arena"] or {}
+            print(f"  QP solver          {sol['name']}, {sol['linking']}; arena {ar.get('peak_bytes')} of "
+                  f"{ar.get('bytes')} bytes used, {ar.get('heap_fallbacks')} heap fallbacks; QP_FAILED "
+                  f"{sol['qp_failed_random']} random / {sol['qp_failed_log']} log steps")
         print(f"  replay             make -C {res['out']} check")
     return 0 if res["verified"] else 1

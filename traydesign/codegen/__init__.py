@@ -1,8 +1,10 @@
 """Code generation of the controller's hardware step: a dependency-free C function, verified.
 
-Modules: :mod:`.step` (the step as a CasADi Function), :mod:`.emit` (the output folder and
-``make``), :mod:`.binding` (ctypes loader, Python evaluator, simulator adapter), :mod:`.verify`
-(cross-checks and the recorded log), :mod:`.bench` (:func:`bench_codegen`).
+Modules: :mod:`.step` (the step as a CasADi Function), :mod:`.mpc_law` (the controllers
+study's MPC as a law: daqp QP with a certificate and an LQR-gain fallback), :mod:`.emit` (the
+output folder, daqp bundled for the MPC, and ``make``), :mod:`.binding` (ctypes loader, Python
+evaluator, simulator adapter), :mod:`.verify` (cross-checks and the recorded log),
+:mod:`.bench` (:func:`bench_codegen`).
 
 :func:`codegen` is the whole pipeline behind ``traydesign codegen``: build the step, record an
 input log from the nominal closed loop (Python step in the loop, with a motion-capture
@@ -19,9 +21,9 @@ from typing import Any
 
 from ..io import atomic_write_json
 from ..params import TraySystem
-from .bench import bench_codegen, time_c
+from .bench import bench_codegen, calls_for, time_c
 from .binding import CompiledStep, PythonStep, StepController
-from .step import BUILTIN, LawSpec, StepOptions, StepSpec, build_step
+from .step import BUILTIN, STATUS_QP_FAILED, LawSpec, StepOptions, StepSpec, build_step
 
 #: the verification tolerance (max abs error of any output, compiled vs Python)
 TOLERANCE = 1e-12
@@ -37,6 +39,8 @@ def codegen(controller: str, system: TraySystem, out_dir: str | Path, options: S
     Returns the JSON of ``traydesign codegen``: ``controller``, ``out``, ``files``, ``library``,
     ``verified_max_abs_err`` (max over ``n_verify`` random valid cases and the log replay),
     ``ns_per_call_c``, ``ns_per_call_python_binding`` (None without ``bench``) and details.
+    A solver-based step (the MPC) is timed over fewer calls (:func:`calls_for`) and reports
+    its daqp arena use (``solver``).
     """
     from . import emit, verify
 
@@ -65,6 +69,9 @@ def codegen(controller: str, system: TraySystem, out_dir: str | Path, options: S
     log_status_ok = bool((printed[:, 7].astype(int) == st).all())
     err = max(cmp_random["max_abs_err"], err_log)
     verified = err <= TOLERANCE and cmp_random["status_mismatches"] == 0 and log_status_ok
+    arena = compiled.arena()
+    if arena is not None:  # every QP solve of the verification fitted the static arena
+        verified = verified and arena["heap_fallbacks"] == 0 and arena["peak_bytes"] <= arena["bytes"]
     result: dict[str, Any] = {
         "controller": controller, "out": str(out), "files": written["files"] + ["verification.json"],
         "library": str(lib), "verified_max_abs_err": err, "ns_per_call_c": None,
@@ -75,10 +82,18 @@ def codegen(controller: str, system: TraySystem, out_dir: str | Path, options: S
                        "dropout_s": list(LOG_DROPOUT),
                        "status_counts": {int(k): int((st == k).sum()) for k in sorted(set(st.tolist()))}},
                "heap_allocation": spec.law.heap, "sha256_generated_c": written["manifest"]["sha256"][f"{emit.GEN}.c"]}
+    if spec.law.solver:
+        linking = (written["manifest"].get("solver") or {}).get("linking")
+        details["solver"] = {"name": spec.law.solver, "linking": linking,
+                             "qp_failed_random": int(sum(v for k, v in cmp_random["status_counts"].items()
+                                                         if k & STATUS_QP_FAILED)),
+                             "qp_failed_log": int(sum(1 for s in st if s & STATUS_QP_FAILED)),
+                             "arena": arena}
     if bench:
-        tc = time_c(out)
+        calls_c, calls_py = calls_for(spec)
+        tc = time_c(out, calls_c)
         result["ns_per_call_c"] = tc["ns_per_call"]
-        result["ns_per_call_python_binding"] = _time_binding(compiled, log)
+        result["ns_per_call_python_binding"] = _time_binding(compiled, log, calls_py)
         details["bench_c"] = tc
     details["wall_s"] = time.perf_counter() - t0
     result.update(details)

@@ -19,6 +19,12 @@ GOAL_NS_C_SX = 1_000.0
 GOAL_NS_C_SOLVER = 2_000_000.0
 
 
+def calls_for(spec) -> tuple[int, int]:
+    """Default (C calls, Python calls) for timing ``spec``'s step: a straight-line step is
+    timed over 1,000,000 C calls, a solver-based one (about 0.5 ms a call) over 2,000."""
+    return (1_000_000, 20_000) if not spec.law.solver else (2_000, 200)
+
+
 def bench_inputs(n: int, period: float = 0.04) -> np.ndarray:
     """The inputs ``bench.c`` cycles through, as a log (n, 9): a tray swinging 0.1 rad with a
     1.1 s period on a 0.3 m rope under a pivot at rest at (0, 0, 1) m."""
@@ -55,14 +61,18 @@ def time_evaluator(evaluator, log: np.ndarray, calls: int = 20_000) -> float:
     return (time.perf_counter_ns() - t0) / calls
 
 
-def bench_codegen(controller: str = "lqr", preset: str = "paper", calls_c: int = 1_000_000,
-                  calls_python: int = 20_000, out_dir: str | Path | None = None) -> dict[str, Any]:
+def bench_codegen(controller: str = "lqr", preset: str = "paper", calls_c: int | None = None,
+                  calls_python: int | None = None, out_dir: str | Path | None = None) -> dict[str, Any]:
     """Generate and build ``controller`` (in a temporary folder unless ``out_dir``) and time it.
 
     Returns ns per call of the raw C step (``traydesign_ctrl_step`` and the generated function
     alone, timed in C over ``calls_c`` calls), of the ctypes binding and of the CasADi Function
     evaluated in Python (``calls_python`` calls each, same inputs), the ratios to C, and whether
-    the C goal (1 us for the LQR, 2 ms for a solver-based step) is met.
+    the C goal (1 us for the LQR, 2 ms for a solver-based step) is met.  ``None`` calls:
+    :func:`calls_for` (fewer for a solver-based step such as ``mpc``).  ``ns_max_single_call_c``
+    is the slowest single API call (each timed alone; includes preemption by other load);
+    ``ns_worst_input_c`` the slowest input of the bench sequence, each input's fastest of three
+    passes (the solver's own worst case there, less sensitive to load).
     """
     from ..params import preset as get_preset
     from . import emit
@@ -71,6 +81,9 @@ def bench_codegen(controller: str = "lqr", preset: str = "paper", calls_c: int =
 
     system = get_preset(preset)
     spec = build_step(controller, system)
+    dc, dp = calls_for(spec)
+    calls_c = dc if calls_c is None else int(calls_c)
+    calls_python = dp if calls_python is None else int(calls_python)
     log = bench_inputs(1024, spec.options.period)
     with tempfile.TemporaryDirectory(prefix="traydesign-bench-") as tmp:
         out = Path(out_dir) if out_dir is not None else Path(tmp)
@@ -80,11 +93,13 @@ def bench_codegen(controller: str = "lqr", preset: str = "paper", calls_c: int =
         compiled = CompiledStep(lib)
         ns_binding = time_evaluator(compiled, log, calls_python)
         ns_python = time_evaluator(PythonStep(spec), log, calls_python)
-    goal = GOAL_NS_C_SX if spec.is_sx else GOAL_NS_C_SOLVER
+    goal = GOAL_NS_C_SOLVER if (spec.law.solver or not spec.is_sx) else GOAL_NS_C_SX
     ns_c = float(c["ns_per_call"])
     return {
-        "controller": controller, "preset": preset, "sx": spec.is_sx,
+        "controller": controller, "preset": preset, "sx": spec.is_sx, "solver": spec.law.solver or None,
         "ns_per_call_c": ns_c, "ns_per_call_c_generated": float(c["ns_per_call_generated"]),
+        "ns_max_single_call_c": float(c.get("ns_max_single_call", math.nan)),
+        "ns_worst_input_c": float(c.get("ns_worst_input", math.nan)),
         "ns_per_call_python_binding": ns_binding, "ns_per_call_python_casadi": ns_python,
         "ratio_binding_over_c": ns_binding / ns_c, "ratio_casadi_over_c": ns_python / ns_c,
         "calls_c": int(c["calls"]), "calls_python": int(calls_python),

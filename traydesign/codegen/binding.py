@@ -124,6 +124,19 @@ class CompiledStep:
     def _p(a: np.ndarray):
         return a.ctypes.data_as(_dp)
 
+    def arena(self) -> dict | None:
+        """daqp's static workspace arena of a solver-based library: ``bytes`` reserved,
+        ``peak_bytes`` most used by a solve so far (in this process), ``heap_fallbacks``
+        requests it could not serve; None for a library without a solver."""
+        try:
+            fb, total, peak = (getattr(self.lib, f"traydesign_ctrl_{n}")
+                               for n in ("heap_fallbacks", "arena_bytes", "arena_peak"))
+        except AttributeError:
+            return None
+        fb.restype = ctypes.c_long
+        total.restype = peak.restype = ctypes.c_ulong
+        return {"bytes": int(total()), "peak_bytes": int(peak()), "heap_fallbacks": int(fb())}
+
     def init(self, target_xy=None, v0_xy=None) -> np.ndarray:
         state = np.zeros(self.nx)
         tg = None if target_xy is None else _vec(target_xy, 2, "target_xy")

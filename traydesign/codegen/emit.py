@@ -2,8 +2,21 @@
 
 :func:`generate_sources` runs CasADi's ``CodeGenerator`` (not ``Function.generate`` with a
 path) in a scratch directory and refuses output holding ``#error`` (what CasADi writes for a
-plugin it cannot generate).  :func:`emit` writes every file atomically; :func:`build` runs
-``make``.
+plugin it cannot generate) or including a header of an external library that is not bundled.
+:func:`emit` writes every file atomically; :func:`build` runs ``make``.
+
+A step that calls the ``daqp`` QP solver (the MPC) gets daqp bundled (:func:`daqp_bundle`):
+daqp's headers from the CasADi wheel (``casadi/include/daqp``), its object files from the
+wheel's static archive ``libdaqpstat.a`` (all but ``codegen.c.o``, daqp's own code generator:
+unused, and the only member that is not position independent), with ``malloc``/``free``
+renamed (``objcopy --redefine-sym``) to a static arena (``traydesign_daqp_alloc.c``: daqp
+allocates and frees its workspace in every solve), and daqp's MIT license.  They are linked
+statically into both libraries and the programs.  The objects are x86-64 Linux ELF: for
+another target, build daqp from its source (same version as the headers) with the same
+renaming.  One line of the generated C is patched (:func:`patch_conic_failure`): CasADi's
+daqp call returns -1 on a failed solve, which makes the whole step return an error, while
+CasADi's own evaluation (``error_on_fail`` off) goes on with the solver's point; after the
+patch both go on, and the law's certificate selects its fallback identically.
 """
 
 from __future__ import annotations
@@ -11,9 +24,12 @@ from __future__ import annotations
 import csv
 import hashlib
 import io
+import math
+import re
 import shutil
 import subprocess
 import tempfile
+import textwrap
 from pathlib import Path
 from typing import Any
 
@@ -21,7 +37,7 @@ import casadi as ca
 import numpy as np
 
 from .. import __version__
-from ..io import atomic_write_json, atomic_write_text
+from ..io import _atomic, atomic_write_json, atomic_write_text
 from ..params import TraySystem, to_dict
 from . import step as stepmod
 from . import templates
@@ -35,6 +51,26 @@ INPUT_LOG = "input_log.csv"
 EXPECTED = "expected_commands.csv"
 LOG_COLUMNS = ("t", "r_tray_x", "r_tray_y", "r_tray_z", "r_pivot_x", "r_pivot_y", "r_pivot_z", "yaw", "dt")
 OUT_COLUMNS = ("t", "v_world_x", "v_world_y", "v_world_z", "v_base_x", "v_base_y", "v_base_z", "status")
+
+#: C headers the generated code may include without a bundled library (the C99 standard headers)
+STD_HEADERS = frozenset(f"{h}.h" for h in (
+    "assert", "complex", "ctype", "errno", "fenv", "float", "inttypes", "iso646", "limits", "locale", "math",
+    "setjmp", "signal", "stdarg", "stdbool", "stddef", "stdint", "stdio", "stdlib", "string", "tgmath", "time",
+    "wchar", "wctype"))
+#: external libraries traydesign bundles: include prefix -> name
+BUNDLED = {"daqp/": "daqp"}
+DAQP_DIR = "daqp"
+#: members of the wheel's libdaqpstat.a that are shipped (codegen.c.o is left out)
+DAQP_OBJECTS = ("api", "auxiliary", "bnb", "daqp", "daqp_prox", "factorization", "utils")
+DAQP_ALLOC = "traydesign_daqp_alloc.c"
+DAQP_LICENSE = "LICENSE.daqp"
+_RENAMED = {"malloc": "traydesign_daqp_malloc", "free": "traydesign_daqp_free"}
+_HEAP_SYMBOLS = ("malloc", "calloc", "realloc", "free", "aligned_alloc", "posix_memalign")
+#: CasADi 3.8.2's generated daqp call on a failed solve (``error_on_fail`` off)
+_CONIC_CALL = "casadi_daqp_solve(d, arg, res, iw, w);\n"
+_CONIC_FAIL = "  if (!d_qp.success) {\n    return -1;\n  }\n"
+_CONIC_PATCH = ("  /* traydesign: a failed solve does not abort the step (CasADi's own evaluation goes on with\n"
+                "     the solver's point too); the law's certificate checks the point and selects its fallback */\n")
 
 
 def _c_double(x: float) -> str:
@@ -68,18 +104,192 @@ def generate_sources(spec: stepmod.StepSpec) -> dict[str, str]:
             if line.lstrip().startswith("#error"):
                 raise ValueError(f"controller: CasADi could not generate {spec.controller!r} "
                                  f"({name}: {line.strip()})")
+    libs = external_libraries(out[f"{GEN}.c"])
+    if "daqp" in libs:
+        out[f"{GEN}.c"] = patch_conic_failure(out[f"{GEN}.c"])
     return out
+
+
+def external_libraries(c_source: str) -> set[str]:
+    """Bundled external libraries the generated C includes (e.g. ``{"daqp"}``).
+
+    ``ValueError`` for an include that is neither a standard C header nor bundled."""
+    libs = set()
+    for inc in re.findall(r"^\s*#\s*include\s*<([^>]+)>", c_source, flags=re.M):
+        if inc in STD_HEADERS:
+            continue
+        lib = next((name for prefix, name in BUNDLED.items() if inc.startswith(prefix)), None)
+        if lib is None:
+            raise ValueError(f"controller: the generated C needs <{inc}>, an external library codegen does not "
+                             f"bundle (bundled: {', '.join(sorted(BUNDLED.values()))})")
+        libs.add(lib)
+    return libs
+
+
+def patch_conic_failure(c_source: str) -> str:
+    """Let a failed daqp solve return its point instead of failing the whole step (see the
+    module docstring).  ``ValueError`` if the generated code does not have the expected form
+    (another CasADi version: check the patch before shipping)."""
+    n_call = c_source.count(_CONIC_CALL)
+    n_fail = c_source.count(_CONIC_CALL + _CONIC_FAIL)
+    if n_call == 0 or n_fail != n_call:
+        raise ValueError(f"controller: unexpected form of CasADi's daqp call ({n_call} calls, {n_fail} with the "
+                         f"failure return): cannot patch the solver-failure path for CasADi {ca.__version__}")
+    return c_source.replace(_CONIC_CALL + _CONIC_FAIL, _CONIC_CALL + _CONIC_PATCH)
+
+
+def casadi_dir() -> Path:
+    return Path(ca.__file__).resolve().parent
+
+
+def daqp_arena_bytes(n: int, n_rows: int) -> int:
+    """Bytes of the static arena for daqp's per-solve workspace with ``n`` variables and
+    ``n_rows`` general constraints: ``M = A R^-1`` (n x n_rows doubles), ``R^-1``, the
+    factors of the working set ((n+3)^2), bounds and states of the n + n_rows constraints,
+    iterates; plus 16-byte alignment of each block, and 25 % margin."""
+    m = n + n_rows
+    doubles = n * n_rows + n * n + (n + 3) ** 2 + 4 * m + 16 * n + 64
+    ints = 2 * m + 2 * n + 64
+    raw = 8 * doubles + 4 * ints + 64 * 16
+    return int(math.ceil(raw * 1.25 / 4096) * 4096)
+
+
+def _tool(name: str) -> str:
+    path = shutil.which(name)
+    if path is None:
+        raise ValueError(f"build: {name} not found (binutils; needed to bundle daqp)")
+    return path
+
+
+def daqp_objects() -> dict[str, bytes]:
+    """daqp's object files from the wheel's ``libdaqpstat.a`` with ``malloc``/``free`` renamed
+    to the arena: ``{"daqp/obj/<name>.o": bytes}``.  ``ValueError`` if an object still
+    references a heap function or is missing."""
+    archive = casadi_dir() / "libdaqpstat.a"
+    if not archive.is_file():
+        raise ValueError(f"build: daqp's static archive not found in the CasADi wheel ({archive})")
+    ar, objcopy, nm = _tool("ar"), _tool("objcopy"), _tool("nm")
+    out = {}
+    with tempfile.TemporaryDirectory(prefix="traydesign-daqp-") as tmp:
+        subprocess.run([ar, "x", str(archive)], cwd=tmp, check=True, capture_output=True)
+        for name in DAQP_OBJECTS:
+            src, dst = Path(tmp) / f"{name}.c.o", Path(tmp) / f"{name}.o"
+            if not src.is_file():
+                raise ValueError(f"build: {archive.name} has no member {src.name}")
+            args = [a for old, new in _RENAMED.items() for a in ("--redefine-sym", f"{old}={new}")]
+            subprocess.run([objcopy, *args, str(src), str(dst)], check=True, capture_output=True)
+            undefined = subprocess.run([nm, "-u", str(dst)], check=True, capture_output=True, text=True).stdout.split()
+            heap = sorted(set(undefined) & set(_HEAP_SYMBOLS))
+            if heap:
+                raise ValueError(f"build: daqp object {name}.o still references {', '.join(heap)}")
+            out[f"{DAQP_DIR}/obj/{name}.o"] = dst.read_bytes()
+    return out
+
+
+def daqp_headers() -> dict[str, str]:
+    """The daqp headers ``api.h`` needs (its include closure), from the wheel."""
+    inc = casadi_dir() / "include" / "daqp"
+    todo, out = ["api.h"], {}
+    while todo:
+        name = todo.pop()
+        if name in out:
+            continue
+        path = inc / name
+        if not path.is_file():
+            raise ValueError(f"build: daqp header {name} not found in the CasADi wheel ({inc})")
+        out[name] = path.read_text()
+        todo += re.findall(r'^\s*#\s*include\s*"([^"]+)"', out[name], flags=re.M)
+    return {f"{DAQP_DIR}/{k}": v for k, v in sorted(out.items())}
+
+
+def daqp_license() -> str:
+    path = casadi_dir() / "include" / "licenses" / "daqp-external" / "LICENSE"
+    text = path.read_text() if path.is_file() else ""
+    if "MIT License" not in text:
+        raise ValueError(f"build: daqp's license text not found in the CasADi wheel ({path})")
+    return ("daqp (https://github.com/darnstrom/daqp), as bundled with CasADi " + ca.__version__
+            + ": headers in daqp/, object files in daqp/obj (from the wheel's libdaqpstat.a,\n"
+            "malloc/free renamed to traydesign_daqp_malloc/traydesign_daqp_free).\n\n" + text)
+
+
+def solver_dims(spec: stepmod.StepSpec) -> tuple[int, int]:
+    """(QP variables, constraint rows) of a solver-based law, from its parameters."""
+    p = spec.law.parameters
+    try:
+        return int(p["qp_variables"]), int(p["qp_constraints"])
+    except KeyError:
+        raise ValueError(f"controller: law of {spec.controller!r} calls daqp but does not state its QP size "
+                         "(parameters qp_variables, qp_constraints)") from None
 
 
 def sha256(text: str) -> str:
     return hashlib.sha256(text.encode()).hexdigest()
 
 
-def template_values(spec: stepmod.StepSpec, system: TraySystem) -> dict[str, Any]:
-    o = spec.options
+def _comment(text: str, width: int = 100) -> str:
+    """``text`` as C comment lines `` *   ...`` (paragraphs kept)."""
+    out = []
+    for para in text.strip().split("\n"):
+        out += textwrap.wrap(para, width - 5) or [""]
+    return "\n".join(" *   " + ln if ln else " *" for ln in out)
+
+
+def _solver_values(spec: stepmod.StepSpec, libs: set[str]) -> dict[str, Any]:
+    """Template values that differ between a pure (LQR) step and one calling daqp."""
     law = spec.law
+    vals = {"extra_objs": "", "prebuilt": "", "prebuilt_doc": "", "include_flags": "", "shared_ldflags": "",
+            "extra_cmake_sources": "", "extra_cmake": "", "solver_api": "", "solver_readme": "",
+            "bench_calls": 1_000_000, "arena_bytes": 0, "qp_variables": 0, "qp_constraints": 0}
+    status_doc, status_def = [], []
+    for name, bit in stepmod.LAW_STATUS_CODES.items():
+        if law.has_status:
+            status_def.append(f"#define TRAYDESIGN_CTRL_{name} {bit}\n")
+    if law.has_status:
+        status_doc.append(
+            " *   TRAYDESIGN_CTRL_QP_FAILED        the QP solution failed its check (not finite, or a QP\n"
+            " *                                    constraint violated beyond the certificate tolerance):\n"
+            " *                                    this step uses the fallback law (see above)\n")
+    vals["status_law_doc"] = "".join(status_doc)
+    vals["status_law_defines"] = "".join(status_def)
     heap = ("The generated law allocates nothing." if law.heap == "none"
             else "The generated solver allocates once, at the first call, never per step.")
+    if "daqp" in libs:
+        n, rows = solver_dims(spec)
+        arena = daqp_arena_bytes(n, rows)
+        objs = " ".join(f"{DAQP_DIR}/obj/{o}.o" for o in DAQP_OBJECTS)
+        heap = (f"daqp (linked statically, see README.md) sets up its workspace in every solve; its "
+                f"malloc/free were renamed at generation to a static arena of {arena} bytes "
+                f"({DAQP_ALLOC}) that is emptied after each solve, so no heap is used.  "
+                "traydesign_ctrl_heap_fallbacks() counts requests the arena could not serve (they would go "
+                "to malloc; 0 in every verified run).  The generated QP solver memory is static too.")
+        vals.update({
+            "extra_objs": " traydesign_daqp_alloc.o", "prebuilt": " " + objs,
+            "prebuilt_doc": "# daqp, linked statically: object files from CasADi's libdaqpstat.a (x86-64 Linux, PIC),\n"
+                            "# malloc/free renamed to the static arena of traydesign_daqp_alloc.c (LICENSE.daqp: MIT)",
+            "include_flags": " -I.", "shared_ldflags": " -Wl,-Bsymbolic",
+            "extra_cmake_sources": f" {DAQP_ALLOC} " + objs,
+            "extra_cmake": ("# daqp headers (daqp/*.h) and the static arena; daqp's objects are in SOURCES\n"
+                            "target_include_directories(traydesign_ctrl_static PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})\n"
+                            "target_include_directories(traydesign_ctrl_shared PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})\n"
+                            "target_link_options(traydesign_ctrl_shared PRIVATE -Wl,-Bsymbolic)\n"),
+            "solver_api": ("\n/* daqp's workspace arena (see MEMORY AND THREADS): bytes reserved, most bytes used\n"
+                           " * by a solve so far, and requests the arena could not serve (served by malloc; 0\n"
+                           " * expected). */\n"
+                           "unsigned long traydesign_ctrl_arena_bytes(void);\n"
+                           "unsigned long traydesign_ctrl_arena_peak(void);\n"
+                           "long traydesign_ctrl_heap_fallbacks(void);\n"),
+            "bench_calls": 2000, "arena_bytes": arena, "qp_variables": n, "qp_constraints": rows,
+        })
+        vals["solver_readme"] = templates.DAQP_README.substitute(
+            casadi_version=ca.__version__, arena_bytes=arena, qp_variables=n, qp_constraints=rows,
+            objects=", ".join(f"`{o}.o`" for o in DAQP_OBJECTS), alloc=DAQP_ALLOC)
+    vals["heap_note"] = _comment(heap)
+    vals["law_text"] = _comment(law.description or "Control law: see controller.json.")
+    return vals
+
+
+def template_values(spec: stepmod.StepSpec, system: TraySystem, libs: set[str] | None = None) -> dict[str, Any]:
+    o = spec.options
     return {
         "controller": spec.controller, "version": __version__, "casadi_version": ca.__version__,
         "system_name": system.name, "period": _c_double(o.period), "rate_hz": f"{1.0 / o.period:g}",
@@ -90,15 +300,19 @@ def template_values(spec: stepmod.StepSpec, system: TraySystem) -> dict[str, Any
         "l_min": f"{stepmod.L_MIN:g}", "dt_max": _c_double(stepmod.DT_MAX), "nx": spec.nx,
         "st_startup": stepmod.STATUS_STARTUP, "st_bad_meas": stepmod.STATUS_BAD_MEASUREMENT,
         "st_bad_dt": stepmod.STATUS_BAD_DT, "st_bad_state": stepmod.STATUS_BAD_STATE,
-        "prefix": GEN, "heap_note": heap, **work_sizes(spec),
+        "prefix": GEN, **work_sizes(spec), **_solver_values(spec, libs or set()),
     }
 
 
 def manifest(spec: stepmod.StepSpec, system: TraySystem, sources: dict[str, str],
-             hand_written: dict[str, str]) -> dict[str, Any]:
+             hand_written: dict[str, str], bundled: dict[str, bytes] | None = None,
+             solver: dict[str, Any] | None = None) -> dict[str, Any]:
     """``controller.json``: what was generated, from what, with which numbers."""
     o = spec.options
     law = spec.law
+    law_bits = stepmod.LAW_STATUS_CODES if law.has_status else {}
+    digests = {name: sha256(text) for name, text in {**sources, **hand_written}.items()}
+    digests.update({name: hashlib.sha256(data).hexdigest() for name, data in (bundled or {}).items()})
     return {
         "controller": spec.controller,
         "package_version": __version__,
@@ -112,7 +326,7 @@ def manifest(spec: stepmod.StepSpec, system: TraySystem, sources: dict[str, str]
         "limits": {"a_max_mps2": o.a_max, "v_max_mps": o.v_max, "gamma_max_ms": o.gamma_max,
                    "dt_max_s": stepmod.DT_MAX, "pos_max_m": stepmod.POS_MAX, "yaw_max_rad": stepmod.YAW_MAX,
                    "l_min_m": stepmod.L_MIN, "v_est_max_mps": stepmod.V_EST_MAX},
-        "status_codes": stepmod.STATUS_CODES | {"ERR_WORK": -1},
+        "status_codes": stepmod.STATUS_CODES | law_bits | {"ERR_WORK": -1},
         "state": {"nx": spec.nx, "layout": {k: {"offset": off, "size": n} for k, (off, n) in spec.layout.items()},
                   "fields": {name: doc for name, _, doc in stepmod.STATE_FIELDS}},
         "api": {"header": "traydesign_ctrl.h", "init": "traydesign_ctrl_init", "step": "traydesign_ctrl_step",
@@ -123,7 +337,8 @@ def manifest(spec: stepmod.StepSpec, system: TraySystem, sources: dict[str, str]
         "reentrant_law": law.reentrant,
         "threading": "static work arrays, no lock: call from one thread at a time",
         "notes": law.notes,
-        "sha256": {name: sha256(text) for name, text in {**sources, **hand_written}.items()},
+        "solver": solver,
+        "sha256": digests,
     }
 
 
@@ -170,7 +385,20 @@ def emit(spec: stepmod.StepSpec, system: TraySystem, out_dir: str | Path, log: n
     """
     out = Path(out_dir)
     sources = generate_sources(spec)
-    vals = template_values(spec, system)
+    libs = external_libraries(sources[f"{GEN}.c"])
+    vals = template_values(spec, system, libs)
+    bundled: dict[str, bytes] = {}
+    solver = None
+    if "daqp" in libs:
+        bundled = {k: v.encode() for k, v in daqp_headers().items()} | daqp_objects()
+        bundled[DAQP_LICENSE] = daqp_license().encode()
+        solver = {"name": "daqp", "license": "MIT (LICENSE.daqp)", "source": f"CasADi {ca.__version__} wheel: "
+                  "include/daqp/*.h, libdaqpstat.a", "linking": "static: daqp/obj/*.o in both libraries and the "
+                  "programs", "objects": [f"{DAQP_DIR}/obj/{o}.o" for o in DAQP_OBJECTS],
+                  "target": "x86-64 Linux (ELF objects from the wheel)", "heap": f"malloc/free renamed to a static "
+                  f"arena of {vals['arena_bytes']} bytes ({DAQP_ALLOC})", "arena_bytes": vals["arena_bytes"],
+                  "patched": "generated daqp call: a failed solve returns its point (as CasADi in Python) instead "
+                             "of failing the step; the law's certificate then selects the fallback"}
     hand = {
         "traydesign_ctrl.h": templates.API_HEADER.substitute(vals),
         "traydesign_ctrl.c": templates.API_SOURCE.substitute(vals),
@@ -180,6 +408,8 @@ def emit(spec: stepmod.StepSpec, system: TraySystem, out_dir: str | Path, log: n
         "CMakeLists.txt": templates.CMAKELISTS.substitute(vals),
         "README.md": templates.README.substitute(vals),
     }
+    if "daqp" in libs:
+        hand[DAQP_ALLOC] = templates.DAQP_ALLOC.substitute(vals)
     data = {}
     if log is not None:
         data[INPUT_LOG] = log_csv(log)
@@ -187,9 +417,11 @@ def emit(spec: stepmod.StepSpec, system: TraySystem, out_dir: str | Path, log: n
         data[EXPECTED] = expected
     for name, text in {**sources, **hand, **data}.items():
         atomic_write_text(out / name, text)
-    man = manifest(spec, system, sources, hand)
+    for name, blob in bundled.items():
+        _atomic(out / name, lambda fh, b=blob: fh.write(b))
+    man = manifest(spec, system, sources, hand, bundled, solver)
     atomic_write_json(out / "controller.json", man)
-    files = sorted([*sources, *hand, *data, "controller.json"])
+    files = sorted([*sources, *hand, *data, *bundled, "controller.json"])
     return {"files": files, "manifest": man}
 
 

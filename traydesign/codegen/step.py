@@ -29,7 +29,10 @@ What it does, in order (all world frame, z up, except ``v_base``):
 
 A new controller plugs in by giving a :class:`LawSpec` (its law as a CasADi Function
 ``(x[10], z[nz]) -> (u[2], z_next[nz])``, ``z`` being the law's own memory, e.g. an MPC warm
-start).  Controllers other than the built-in ``lqr``/``lqr-noint`` are looked up as
+start; an optional third output ``status`` holds the law's own status bits, e.g.
+:data:`STATUS_QP_FAILED`, added to the step's status when the law's result is used).  The
+built-in ``mpc`` is the controllers study's winner (:mod:`traydesign.codegen.mpc_law`).
+Controllers other than the built-in ``lqr``/``lqr-noint``/``mpc`` are looked up as
 ``traydesign.controllers.<name>.codegen_law(system, a_max=..., period=..., **options)``
 returning a :class:`LawSpec` or a dict of its fields without ``name`` (so the controller
 module need not import this package: imports flow controllers -> codegen).  A law that is not SX-expandable (e.g. a solver call) makes the
@@ -51,7 +54,7 @@ from ..models import STATE_NAMES, model_length
 from ..params import TraySystem
 
 #: Built-in controllers (others are looked up as ``traydesign.controllers.<name>.codegen_law``).
-BUILTIN = ("lqr", "lqr-noint")
+BUILTIN = ("lqr", "lqr-noint", "mpc")
 
 # --- validity bounds: a value outside is a bad measurement (or a corrupt state) -------------
 POS_MAX = 1.0e4  #: m, largest accepted |component| of a measured position
@@ -67,6 +70,7 @@ STATUS_STARTUP = 1  #: first valid step after init or a restart: positions store
 STATUS_BAD_MEASUREMENT = 2  #: NaN/inf/out-of-range position or yaw, or tray at the pivot: hold
 STATUS_BAD_DT = 4  #: dt NaN, <= 0 or > DT_MAX: hold (decay over the nominal period), restart
 STATUS_BAD_STATE = 8  #: the state passed in was corrupt: re-initialized
+STATUS_QP_FAILED = 16  #: solver-based laws only: the QP answer failed its check, fallback law used
 STATUS_CODES = {
     "OK": STATUS_OK,
     "STARTUP": STATUS_STARTUP,
@@ -74,6 +78,8 @@ STATUS_CODES = {
     "BAD_DT": STATUS_BAD_DT,
     "BAD_STATE": STATUS_BAD_STATE,
 }
+#: status bits a law may set through its optional third output
+LAW_STATUS_CODES = {"QP_FAILED": STATUS_QP_FAILED}
 
 #: Common state fields: (name, size, meaning).  The law's memory ``z`` follows them.
 STATE_FIELDS = (
@@ -99,10 +105,13 @@ class LawSpec:
 
     ``function``: CasADi Function ``(x[10], z[nz]) -> (u[2], z_next[nz])``, ``x`` the reduced
     error state in :data:`traydesign.models.STATE_NAMES` order, ``u`` the pivot acceleration
-    (world xy, m/s^2; saturated afterwards).  ``z0``: initial law memory (nz,).
+    (world xy, m/s^2; saturated afterwards); optionally a third output ``status`` (scalar, a
+    sum of :data:`LAW_STATUS_CODES` bits).  ``z0``: initial law memory (nz,).
     ``uses_integral``: if False, ``gamma`` stays zero.  ``parameters``/``gains``: for the
     manifest.  ``heap``: ``'none'`` or ``'init-only'`` (a solver that allocates once).
-    ``reentrant``: True if the generated law has no static memory.
+    ``reentrant``: True if the generated law has no static memory.  ``solver``: the external
+    QP solver the generated C calls (``''`` none, ``'daqp'`` bundled by
+    :mod:`traydesign.codegen.emit`).  ``description``: one paragraph for the API header.
     """
 
     name: str
@@ -114,6 +123,12 @@ class LawSpec:
     heap: str = "none"
     reentrant: bool = True
     notes: str = ""
+    solver: str = ""
+    description: str = ""
+
+    @property
+    def has_status(self) -> bool:
+        return self.function.n_out() == 3
 
 
 @dataclass(frozen=True)
@@ -200,11 +215,16 @@ def lqr_law(system: TraySystem, integral: bool = True, q=1.0, r=0.1, length: flo
                           "closed_loop_eigenvalues_real": design.eigenvalues.real.tolist(),
                           "closed_loop_eigenvalues_imag": design.eigenvalues.imag.tolist()},
                    heap="none", reentrant=True,
-                   notes="pure SX: straight-line arithmetic, work arrays sized at generation time")
+                   notes="pure SX: straight-line arithmetic, work arrays sized at generation time",
+                   description="Control law (paper eq. 12): u = -K x with the LQR gain K of controller.json.")
 
 
 def law_for(name: str, system: TraySystem, options: StepOptions, **law_options) -> LawSpec:
     """The :class:`LawSpec` of controller ``name``."""
+    if name == "mpc":
+        from .mpc_law import mpc_law
+
+        return mpc_law(system, a_max=options.a_max, v_max=options.v_max, period=options.period, **law_options)
     if name in BUILTIN:
         return lqr_law(system, integral=(name == "lqr"), **law_options)
     if not name or not all(c.isalnum() or c in "-_" for c in name):
@@ -352,7 +372,11 @@ def _build(sym, law: LawSpec, opt: StepOptions, prefix: str):
     gamma_new = _clamp(gamma_in + h * e, -opt.gamma_max, opt.gamma_max) if law.uses_integral else zero(2)
     r_dot = vp_new if opt.pivot_velocity == "measured" else ca.vertcat(v_in, 0.0)
     x = reduced_state_function(sym)(r_ts, r_ps, vt_new, vp_new, r_dot, gamma_new, target)
-    u_law, z_law = law.function(x, z_in)
+    if law.solver:  # a solver runs on every path: give it x = 0 (cheap) where its result is unused
+        x = _sel(ca.logic_and(valid, have_prev), x, ca.DM.zeros(10, 1))
+    outs = law.function(x, z_in)
+    u_law, z_law = outs[0], outs[1]
+    law_status = outs[2] if len(outs) == 3 else None
 
     # 4. command -------------------------------------------------------------------------------
     u = _sat_norm(u_law, opt.a_max)
@@ -380,6 +404,8 @@ def _build(sym, law: LawSpec, opt: StepOptions, prefix: str):
     status = (_sel(ca.logic_and(valid, ca.logic_not(have_prev)), STATUS_STARTUP, 0)
               + _sel(meas_ok, 0, STATUS_BAD_MEASUREMENT) + _sel(dt_ok, 0, STATUS_BAD_DT)
               + _sel(state_ok, 0, STATUS_BAD_STATE))
+    if law_status is not None:  # the law's own bits count only when its result is used
+        status = status + _sel(compute, law_status, 0)
     c, sn = ca.cos(yaw_s), ca.sin(yaw_s)
     v_world = ca.vertcat(v_out, 0.0)
     v_base = ca.vertcat(c * v_out[0] + sn * v_out[1], -sn * v_out[0] + c * v_out[1], 0.0)
@@ -408,8 +434,9 @@ def build_step(controller: str, system: TraySystem, options: StepOptions | None 
     if law is None:
         law = law_for(controller, system, options, **law_options)
     fn = law.function
-    if fn.n_in() != 2 or fn.n_out() != 2 or fn.size1_in(0) != 10 or fn.size1_out(0) != 2:
-        raise ValueError(f"controller: law of {controller!r} must map (x[10], z[nz]) -> (u[2], z_next[nz])")
+    if (fn.n_in() != 2 or fn.n_out() not in (2, 3) or fn.size1_in(0) != 10 or fn.size1_out(0) != 2
+            or (fn.n_out() == 3 and fn.numel_out(2) != 1)):
+        raise ValueError(f"controller: law of {controller!r} must map (x[10], z[nz]) -> (u[2], z_next[nz][, status])")
     law_sx = law
     if not fn.is_a("SXFunction"):
         try:
@@ -431,6 +458,6 @@ def state_names(spec: StepSpec) -> list[str]:
     return out
 
 
-__all__ = ["BUILTIN", "LawSpec", "StepOptions", "StepSpec", "build_step", "lqr_law", "law_for",
-           "reduced_state_function", "state_layout", "state_names", "STATUS_CODES", "STATE_FIELDS",
-           "STATE_NAMES"]
+__all__ = ["BUILTIN", "LAW_STATUS_CODES", "LawSpec", "StepOptions", "StepSpec", "build_step", "lqr_law",
+           "law_for", "reduced_state_function", "state_layout", "state_names", "STATUS_CODES", "STATUS_QP_FAILED",
+           "STATE_FIELDS", "STATE_NAMES"]

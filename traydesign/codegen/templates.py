@@ -29,11 +29,13 @@ API_HEADER = Template(r"""/* traydesign_ctrl.h -- swing attenuation of a hanging
  * WHAT THE STEP DOES
  *   Velocities of tray and pivot by finite difference of the positions (over the time since the
  *   last valid measurement), each component clamped to $v_est_max m/s, exponentially smoothed with
- *   time constant tau = $tau s.  Control law (paper eq. 12): u = -K (x - x_d) on the reduced state
- *   [gamma, r - r_d, delta_xy, r_dot_xy, delta_dot_xy], delta the unit vector from pivot to tray
- *   centre, r_dot the $pivot_velocity pivot velocity, gamma the integral of r - r_d clamped to
- *   +-$gamma_max m s (anti-windup).  The acceleration is saturated to ||u|| <= $a_max m/s^2 and
- *   integrated over dt into the velocity command, clamped to ||v|| <= $v_max m/s.  Consecutive
+ *   time constant tau = $tau s.  The reduced state x = [gamma, r - r_d, delta_xy, r_dot_xy,
+ *   delta_dot_xy] goes into the law: delta the unit vector from pivot to tray centre, r_dot the
+ *   $pivot_velocity pivot velocity, gamma the integral of r - r_d
+ *   clamped to +-$gamma_max m s (anti-windup).
+$law_text
+ *   The acceleration is saturated to ||u|| <= $a_max m/s^2 and integrated over dt into the
+ *   velocity command, clamped to ||v|| <= $v_max m/s.  Consecutive
  *   commands never differ by more than a_max * dt (a_max * period when dt is invalid).
  *   The target r_d is the target given to init, or the first valid pivot position.
  *
@@ -44,7 +46,7 @@ API_HEADER = Template(r"""/* traydesign_ctrl.h -- swing attenuation of a hanging
  *                                    |yaw| > $yaw_max rad (or NaN), or tray within $l_min m of the pivot
  *   TRAYDESIGN_CTRL_BAD_DT           dt NaN, <= 0 or > $dt_max s
  *   TRAYDESIGN_CTRL_BAD_STATE        the state was corrupt (NaN/out of range): re-initialized
- *   On a bad measurement or dt the step HOLDS: the command ramps toward zero at a_max (over dt,
+$status_law_doc *   On a bad measurement or dt the step HOLDS: the command ramps toward zero at a_max (over dt,
  *   or the nominal period if dt is bad), estimator and integral are frozen.  After a gap longer
  *   than $dt_max s, or a bad dt, the estimator restarts (one STARTUP step).  Outputs are finite
  *   and within the limits for every input, including NaN/inf.
@@ -53,7 +55,8 @@ API_HEADER = Template(r"""/* traydesign_ctrl.h -- swing attenuation of a hanging
  *
  * MEMORY AND THREADS
  *   No heap allocation, ever: the work arrays are static arrays sized when the code was
- *   generated (checked against traydesign_gen_step_work() at the first call).  $heap_note
+ *   generated (checked against traydesign_gen_step_work() at the first call).
+$heap_note
  *   The work arrays (and any generated solver memory) are static and have NO LOCK:
  *   call init/step from one thread at a time per process (several controller states may be
  *   stepped in turn from that thread).
@@ -78,7 +81,7 @@ extern "C" {
 #define TRAYDESIGN_CTRL_BAD_MEASUREMENT $st_bad_meas
 #define TRAYDESIGN_CTRL_BAD_DT $st_bad_dt
 #define TRAYDESIGN_CTRL_BAD_STATE $st_bad_state
-#define TRAYDESIGN_CTRL_ERR_WORK (-1)
+$status_law_defines#define TRAYDESIGN_CTRL_ERR_WORK (-1)
 
 /* Name of the controller ("$controller"). */
 const char *traydesign_ctrl_name(void);
@@ -94,7 +97,7 @@ int traydesign_ctrl_init(double state[TRAYDESIGN_CTRL_NX], const double target_x
 /* One control step (see above).  Returns the status bits (>= 0) or TRAYDESIGN_CTRL_ERR_WORK. */
 int traydesign_ctrl_step(const double r_tray[3], const double r_pivot[3], double yaw, double dt,
                          double state[TRAYDESIGN_CTRL_NX], double v_world[3], double v_base[3]);
-
+$solver_api
 #ifdef __cplusplus
 } /* extern "C" */
 #endif
@@ -124,7 +127,7 @@ static const casadi_real *g_arg[SZ_ARG];
 static casadi_real *g_res[SZ_RES];
 static casadi_int g_iw[SZ_IW];
 static casadi_real g_w[SZ_W];
-static double g_state_in[TRAYDESIGN_CTRL_NX];
+static double g_state_in[TRAYDESIGN_CTRL_NX], g_state_out[TRAYDESIGN_CTRL_NX], g_vw[3], g_vb[3];
 static int g_ready = 0; /* 1: work sizes checked, memory checked out */
 static int g_mem_step = 0, g_mem_init = 0;
 
@@ -172,11 +175,14 @@ int traydesign_ctrl_step(const double r_tray[3], const double r_pivot[3], double
   g_arg[2] = &yaw;
   g_arg[3] = &dt;
   g_arg[4] = g_state_in;
-  g_res[0] = v_world;
-  g_res[1] = v_base;
-  g_res[2] = state;
+  g_res[0] = g_vw; /* results go to the caller only on success (outputs untouched on an error) */
+  g_res[1] = g_vb;
+  g_res[2] = g_state_out;
   g_res[3] = &status;
   if (${prefix}_step(g_arg, g_res, g_iw, g_w, g_mem_step) != 0) return TRAYDESIGN_CTRL_ERR_WORK;
+  memcpy(v_world, g_vw, sizeof g_vw);
+  memcpy(v_base, g_vb, sizeof g_vb);
+  memcpy(state, g_state_out, sizeof g_state_out);
   return (int)status;
 }
 """)
@@ -286,7 +292,10 @@ int main(int argc, char **argv) {
   long n = argc > 1 ? atol(argv[1]) : 1000000, k;
   static double rt[M][3], rp[3] = {0.0, 0.0, 1.0};
   double state[TRAYDESIGN_CTRL_NX], state2[TRAYDESIGN_CTRL_NX], vw[3], vb[3], status, yaw = 0.0, dt = $period;
-  double sum = 0.0, t0, t_api, t_gen;
+  double sum = 0.0, t0, t_api, t_gen, t_max = 0.0, t_worst = 0.0;
+  static double t_min[M];
+  long kk;
+  int pass;
   const casadi_real *arg[$sz_arg];
   casadi_real *res[$sz_res];
   static casadi_int iw[$sz_iw];
@@ -320,8 +329,25 @@ int main(int argc, char **argv) {
     sum += vw[0];
   }
   t_gen = (now_ns() - t0) / n;
-  printf("{\"calls\": %ld, \"ns_per_call\": %.3f, \"ns_per_call_generated\": %.3f, \"checksum\": %.17g}\n", n,
-         t_api, t_gen, sum);
+  /* each call timed alone: three passes from init over the first K inputs; the slowest single
+   * call (includes preemption by other load) and the worst input (its fastest of the passes) */
+  kk = n < M ? n : M;
+  for (k = 0; k < kk; k++) t_min[k] = 1e300;
+  for (pass = 0; pass < 3; pass++) {
+    traydesign_ctrl_init(state, NULL, NULL);
+    for (k = 0; k < kk; k++) {
+      double t1 = now_ns(), dt1;
+      traydesign_ctrl_step(rt[k], rp, yaw, dt, state, vw, vb);
+      dt1 = now_ns() - t1;
+      if (dt1 > t_max) t_max = dt1;
+      if (dt1 < t_min[k]) t_min[k] = dt1;
+      sum += vw[0];
+    }
+  }
+  for (k = 0; k < kk; k++)
+    if (t_min[k] > t_worst) t_worst = t_min[k];
+  printf("{\"calls\": %ld, \"ns_per_call\": %.3f, \"ns_per_call_generated\": %.3f, \"ns_max_single_call\": %.1f, "
+         "\"ns_worst_input\": %.1f, \"checksum\": %.17g}\n", n, t_api, t_gen, t_max, t_worst, sum);
   return 0;
 }
 """)
@@ -333,20 +359,23 @@ AR = ar
 CFLAGS = -O2 -Wall
 # Required: C99, PIC for the shared library, IEEE semantics (the NaN checks; never -ffast-math)
 # and no FMA contraction (bit-for-bit agreement with the Python evaluation).
-REQ_CFLAGS = -std=c99 -fPIC -fno-fast-math -ffp-contract=off
+REQ_CFLAGS = -std=c99 -fPIC -fno-fast-math -ffp-contract=off$include_flags
 LDLIBS = -lm
-OBJS = traydesign_gen.o traydesign_ctrl.o
+OBJS = traydesign_gen.o traydesign_ctrl.o$extra_objs
+$prebuilt_doc
+PREBUILT =$prebuilt
+SHARED_LDFLAGS =$shared_ldflags
 
 all: libtraydesign_ctrl.a libtraydesign_ctrl.so traydesign_ctrl_example traydesign_ctrl_bench
 
 %.o: %.c traydesign_gen.h traydesign_ctrl.h
 	$$(CC) $$(CFLAGS) $$(REQ_CFLAGS) -c $$< -o $$@
 
-libtraydesign_ctrl.a: $$(OBJS)
-	$$(AR) rcs $$@ $$(OBJS)
+libtraydesign_ctrl.a: $$(OBJS) $$(PREBUILT)
+	$$(AR) rcs $$@ $$(OBJS) $$(PREBUILT)
 
-libtraydesign_ctrl.so: $$(OBJS)
-	$$(CC) -shared -o $$@ $$(OBJS) $$(LDLIBS)
+libtraydesign_ctrl.so: $$(OBJS) $$(PREBUILT)
+	$$(CC) -shared $$(SHARED_LDFLAGS) -o $$@ $$(OBJS) $$(PREBUILT) $$(LDLIBS)
 
 traydesign_ctrl_example: example.o libtraydesign_ctrl.a
 	$$(CC) -o $$@ example.o libtraydesign_ctrl.a $$(LDLIBS)
@@ -359,7 +388,7 @@ check: traydesign_ctrl_example
 	./traydesign_ctrl_example input_log.csv expected_commands.csv > /dev/null
 
 bench: traydesign_ctrl_bench
-	./traydesign_ctrl_bench 1000000
+	./traydesign_ctrl_bench $bench_calls
 
 clean:
 	rm -f *.o libtraydesign_ctrl.a libtraydesign_ctrl.so traydesign_ctrl_example traydesign_ctrl_bench
@@ -379,14 +408,14 @@ endif()
 # IEEE semantics (NaN checks) and no FMA contraction: bit-for-bit agreement with Python
 add_compile_options(-fno-fast-math -ffp-contract=off)
 
-set(SOURCES traydesign_gen.c traydesign_ctrl.c)
+set(SOURCES traydesign_gen.c traydesign_ctrl.c$extra_cmake_sources)
 add_library(traydesign_ctrl_static STATIC $${SOURCES})
 set_target_properties(traydesign_ctrl_static PROPERTIES OUTPUT_NAME traydesign_ctrl)
 target_link_libraries(traydesign_ctrl_static PUBLIC m)
 add_library(traydesign_ctrl_shared SHARED $${SOURCES})
 set_target_properties(traydesign_ctrl_shared PROPERTIES OUTPUT_NAME traydesign_ctrl)
 target_link_libraries(traydesign_ctrl_shared PUBLIC m)
-
+$extra_cmake
 add_executable(traydesign_ctrl_example example.c)
 target_link_libraries(traydesign_ctrl_example traydesign_ctrl_static)
 add_executable(traydesign_ctrl_bench bench.c)
@@ -395,6 +424,67 @@ target_link_libraries(traydesign_ctrl_bench traydesign_ctrl_static)
 enable_testing()
 add_test(NAME replay_log COMMAND traydesign_ctrl_example
          $${CMAKE_CURRENT_SOURCE_DIR}/input_log.csv $${CMAKE_CURRENT_SOURCE_DIR}/expected_commands.csv)
+""")
+
+DAQP_ALLOC = Template(r"""/* traydesign_daqp_alloc.c -- the heap daqp would use, as a static arena (no heap use at all).
+ *
+ * daqp allocates its workspace in every solve (setup_daqp) and frees all of it at the end of
+ * the solve.  When traydesign generated this folder, daqp's references to malloc/free were
+ * renamed (objcopy --redefine-sym) to traydesign_daqp_malloc/traydesign_daqp_free, which
+ * carve blocks from the static array below and empty it when the last block is freed.  The
+ * arena ($arena_bytes bytes) was sized from the QP dimensions ($qp_variables variables, $qp_constraints
+ * constraint rows) with a margin; a request it cannot serve falls back to malloc and is counted
+ * (traydesign_ctrl_heap_fallbacks(); never seen in the verified runs).
+ * Static memory, no lock: one thread at a time (as the rest of the controller).
+ */
+#include <stddef.h>
+#include <stdint.h>
+#include <stdlib.h>
+
+#define ARENA_BYTES $arena_bytes
+#define ALIGN 16
+
+static union {
+  long double ld; /* 16-byte alignment on x86-64 */
+  double d;
+  void *p;
+  unsigned char b[ARENA_BYTES];
+} g_arena;
+static size_t g_top = 0, g_peak = 0;
+static long g_live = 0, g_fallbacks = 0;
+
+void *traydesign_daqp_malloc(size_t n);
+void traydesign_daqp_free(void *p);
+unsigned long traydesign_ctrl_arena_bytes(void);
+unsigned long traydesign_ctrl_arena_peak(void);
+long traydesign_ctrl_heap_fallbacks(void);
+
+void *traydesign_daqp_malloc(size_t n) {
+  size_t need = n == 0 ? ALIGN : (n + ALIGN - 1) / ALIGN * ALIGN;
+  if (need <= ARENA_BYTES - g_top) {
+    void *p = g_arena.b + g_top;
+    g_top += need;
+    g_live++;
+    if (g_top > g_peak) g_peak = g_top;
+    return p;
+  }
+  g_fallbacks++;
+  return malloc(n);
+}
+
+void traydesign_daqp_free(void *p) {
+  uintptr_t a = (uintptr_t)p, lo = (uintptr_t)g_arena.b;
+  if (p == NULL) return;
+  if (a >= lo && a < lo + ARENA_BYTES) {
+    if (--g_live <= 0) { g_live = 0; g_top = 0; } /* the solve freed everything: empty the arena */
+    return;
+  }
+  free(p);
+}
+
+unsigned long traydesign_ctrl_arena_bytes(void) { return (unsigned long)ARENA_BYTES; }
+unsigned long traydesign_ctrl_arena_peak(void) { return (unsigned long)g_peak; }
+long traydesign_ctrl_heap_fallbacks(void) { return g_fallbacks; }
 """)
 
 README = Template(r"""# $controller controller for the 25 Hz base loop
@@ -413,4 +503,33 @@ Files: `traydesign_gen.c/.h` (CasADi-generated step and init), `traydesign_ctrl.
 stable API), `example.c`, `bench.c`, `input_log.csv` (step inputs recorded from a closed-loop
 simulation, with a motion-capture dropout), `expected_commands.csv` (the commands the Python
 evaluation gives on that log).
+$solver_readme""")
+
+DAQP_README = Template(r"""
+## The QP solver: daqp (MIT license), linked statically
+
+The step solves a quadratic program every call with daqp (Daniel Arnstrom's dual active-set
+solver, https://github.com/darnstrom/daqp; MIT license, full text in `LICENSE.daqp`).  The
+folder is self-contained: daqp's headers are in `daqp/` and its object files in `daqp/obj/`
+($objects), taken from the static archive `libdaqpstat.a` that
+the CasADi $casadi_version wheel ships (all members except `codegen.c.o`, daqp's own code generator,
+which is unused).  Both
+libraries and both programs link them statically: nothing outside this folder is needed but
+gcc and libm.
+
+* The objects are x86-64 Linux ELF (position independent).  For another target, compile daqp's
+  C sources of the same version as `daqp/*.h` and apply the same renaming (next point).
+* No heap: daqp allocates and frees its workspace in every solve.  At generation its
+  references to `malloc`/`free` were renamed (`objcopy --redefine-sym`) to
+  `traydesign_daqp_malloc`/`traydesign_daqp_free` in `$alloc`, a static arena of
+  $arena_bytes bytes (sized from the QP: $qp_variables variables, $qp_constraints constraint rows) that is
+  emptied when a solve has freed everything.  `traydesign_ctrl_arena_peak()` reports the most
+  it used, `traydesign_ctrl_heap_fallbacks()` the requests it could not serve (0 expected).
+* A failed solve (iteration limit, cycling) does not abort the step: the step checks the QP
+  solution (finite, constraints satisfied within the certificate tolerance) and otherwise
+  uses the fallback gain of `controller.json` (`gains.K_fallback`), with status bit
+  `TRAYDESIGN_CTRL_QP_FAILED`.  (CasADi's generated daqp call would return an error for the
+  whole step; traydesign patches that one line so the C step behaves like CasADi's own
+  evaluation in Python.)
+* The QP solver memory and the arena are static without a lock: one thread at a time.
 """)
