@@ -32,7 +32,7 @@ Sections
 ``codegen``
     The generated controller step (:func:`traydesign.codegen.bench_codegen`): raw C timed in C,
     the ctypes binding and the CasADi Function evaluated in Python, side by side; keys
-    ``codegen_*``.
+    ``codegen_*``; ``codegen-mpc`` the same for the MPC step (``codegen_mpc_*``).
 """
 
 from __future__ import annotations
@@ -229,6 +229,15 @@ def bench_codegen_section(cfg: BenchConfig) -> dict[str, Any]:
     return {f"codegen_{k}": v for k, v in res.items()}
 
 
+@section("codegen-mpc")
+def bench_codegen_mpc_section(cfg: BenchConfig) -> dict[str, Any]:
+    """The generated MPC step (daqp inside): raw C vs ctypes binding vs CasADi in Python."""
+    from .codegen import bench_codegen
+
+    res = bench_codegen("mpc", preset=cfg.preset)
+    return {f"codegen_mpc_{k}": v for k, v in res.items()}
+
+
 def run(cfg: BenchConfig | None = None, sections: list[str] | None = None,
         progress: Callable[[str], None] | None = None) -> dict[str, Any]:
     """Run the named ``sections`` (all by default, in :data:`SECTIONS` order); one flat dict
@@ -271,14 +280,15 @@ def format_text(res: dict[str, Any]) -> str:
     if "nominal_sim_s" in res:
         lines.append(f"nominal simulation ({res['nominal_steps']} steps): {res['nominal_sim_s']:.3f} s wall, "
                      f"{res['nominal_cpu_s']:.3f} s CPU")
-    if "codegen_ns_per_call_c" in res:
-        lines.append(f"generated {res['codegen_controller']} step: C {res['codegen_ns_per_call_c']:.0f} ns/call, "
-                     f"ctypes binding {res['codegen_ns_per_call_python_binding'] / 1e3:.1f} us "
-                     f"({res['codegen_ratio_binding_over_c']:.0f}x), CasADi in Python "
-                     f"{res['codegen_ns_per_call_python_casadi'] / 1e3:.1f} us "
-                     f"({res['codegen_ratio_casadi_over_c']:.0f}x); goal <= {res['codegen_goal_ns_per_call_c']:.0f} ns: "
-                     f"{'met' if res['codegen_meets_goal'] else 'NOT met'}")
-    known = {"step", "contact", "nominal", "environment", "codegen"}
+    for pre in ("codegen_", "codegen_mpc_"):
+        if f"{pre}ns_per_call_c" in res:
+            lines.append(f"generated {res[pre + 'controller']} step: C {res[pre + 'ns_per_call_c'] / 1e3:.2f} us/call, "
+                         f"ctypes binding {res[pre + 'ns_per_call_python_binding'] / 1e3:.1f} us "
+                         f"({res[pre + 'ratio_binding_over_c']:.1f}x), CasADi in Python "
+                         f"{res[pre + 'ns_per_call_python_casadi'] / 1e3:.1f} us "
+                         f"({res[pre + 'ratio_casadi_over_c']:.1f}x); goal <= "
+                         f"{res[pre + 'goal_ns_per_call_c'] / 1e3:g} us: {'met' if res[pre + 'meets_goal'] else 'NOT met'}")
+    known = {"step", "contact", "nominal", "environment", "codegen", "codegen-mpc"}
     extra = [n for n in res.get("sections", []) if n not in known]
     if extra:
         lines.append(f"other sections: {', '.join(extra)} (see --json)")

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from .common import add_system_args, load_system, positive_float, print_json
+from .common import add_system_args, float_arg, load_system, positive_float, print_json
 
 
 def _positive_int(text: str) -> int:
@@ -14,16 +14,6 @@ def _positive_int(text: str) -> int:
         raise argparse.ArgumentTypeError(f"verify must be an integer, got {text!r}") from None
     if val <= 0:
         raise argparse.ArgumentTypeError(f"verify must be positive, got {text}")
-    return val
-
-
-def _nonneg_float(text: str) -> float:
-    try:
-        val = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"tau must be a number, got {text!r}") from None
-    if not (val >= 0 and val < float("inf")):
-        raise argparse.ArgumentTypeError(f"tau must be a non-negative number, got {text}")
     return val
 
 
@@ -44,7 +34,7 @@ def register(sub) -> None:
                    help="nominal base period, s (default 0.04 = 25 Hz)")
     p.add_argument("--a-max", type=positive_float("a-max"), default=1.0, help="acceleration limit, m/s^2 (default 1)")
     p.add_argument("--v-max", type=positive_float("v-max"), default=1.0, help="velocity limit, m/s (default 1)")
-    p.add_argument("--tau", type=_nonneg_float, default=0.02,
+    p.add_argument("--tau", type=float_arg("tau", 0.0, inclusive=True), default=0.02,
                    help="velocity smoothing time constant, s (default 0.02; 0 = raw finite difference)")
     p.add_argument("--pivot-velocity", choices=("measured", "command"), default="measured",
                    help="pivot velocity in the state: finite difference of the measured pivot (default) "
