@@ -156,3 +156,150 @@ def test_bad_config():
         MPCConfig(L, plugin="clarabel")
     with pytest.raises(ValueError, match="blocks"):
         MPCConfig(L, horizon=0.4, blocks=(1, 2))
+
+
+# --------------------------------------------------------------------------- tuned / scheduled / nonlinear
+import math  # noqa: E402
+
+import scipy.linalg as sla  # noqa: E402
+
+from traydesign.controllers.measurement import Estimator  # noqa: E402
+from traydesign.controllers.mpc import (FAST_WEIGHTS, REST_SPEED, TUNED_SLACK_WEIGHT,  # noqa: E402
+                                        NonlinearMPC, blend_amplitudes, hardware_jitter, linear_settle_time,
+                                        unconstrained_gain)
+from traydesign.models import linearize_reduced  # noqa: E402
+from traydesign.ocp import equivalent_length  # noqa: E402
+
+L_EQ = equivalent_length(SYSTEM)
+L_T = float(np.linalg.norm(SYSTEM.tray_body.c))
+HOLT = Estimator("holt", 0.4, 0.35, "smoothed")
+
+
+def _tuned(q_diag, **kw):
+    return LinearMPC(MPCConfig(L_EQ, horizon=2.0, blocks=default_blocks(50), q_diag=q_diag, r=0.1,
+                               slack_weight=TUNED_SLACK_WEIGHT, **kw), target_world=(0, 0, 0))
+
+
+def test_jitter_lyapunov_matches_a_monte_carlo_loop():
+    """Stationary noise-induced tray speed: Lyapunov on the assembled loop vs a time-domain run of
+    the plant (own ZOH), the estimator's update and the gain, 30000 samples."""
+    K = design_lqr(0.3).K
+    lyap = hardware_jitter(K, L_EQ, L_T, HOLT)
+    A, B = linearize_reduced(L_EQ)
+    M = sla.expm(np.block([[A, B], [np.zeros((2, 12))]]) * 0.04)
+    Ad, Bd = M[:10, :10], M[:10, 10:]
+    rng = np.random.default_rng(0)
+    x, s, out = np.zeros(10), None, []
+    for k in range(30000):
+        p = x[2:4] + L_T * x[4:6] + 1e-3 * rng.standard_normal(2)
+        if s is None:
+            s, ph, vh = HOLT.initial(p), p, np.zeros(2)
+        else:
+            s, ph, vh = HOLT.update(s, p, 0.04)
+        xh = np.concatenate([x[0:4], (ph - x[2:4]) / L_T, x[6:8], (vh - x[6:8]) / L_T])
+        x = Ad @ x + Bd @ (-K @ xh)
+        if k > 500:
+            out.append(L_T * np.linalg.norm(x[8:10]))
+    mc = math.sqrt(np.mean(np.square(out)))
+    assert mc == pytest.approx(lyap, rel=0.05)
+    assert 2e-3 < lyap < 2e-2  # mm/s-scale: the noise does reach the tray
+
+
+def test_tuned_weights_settle_faster_than_the_paper_weights_and_stay_quiet():
+    """The documented design numbers of FAST_WEIGHTS (linear loop) against the paper weights."""
+    fast, paper = _tuned(FAST_WEIGHTS), _tuned((1.0,) * 5)
+    t_fast, t_paper = linear_settle_time(fast, L_EQ, L_T), linear_settle_time(paper, L_EQ, L_T)
+    assert t_fast <= 1.0 < 3.0 < t_paper
+    for scale in (0.8, 1.2):  # the robustness the tuning rule asked for
+        assert linear_settle_time(fast, scale * L_EQ, L_T) <= 1.15
+    off_fast = linear_settle_time(fast, L_EQ, L_T, tilt_deg=0.0, duration=8.0, bias=(0.09, 0.0))
+    off_paper = linear_settle_time(paper, L_EQ, L_T, tilt_deg=0.0, duration=8.0, bias=(0.09, 0.0))
+    assert off_fast <= 1.3 < 4.0 < off_paper
+    assert hardware_jitter(unconstrained_gain(fast), L_EQ, L_T, HOLT) <= REST_SPEED / 3
+    assert hardware_jitter(unconstrained_gain(paper), L_EQ, L_T, HOLT) > REST_SPEED / 3
+
+
+def test_unconstrained_gain_is_the_small_state_solution():
+    mpc = _tuned(FAST_WEIGHTS)
+    x0 = np.r_[0, 0, 1e-4, 0, 2e-4, -1e-4, 0, 0, 1e-4, 0]
+    np.testing.assert_allclose(mpc.solve(x0)[0][:2], -unconstrained_gain(mpc) @ x0, atol=1e-9)
+
+
+def test_scheduled_mpc_blends_by_the_swing_amplitude():
+    a0, a1 = blend_amplitudes(HOLT, 1e-3, 0.04, L_T, 2 * math.pi / 1.0965)
+    assert a1 == pytest.approx(2 * a0) and math.radians(0.5) < a0 < math.radians(1.5)
+    mpc = _tuned(FAST_WEIGHTS, quiet_q_diag=(1.0,) * 5, blend=(a0, a1))
+    for amp, w_expect in ((0.5 * a0, 0.0), (2 * a1, 1.0), ((a0 + a1) / 2, 0.5)):
+        x0 = np.zeros(10)
+        x0[2], x0[4] = 0.003, amp  # pivot 3 mm off, tray tilted (at rest): amplitude = tilt
+        u = mpc.control(x0)
+        uf, uq = mpc.solve(x0)[0][:2], mpc.solve(x0, quiet=True)[0][:2]
+        assert mpc.blend_weight(x0) == pytest.approx(w_expect, abs=1e-12)
+        np.testing.assert_allclose(u, w_expect * uf + (1 - w_expect) * uq, atol=1e-10)
+    assert np.linalg.norm(uf - uq) > 1e-3  # the two modes do differ
+    big = mpc.state_vector(obs_at((-0.5, 0.2, 0), tilt_y=0.2))
+    assert np.linalg.norm(mpc.control(big)) <= 1.0 + 1e-9
+
+
+@pytest.fixture(scope="module")
+def nmpc_pair():
+    cfg = MPCConfig(L_EQ, horizon=2.0, blocks=default_blocks(50), q_diag=FAST_WEIGHTS, r=0.1,
+                    slack_weight=TUNED_SLACK_WEIGHT)
+    return NonlinearMPC(cfg, target_world=(0, 0, 0), solver="sqp"), LinearMPC(cfg, target_world=(0, 0, 0))
+
+
+def test_nonlinear_mpc_reproduces_the_linear_first_move_near_rest(nmpc_pair):
+    nl, lin = nmpc_pair
+    for ob in (obs_at((0.004, -0.002, 0), tilt_y=0.004), obs_at((0, 0.003, 0), tilt_y=-0.006, v_pivot=(0.01, 0, 0))):
+        nl.reset(), lin.reset()
+        u_nl, u_lin = nl(0.0, ob)[:2], lin(0.0, ob)[:2]
+        assert np.linalg.norm(u_lin) < 0.9  # no input constraint active
+        cos = u_nl @ u_lin / np.linalg.norm(u_nl) / np.linalg.norm(u_lin)
+        assert math.degrees(math.acos(min(1.0, cos))) < 2.0
+        assert np.linalg.norm(u_nl) == pytest.approx(np.linalg.norm(u_lin), rel=0.03)
+
+
+def test_nonlinear_mpc_respects_the_input_bound(nmpc_pair):
+    nl, _ = nmpc_pair
+    nl.reset()
+    U, X, ok = nl.solve(nl.full_state(obs_at((-0.4, 0.3, 0), tilt_y=0.25)))
+    assert ok and np.max(np.linalg.norm(U, axis=0)) <= 1.0 + 1e-6
+    assert np.max(np.linalg.norm(U, axis=0)) > 0.99  # the bound is active for this state
+    # the predicted nodes are the nonlinear model's: |delta| stays 1 (to the RK4 error)
+    np.testing.assert_allclose(np.linalg.norm(X[6:9], axis=0), 1.0, atol=1e-4)
+    res = simulate(SYSTEM, Sampled(nl, 0.04), duration=1.0, initial_rotvec=[0, 0.2, 0])
+    assert np.max(np.linalg.norm(res.u, axis=1)) <= 1.0 + 1e-9 and nl.failures == 0
+
+
+def test_bad_scheduled_and_nonlinear_config():
+    with pytest.raises(ValueError, match="blend"):
+        MPCConfig(L, quiet_q_diag=(1, 1, 1, 1, 1))
+    with pytest.raises(ValueError, match="q_diag"):
+        MPCConfig(L, q_diag=(1, 1, 1))
+    with pytest.raises(ValueError, match="solver"):
+        NonlinearMPC(MPCConfig(L, horizon=0.2), solver="snopt")
+
+
+def test_codegen_law_is_the_candidates_step(tmp_path, monkeypatch):
+    """codegen_law on the codegen state x equals LinearMPC.step of the same candidate, and its C
+    has no #error."""
+    from traydesign.controllers.candidates import ControllerModel, Task, mpc_config
+    from traydesign.controllers.mpc import codegen_law
+
+    spec = codegen_law(SYSTEM, candidate="mpc")
+    mpc = LinearMPC(mpc_config("mpc", Task(1.0), ControllerModel(SYSTEM)))
+    rng = np.random.default_rng(5)
+    saturated = []
+    for scale in (1e-3, 3e-3, 0.01, 0.03, 0.1, 0.3, 1.0, 3.0):
+        x = scale * np.concatenate([rng.uniform(-1, 1, 2), rng.normal(0, 1, 8)])
+        meas = np.concatenate([x[2:4], x[6:8], x[4:6], x[8:10]])
+        u_step = np.asarray(mpc.step(meas, x[:2], np.zeros(2), np.zeros(2))[0]).ravel()
+        u_law = np.asarray(spec["function"](x, np.zeros(0))[0]).ravel()
+        np.testing.assert_allclose(u_law, u_step, atol=1e-12)
+        saturated.append(np.linalg.norm(u_step) > 0.99 * np.cos(np.pi / 16))
+    assert any(saturated) and not all(saturated)  # constrained and unconstrained states were exercised
+    with pytest.raises(ValueError, match="candidate"):
+        codegen_law(SYSTEM, candidate="mpc-nl")
+    monkeypatch.chdir(tmp_path)
+    text = (tmp_path / spec["function"].generate("law.c")).read_text()
+    assert "#error" not in text and "daqp" in text.lower()

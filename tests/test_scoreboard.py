@@ -6,7 +6,12 @@ import pytest
 from studies import controllers as study
 from traydesign.controllers.base import Observation
 from traydesign.controllers.candidates import CANDIDATES, ControllerModel, Task, build
-from traydesign.controllers.measurement import Measured
+import math
+
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from traydesign.controllers.measurement import Estimator, Measured, choose_estimator
 from traydesign.params import preset
 
 METRICS = {"task_time", "ratio_to_bound", "peak_swing_deg", "s_min", "peak_accel", "final_pivot_error",
@@ -19,7 +24,10 @@ def quick():
 
 
 def test_summary_contract(quick):
-    assert set(quick) == {"bounds", "candidates", "scenarios", "results", "winner", "rule"}
+    assert {"bounds", "candidates", "scenarios", "results", "winner", "rule"} <= set(quick)
+    assert set(quick) - {"bounds", "candidates", "scenarios", "results", "winner", "rule"} == {"estimator"}
+    est = quick["estimator"]
+    assert est["rule"] and est["chosen"]["velocity_error"] <= est["families"]["current"]["velocity_error"]
     assert quick["winner"] in quick["candidates"] and quick["rule"]
     assert any(s.startswith("nominal") for s in quick["scenarios"])
     assert set(quick["bounds"]) == set(quick["scenarios"])
@@ -102,3 +110,80 @@ def test_measurement_noise_is_seeded_and_sized():
     v = m.measure(Observation(0.04, z, z, np.array([0.05, 0, 0]), z)).v_tray_world
     # 5 cm in one period: finite difference 1.25 m/s, weighted by the smoothing 0.3 (+ noise)
     assert v[0] == pytest.approx(0.3 * 0.05 / 0.04, abs=0.3 * 4 * np.sqrt(2) * 1e-3 / 0.04)
+
+
+# --------------------------------------------------------------------------- estimators
+P = 0.04
+
+
+def test_ema_noise_matches_its_closed_form():
+    """Lyapunov noise of the EMA of finite differences vs the closed form alpha sqrt(2 / (2 - alpha)) sigma / h
+    (impulse response alpha, -alpha^2 (1 - alpha)^(k-1))."""
+    for alpha in (1.0, 0.6, 0.3, 0.1):
+        _, sv = Estimator("ema", alpha).noise_std(1e-3, P)
+        assert sv == pytest.approx(alpha * math.sqrt(2 / (2 - alpha)) * 1e-3 / P, rel=1e-9)
+
+
+@pytest.mark.parametrize("est", [Estimator("ema2", 0.35), Estimator("holt", 0.4, 0.35, "smoothed")])
+def test_estimator_noise_and_response_match_the_time_domain(est):
+    """The wrapper run on noise alone and on a clean sinusoid vs the analysis of its linear form."""
+
+    class Echo:
+        def reset(self):
+            pass
+
+        def __call__(self, t, obs):
+            return np.concatenate([obs.r_tray_world, obs.v_tray_world])
+
+    z = np.zeros(3)
+    m = Measured(Echo(), noise_std=1e-3, seed=1, estimator=est)
+    out = np.array([m(P * k, Observation(P * k, z, z, z, z)) for k in range(20000)])[200:]
+    sp, sv = est.noise_std(1e-3, P)
+    assert np.std(out[:, 3]) == pytest.approx(sv, rel=0.05) and np.std(out[:, 0]) == pytest.approx(sp, rel=0.05)
+    w = 2 * math.pi / 1.0965
+    m = Measured(Echo(), noise_std=0.0, estimator=est)
+    t = P * np.arange(3000)
+    out = np.array([m(tk, Observation(tk, z, z, np.array([math.sin(w * tk) / w, 0, 0]), z)) for tk in t])
+    keep = t > 20
+    basis = np.column_stack([np.cos(w * t[keep]), np.sin(w * t[keep])])
+    c = np.linalg.lstsq(basis, out[keep, 3], rcond=None)[0]
+    gp, gv = est.response(w, P)
+    assert complex(c[0], -c[1]) == pytest.approx(gv, abs=1e-6)  # v_hat = Re(G e^{jwt}), v = cos(wt)
+
+
+@settings(max_examples=30, deadline=None)
+@given(slope=st.floats(-2, 2), alpha=st.floats(0.05, 1.0), beta=st.floats(0.05, 1.0))
+def test_holt_tracks_a_ramp_without_lag(slope, alpha, beta):
+    est = Estimator("holt", alpha, beta, "smoothed")
+    s = est.initial(np.zeros(1))
+    for k in range(1, 600):
+        s, p_hat, v_hat = est.update(s, np.array([slope * P * k]), P)
+    assert v_hat[0] == pytest.approx(slope, abs=1e-6) and p_hat[0] == pytest.approx(slope * P * 599, abs=1e-6)
+
+
+def test_smoothing_positions_first_gives_the_same_ema_velocity():
+    rng = np.random.default_rng(4)
+    p = np.cumsum(rng.normal(0, 0.01, 300))
+    est = Estimator("ema", 0.3)
+    s, v = est.initial(p[:1]), []
+    for pk in p[1:]:
+        s, _, vk = est.update(s, np.array([pk]), P)
+        v.append(vk[0])
+    ps = [p[0]]  # EMA of the positions (started at the first), then the finite difference
+    for pk in p[1:]:
+        ps.append(ps[-1] + 0.3 * (pk - ps[-1]))
+    np.testing.assert_allclose(v, np.diff(ps) / P, atol=1e-12)
+
+
+def test_estimator_choice_beats_the_previous_smoothing():
+    w = 2 * math.pi / 1.0965
+    best, table = choose_estimator(1e-3, P, w, 0.01)
+    err = best.tracking_error(1e-3, P, w, 0.01)[1]
+    assert err <= min(v["velocity_error"] for v in table.values()) + 1e-15
+    assert err < 0.8 * table["current"]["velocity_error"]
+    with pytest.raises(ValueError, match="sigma"):
+        choose_estimator(-1.0, P, w, 0.01)
+    with pytest.raises(ValueError, match="beta"):
+        Estimator("holt", 0.4)
+    with pytest.raises(ValueError, match="kind"):
+        Estimator("kalman", 0.4)

@@ -7,8 +7,11 @@ rest there -- and runs on the base's control grid (25 Hz):
 * ``ruckig``                     plain time-optimal ruckig move, open loop;
 * ``ruckig-zv``, ``ruckig-zvd``  the move shaped with ZV / ZVD impulses at the identified swing period;
 * ``ruckig-scurve``              the period-matched S-curve (move averaged over one period);
-* ``lqr``, ``lqr-noint``, ``mpc`` the plain ruckig move, then the stabilizer at arrival
-  (paper's integral LQR, LQR without the integral, the constrained MPC);
+* ``lqr``, ``lqr-noint``, ``mpc``, ``mpc-nl``  the plain ruckig move, then the stabilizer at
+  arrival: the paper's integral LQR, the LQR without the integral, the constrained linear MPC
+  with this project's tuned weights (:data:`~.mpc.FAST_WEIGHTS`, friction surrogate on), and
+  the same MPC on the nonlinear spherical model (:class:`~.mpc.NonlinearMPC`, SQP, no
+  friction surrogate);
 * ``ruckig-zv+lqr``, ``ruckig-zvd+lqr``  the shaped move, then the integral LQR at arrival.
 
 A candidate only sees a :class:`ControllerModel` -- what the designer believes about the tray
@@ -22,19 +25,23 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
 
 from ..params import GRAVITY, TraySystem
 from . import make_stabilizer
 from .base import Controller, Observation, Sampled, Schedule, VelocityCommandLoop
-from .measurement import Measured
-from .mpc import LinearMPC, MPCConfig, default_blocks, shear_model
+from .measurement import Estimator, Measured, choose_estimator
+from .mpc import (FAST_WEIGHTS, REST_SPEED, TUNED_SLACK_WEIGHT, LinearMPC, MPCConfig, NonlinearMPC,
+                  default_blocks, shear_model)
 from .shaping import Feedforward, MotionLimits, make_move, swing_period
 
-CANDIDATES = ("lqr", "lqr-noint", "mpc", "ruckig", "ruckig-zv", "ruckig-zvd", "ruckig-scurve", "ruckig-zv+lqr",
-              "ruckig-zvd+lqr")
+CANDIDATES = ("lqr", "lqr-noint", "mpc", "mpc-nl", "ruckig", "ruckig-zv", "ruckig-zvd", "ruckig-scurve",
+              "ruckig-zv+lqr", "ruckig-zvd+lqr")
+MPC_CANDIDATES = ("mpc", "mpc-nl")
 LOOPS = ("ideal", "hardware")
+NOISE_STD = 1e-3  #: m, tray-position noise of the hardware-like loop (each axis)
 
 
 @dataclass(frozen=True)
@@ -81,6 +88,17 @@ class ControllerModel:
         return GRAVITY * (self.period / (2 * math.pi)) ** 2
 
 
+@lru_cache(maxsize=8)
+def hardware_estimator(noise_std: float = NOISE_STD, period: float = 0.04, preset_name: str = "paper") -> Estimator:
+    """The tray-velocity estimator of the hardware-like loop, chosen by
+    :data:`~traydesign.controllers.measurement.ESTIMATOR_RULE` for ``noise_std`` (m), the control
+    ``period`` (s) and the identified swing frequency of the preset (at the settle speed)."""
+    from ..params import preset
+
+    omega = 2 * math.pi / swing_period(preset(preset_name), (1.0, 0.0, 0.0))
+    return choose_estimator(noise_std, period, omega, REST_SPEED)[0]
+
+
 class Timed:
     """Wraps a controller and keeps the wall time (s) of each call in :attr:`samples`."""
 
@@ -104,18 +122,29 @@ class Timed:
         return float(np.median(self.samples) * 1e6) if self.samples else math.nan
 
 
-def _stabilizer(name: str, task: Task, model: ControllerModel, mpc_options: dict | None):
-    if name in ("lqr", "lqr-noint"):
-        return make_stabilizer(name, model.system, a_max=task.limits.a_max, length=model.length,
-                               target_world=task.target_world)
-    opts = {"horizon": 2.0, "friction": True, "s_min": 0.0}
+def mpc_config(name: str, task: Task, model: ControllerModel, mpc_options: dict | None = None) -> MPCConfig:
+    """The :class:`~.mpc.MPCConfig` of MPC candidate ``name`` (``mpc``, ``mpc-nl``) for ``task``
+    under the belief ``model``; ``mpc_options`` override fields (``friction``: bool)."""
+    if name not in MPC_CANDIDATES:
+        raise ValueError(f"candidate: {name!r} is not an MPC candidate (choose from {', '.join(MPC_CANDIDATES)})")
+    opts = {"horizon": 2.0, "friction": name != "mpc-nl", "s_min": 0.0, "q_diag": FAST_WEIGHTS, "r": 0.1,
+            "slack_weight": TUNED_SLACK_WEIGHT}
     opts.update(mpc_options or {})
     friction = shear_model(model.system) if opts.pop("friction") else None
     n_steps = int(round(opts["horizon"] / task.control_period))
     opts.setdefault("blocks", default_blocks(n_steps))
-    cfg = MPCConfig(length=model.length, dt=task.control_period, a_max=task.limits.a_max,
-                    v_max=task.limits.v_max, friction=friction, **opts)
-    return LinearMPC(cfg, target_world=task.target_world)
+    return MPCConfig(length=model.length, dt=task.control_period, a_max=task.limits.a_max,
+                     v_max=task.limits.v_max, friction=friction, **opts)
+
+
+def _stabilizer(name: str, task: Task, model: ControllerModel, mpc_options: dict | None):
+    if name in ("lqr", "lqr-noint"):
+        return make_stabilizer(name, model.system, a_max=task.limits.a_max, length=model.length,
+                               target_world=task.target_world)
+    cfg = mpc_config(name, task, model, mpc_options)
+    if name == "mpc-nl":
+        return NonlinearMPC(cfg, target_world=task.target_world, solver="sqp")
+    return LinearMPC(cfg, target_world=task.target_world, name=name)
 
 
 def build(name: str, task: Task, model: ControllerModel, mpc_options: dict | None = None) -> tuple[Controller, dict]:
@@ -129,6 +158,7 @@ def build(name: str, task: Task, model: ControllerModel, mpc_options: dict | Non
         raise ValueError(f"candidate: unknown candidate {name!r} (choose from {', '.join(CANDIDATES)})")
     move_kind, stab = {
         "lqr": ("plain", "lqr"), "lqr-noint": ("plain", "lqr-noint"), "mpc": ("plain", "mpc"),
+        "mpc-nl": ("plain", "mpc-nl"),
         "ruckig": ("plain", None), "ruckig-zv": ("zv", None), "ruckig-zvd": ("zvd", None),
         "ruckig-scurve": ("scurve", None), "ruckig-zv+lqr": ("zv", "lqr"), "ruckig-zvd+lqr": ("zvd", "lqr"),
     }[name]
@@ -144,20 +174,21 @@ def build(name: str, task: Task, model: ControllerModel, mpc_options: dict | Non
     return ctrl, info
 
 
-def wrap_loop(ctrl: Controller, loop: str, task: Task, seed: int = 0, noise_std: float = 1e-3,
-              smoothing: float = 0.3) -> tuple[Controller, Timed]:
+def wrap_loop(ctrl: Controller, loop: str, task: Task, seed: int = 0, noise_std: float = NOISE_STD,
+              smoothing: float = 0.3, estimator: Estimator | None = None) -> tuple[Controller, Timed]:
     """Put ``ctrl`` in its loop; returns the outer controller and the :class:`Timed` layer.
 
     ``ideal``: zero-order hold at the control period with exact measurements.
     ``hardware``: the base is velocity-controlled at the control period
     (:class:`~traydesign.controllers.base.VelocityCommandLoop`, clamped to the task's a/v
     limits) and the tray is measured with ``noise_std`` (m) position noise, its velocity by
-    finite differences smoothed with weight ``smoothing`` (:class:`Measured`, seeded).
+    finite differences plus smoothing: ``estimator`` (e.g. :func:`hardware_estimator`), or an
+    exponential smoothing of weight ``smoothing`` if ``None`` (:class:`Measured`, seeded).
     """
     if loop not in LOOPS:
         raise ValueError(f"loop: unknown loop {loop!r} (choose from {', '.join(LOOPS)})")
     timed = Timed(ctrl)
     if loop == "ideal":
         return Sampled(timed, task.control_period), timed
-    meas = Measured(timed, noise_std=noise_std, smoothing=smoothing, seed=seed)
+    meas = Measured(timed, noise_std=noise_std, smoothing=smoothing, seed=seed, estimator=estimator)
     return VelocityCommandLoop(meas, task.control_period, task.limits.a_max, task.limits.v_max), timed
