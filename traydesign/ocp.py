@@ -74,6 +74,17 @@ def _ipopt_opts(max_iter: int) -> dict:
             "ipopt.tol": 1e-9, "ipopt.constr_viol_tol": 1e-9}
 
 
+def _solve(opti: ca.Opti, max_iter: int):
+    """Solve with IPOPT; on failure keep the last iterate (``opti.debug``) and report it."""
+    opti.solver("ipopt", _ipopt_opts(max_iter))
+    try:
+        sol, ok = opti.solve(), True
+    except RuntimeError:
+        sol, ok = opti.debug, False
+    stats = opti.stats()
+    return sol, ok and bool(stats.get("success", False)), stats
+
+
 def _rk4(f: ca.Function, nx: int, substeps: int) -> ca.Function:
     """``x_next = rk4(x, u, h)``: ``substeps`` RK4 steps of ``f`` over ``h`` with constant ``u``."""
     x, u, h = ca.SX.sym("x", nx), ca.SX.sym("u", 3), ca.SX.sym("h")
@@ -137,19 +148,12 @@ def _min_time_rest(length: float, x0: np.ndarray, r_target: np.ndarray, a_max: f
     opti.set_initial(X, xg.T)
     opti.set_initial(U, np.asarray(u_guess)[:, :2].T)
     opti.set_initial(T, T_guess)
-    opti.solver("ipopt", _ipopt_opts(max_iter))
-    try:
-        sol = opti.solve()
-        ok = True
-    except RuntimeError:
-        sol = opti.debug
-        ok = False
-    stats = opti.stats()
+    sol, ok, stats = _solve(opti, max_iter)
     Tn = float(sol.value(T))
     x = np.asarray(sol.value(X)).T
     u = np.column_stack([np.asarray(sol.value(U)).T, np.zeros(n)])
     viol = _violation(length, x0, x, u, Tn / n, substeps, r_target, a_max, v_max)
-    return OCPResult(Tn, np.linspace(0, Tn, n + 1), x, u, ok and bool(stats.get("success", False)),
+    return OCPResult(Tn, np.linspace(0, Tn, n + 1), x, u, ok,
                      str(stats.get("return_status", "")), {"iterations": int(stats.get("iter_count", -1)),
                                                            "max_violation": viol, "n": n, "length": length})
 
@@ -295,17 +299,10 @@ def worst_case_pumping(system: TraySystem, a: float = 0.5, u_guess: np.ndarray |
     opti.set_initial(Z, zg.T)
     opti.set_initial(U, np.asarray(u_guess)[:, :2].T)
     opti.set_initial(T, T_guess)
-    opti.solver("ipopt", _ipopt_opts(max_iter))
-    try:
-        sol = opti.solve()
-        ok = True
-    except RuntimeError:
-        sol = opti.debug
-        ok = False
-    stats = opti.stats()
+    sol, ok, stats = _solve(opti, max_iter)
     Tn = float(sol.value(T))
     z = np.asarray(sol.value(Z)).T
     u = np.column_stack([np.asarray(sol.value(U)).T, np.zeros(n)])
-    return OCPResult(Tn, np.linspace(0, Tn, n + 1), z, u, ok and bool(stats.get("success", False)),
+    return OCPResult(Tn, np.linspace(0, Tn, n + 1), z, u, ok,
                      str(stats.get("return_status", "")), {"iterations": int(stats.get("iter_count", -1)), "n": n,
                                                            "a": a, "margin": margin})

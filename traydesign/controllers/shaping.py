@@ -48,7 +48,20 @@ class MotionLimits:
 
 
 # --------------------------------------------------------------------------- moves
-class RuckigMove:
+class _Move:
+    """A 1D move along +x: subclasses give ``state(t) -> (p, v, a)``; the parts follow."""
+
+    def position(self, t: float) -> float:
+        return self.state(t)[0]
+
+    def velocity(self, t: float) -> float:
+        return self.state(t)[1]
+
+    def acceleration(self, t: float) -> float:
+        return self.state(t)[2]
+
+
+class RuckigMove(_Move):
     """Time-optimal rest-to-rest move of ``distance`` (m) under ``limits`` (ruckig, 1 DOF)."""
 
     def __init__(self, distance: float, limits: MotionLimits):
@@ -77,15 +90,6 @@ class RuckigMove:
             return self.distance, 0.0, 0.0
         p, v, a = self._traj.at_time(t)
         return float(p[0]), float(v[0]), float(a[0])
-
-    def position(self, t: float) -> float:
-        return self.state(t)[0]
-
-    def velocity(self, t: float) -> float:
-        return self.state(t)[1]
-
-    def acceleration(self, t: float) -> float:
-        return self.state(t)[2]
 
 
 def ruckig_move(distance: float, limits: MotionLimits = MotionLimits()) -> RuckigMove:
@@ -160,7 +164,7 @@ def _check_period(T: float) -> None:
         raise ValueError(f"period must be positive, got {T}")
 
 
-class ShapedMove:
+class ShapedMove(_Move):
     """``base`` convolved with ``shaper``: ``p(t) = sum_i A_i p_b(t - t_i)``."""
 
     def __init__(self, base, shaper: Shaper):
@@ -173,15 +177,6 @@ class ShapedMove:
         for a, d in zip(self.shaper.amplitudes, self.shaper.delays):
             out += a * np.array(self.base.state(t - d))
         return float(out[0]), float(out[1]), float(out[2])
-
-    def position(self, t: float) -> float:
-        return self.state(t)[0]
-
-    def velocity(self, t: float) -> float:
-        return self.state(t)[1]
-
-    def acceleration(self, t: float) -> float:
-        return self.state(t)[2]
 
 
 class MovingAverageMove:
