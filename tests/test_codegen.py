@@ -449,3 +449,120 @@ def test_plugin_controller_with_a_qp_solver_generates_and_matches(monkeypatch, t
     assert "malloc(" not in (tmp_path / "traydesign_gen.c").read_text()
     res = verify.compare(CompiledStep(lib), spec, verify.random_cases(spec, 1000, seed=4))
     assert res["max_abs_err"] <= 1e-12 and res["status_mismatches"] == 0
+
+
+# --- the holt tray estimator -------------------------------------------------------------------
+HOLT = StepOptions(estimator="holt", alpha=0.4, beta=0.35)
+
+
+def _delta_law():
+    """A law whose input is u = c * delta_xy (x[4:6]), small enough never to saturate: the
+    command's change reveals the tray direction the step used."""
+    x, z = ca.SX.sym("x", 10), ca.SX.sym("z", 0)
+    return LawSpec("delta", ca.Function("delta_law", [x, z], [1e-3 * x[4:6], z], ["x", "z"], ["u", "z_next"]))
+
+
+def test_holt_step_estimator_equals_measurement_estimator_update():
+    """The step's holt recursion (state r_tray_prev = level, v_tray_hat = trend) is
+    Estimator.update on a random position sequence with random h, to 1e-12; the level is the
+    tray position the law sees."""
+    from traydesign.controllers.measurement import Estimator
+
+    est = HOLT.tray_estimator()
+    assert est == Estimator("holt", 0.4, 0.35, "smoothed")
+    spec = build_step("delta", SYSTEM, HOLT, law=_delta_law())
+    py = PythonStep(spec)
+    rng = np.random.default_rng(21)
+    state, s = py.init(None, None), None
+    rp = np.array([0.1, -0.05, 0.0])
+    err_l = err_b = err_d = 0.0
+    for k in range(400):
+        p = rp + np.array([0.03, -0.02, -0.6]) + rng.normal(0.0, 0.01, 3)
+        h = rng.uniform(0.005, 0.9)
+        v_prev = spec.field(state, "v_cmd").copy()
+        vw, _, state, status = py.step(p, rp, 0.0, h, state)
+        if s is None:
+            s, p_hat = est.initial(p), p
+            assert status == STATUS_STARTUP
+        else:
+            s, p_hat, _ = est.update(s, p, h)
+            assert status == 0
+            d = (p_hat - rp) / np.linalg.norm(p_hat - rp)
+            err_d = max(err_d, float(np.abs((vw[:2] - v_prev) / (1e-3 * h) - d[:2]).max()))
+        err_l = max(err_l, float(np.abs(spec.field(state, "r_tray_prev") - s[0]).max()))
+        err_b = max(err_b, float(np.abs(spec.field(state, "v_tray_hat") - s[1]).max()))
+    assert err_l <= 1e-12 and err_b <= 1e-12
+    assert err_d <= 1e-9  # (v - v_prev) / (c h) loses ~1e-13 / 1e-5 of precision
+    # the raw position would be a different direction: the check can tell level from raw
+    assert np.abs(s[0] - p).max() > 1e-3
+
+
+def test_holt_restart_stores_zero_trend():
+    """After a bad dt the holt estimator restarts like Estimator.initial: l = p, b = 0."""
+    py = PythonStep(build_step("lqr", SYSTEM, HOLT))
+    spec = py.spec
+    state = py.init(None, None)
+    p = np.array([0.02, 0.0, -0.6])
+    for k in range(5):
+        _, _, state, _ = py.step(p + 0.01 * k, np.zeros(3), 0.0, 0.04, state)
+    assert np.abs(spec.field(state, "v_tray_hat")).max() > 0.05
+    _, _, state, status = py.step(p, np.zeros(3), 0.0, -1.0, state)
+    assert status & STATUS_BAD_DT
+    _, _, state, status = py.step(p + 0.3, np.zeros(3), 0.0, 0.04, state)
+    assert status == STATUS_STARTUP
+    np.testing.assert_array_equal(spec.field(state, "v_tray_hat"), np.zeros(3))
+    np.testing.assert_array_equal(spec.field(state, "r_tray_prev"), p + 0.3)
+
+
+@needs_gcc
+def test_holt_compiled_equals_python(tmp_path):
+    spec = build_step("lqr", SYSTEM, HOLT)
+    emit.emit(spec, SYSTEM, tmp_path)
+    lib = emit.build(tmp_path)
+    res = verify.compare(CompiledStep(lib), spec, verify.random_cases(spec, 2000, seed=5))
+    assert res["max_abs_err"] <= 1e-12 and res["status_mismatches"] == 0
+    man = json.loads((tmp_path / "controller.json").read_text())
+    assert man["parameters"]["estimator"]["kind"] == "holt" and man["parameters"]["estimator"]["alpha"] == 0.4
+    header = (tmp_path / "traydesign_ctrl.h").read_text()
+    assert "Holt level + trend" in header and "alpha = 0.4, beta = 0.35" in header
+
+
+def test_estimator_options_are_validated():
+    with pytest.raises(ValueError, match="alpha must be in"):
+        StepOptions(estimator="holt", beta=0.3)
+    with pytest.raises(ValueError, match="beta must be in"):
+        StepOptions(estimator="holt", alpha=0.3, beta=1.5)
+    with pytest.raises(ValueError, match="alpha: only the holt estimator"):
+        StepOptions(alpha=0.3)
+    with pytest.raises(ValueError, match="estimator: unknown"):
+        StepOptions(estimator="kalman")
+
+
+def test_estimator_cli_errors_are_one_line(capsys):
+    for argv in (["--estimator", "holt", "--alpha", "0.4"], ["--alpha", "0.4"],
+                 ["--estimator", "holt", "--alpha", "0.4", "--beta", "2"]):
+        assert main(["codegen", *argv, "--out", "/nonexistent/x"]) == 2
+        err = capsys.readouterr().err
+        assert ("alpha" in err or "beta" in err) and len(err.strip().splitlines()) == 1
+
+
+def test_lqr_default_estimator_is_ema_and_mpc_default_is_the_scoreboards():
+    from traydesign.codegen.step import default_options
+    from traydesign.controllers.candidates import hardware_estimator
+
+    lqr = default_options("lqr", SYSTEM)
+    assert (lqr.estimator, lqr.tau, lqr.alpha, lqr.beta) == ("ema", 0.02, None, None)
+    assert lqr == StepOptions(estimator_source=lqr.estimator_source)  # every other field the CLI default
+    est = hardware_estimator()
+    mpc = default_options("mpc", SYSTEM)
+    assert (mpc.estimator, mpc.alpha, mpc.beta) == (est.kind, est.alpha, est.beta)
+    assert mpc.tray_estimator() == est  # holt with the level passed on
+    assert default_options("mpc", SYSTEM, estimator="ema").estimator == "ema"
+
+
+@needs_gcc
+def test_manifest_records_the_ema_estimator(folder):
+    out, res = folder
+    man = json.loads((out / "controller.json").read_text())
+    assert man["parameters"]["estimator"]["kind"] == "ema" and man["parameters"]["estimator"]["tau_s"] == 0.02
+    assert res["estimator"]["kind"] == "ema"

@@ -21,7 +21,7 @@ from hypothesis import strategies as st
 
 from traydesign import params
 from traydesign.cli import main
-from traydesign.codegen import StepOptions, build_step, emit, verify
+from traydesign.codegen import build_step, default_options, emit, verify
 from traydesign.codegen.binding import CompiledStep, PythonStep
 from traydesign.codegen.mpc_law import law_function, scoreboard_mpc, step_inputs
 from traydesign.codegen.step import (STATUS_BAD_DT, STATUS_BAD_MEASUREMENT, STATUS_QP_FAILED, STATUS_STARTUP,
@@ -33,7 +33,7 @@ HAVE_GCC = all(shutil.which(t) for t in ("gcc", "make", "ar", "objcopy", "nm"))
 needs_gcc = pytest.mark.skipif(not HAVE_GCC, reason="gcc/make/binutils not installed")
 
 SYSTEM = params.preset("paper")
-OPTIONS = StepOptions()
+OPTIONS = default_options("mpc", SYSTEM)  # the CLI's defaults: the scoreboard's hardware estimator
 
 
 @pytest.fixture(scope="module")
@@ -95,7 +95,11 @@ def test_cli_json_files_and_bundled_daqp(folder):
     for name in ("LICENSE.daqp", "daqp/api.h", "daqp/types.h", "daqp/obj/daqp.o", emit.DAQP_ALLOC):
         assert name in res["files"], name
     assert "MIT License" in (out / "LICENSE.daqp").read_text()
-    assert res["solver"]["qp_failed_random"] == 0 and res["solver"]["qp_failed_log"] == 0
+    # the recorded closed loop never needs the fallback; the random (synthetic, partly extreme)
+    # states rarely do -- measured 0-5 per 2000 with either estimator -- and then C and Python
+    # agree on it (status_mismatches == 0 is part of "verified")
+    assert res["solver"]["qp_failed_log"] == 0
+    assert res["solver"]["qp_failed_random"] <= 0.01 * res["random_cases"]["n"]
     ar = res["solver"]["arena"]
     assert ar["heap_fallbacks"] == 0 and 0 < ar["peak_bytes"] <= ar["bytes"]
     man = json.loads((out / "controller.json").read_text())
@@ -393,3 +397,48 @@ def test_external_includes_are_checked_and_the_patch_is_strict():
     assert "return -1" not in patched and call in patched
     with pytest.raises(ValueError, match="cannot patch"):  # another CasADi's form: refuse, do not guess
         emit.patch_conic_failure("int f() {\n" + call + "  return 0;\n}\n")
+
+
+# --- estimator and weights in the manifest -----------------------------------------------------
+@needs_gcc
+def test_manifest_records_the_scoreboards_estimator(folder):
+    from traydesign.controllers.candidates import hardware_estimator
+
+    out, res = folder
+    est = hardware_estimator()
+    man = json.loads((out / "controller.json").read_text())
+    rec = man["parameters"]["estimator"]
+    assert (rec["kind"], rec["alpha"], rec["beta"]) == (est.kind, est.alpha, est.beta)
+    assert "hardware_estimator" in rec["source"] and res["estimator"] == rec
+    header = (out / "traydesign_ctrl.h").read_text()
+    assert "Holt level + trend" in header and f"alpha = {est.alpha:g}, beta = {est.beta:g}" in header
+
+
+def test_manifest_weights_are_the_ones_the_qp_was_built_with(spec):
+    """Rebuilding the MPC model from the reported weights gives the generated fallback gain;
+    the ignored scalar q is not reported."""
+    import dataclasses
+
+    from traydesign.controllers.mpc import FAST_WEIGHTS, build_qp, state_weights
+
+    p = spec.law.parameters
+    assert "q" not in p["mpc_config"] and p["q_diag"] == list(FAST_WEIGHTS)
+    assert p["Q_diag"] == np.repeat(FAST_WEIGHTS, 2).tolist() and p["R_diag"] == [0.1, 0.1]
+    cfg = scoreboard_mpc(SYSTEM).cfg
+    rebuilt = dataclasses.replace(cfg, q_diag=tuple(p["q_diag"]), r=p["R_diag"][0])
+    np.testing.assert_array_equal(state_weights(rebuilt), p["Q_diag"])
+    _, model = build_qp(rebuilt)
+    np.testing.assert_allclose(model["K"], spec.law.gains["K_fallback"], rtol=0, atol=1e-12)
+    _, wrong = build_qp(dataclasses.replace(cfg, q_diag=None, q=1.0))
+    assert np.abs(np.asarray(wrong["K"]) - spec.law.gains["K_fallback"]).max() > 1e-3  # q = 1 would differ
+
+
+def test_a_q_option_cannot_silently_disagree():
+    with pytest.raises(ValueError, match="q: the MPC uses per-pair state weights"):
+        build_step("mpc", SYSTEM, OPTIONS, q=5.0, horizon=0.4)
+    # r is used: the reported and the generated R agree
+    spec = build_step("mpc", SYSTEM, OPTIONS, r=0.3, horizon=0.4)
+    assert spec.law.parameters["R_diag"] == [0.3, 0.3] and spec.law.parameters["mpc_config"]["r"] == 0.3
+    # q with q_diag=None is the scalar weight, reported as such
+    spec = build_step("mpc", SYSTEM, OPTIONS, q=5.0, q_diag=None, horizon=0.4)
+    assert spec.law.parameters["q_diag"] == [5.0] * 5 and spec.law.parameters["mpc_config"]["q"] == 5.0

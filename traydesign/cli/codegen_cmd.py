@@ -34,8 +34,17 @@ def register(sub) -> None:
                    help="nominal base period, s (default 0.04 = 25 Hz)")
     p.add_argument("--a-max", type=positive_float("a-max"), default=1.0, help="acceleration limit, m/s^2 (default 1)")
     p.add_argument("--v-max", type=positive_float("v-max"), default=1.0, help="velocity limit, m/s (default 1)")
-    p.add_argument("--tau", type=float_arg("tau", 0.0, inclusive=True), default=0.02,
-                   help="velocity smoothing time constant, s (default 0.02; 0 = raw finite difference)")
+    p.add_argument("--tau", type=float_arg("tau", 0.0, inclusive=True), default=None,
+                   help="velocity smoothing time constant of the ema (pivot; tray with --estimator ema), s "
+                        "(default 0.02; 0 = raw finite difference)")
+    p.add_argument("--estimator", choices=("ema", "holt"), default=None,
+                   help="tray estimator: ema (finite difference smoothed with --tau) or holt (level + trend, "
+                        "--alpha, --beta; the level is the tray position). Default: for mpc the controllers "
+                        "study's hardware estimator (candidates.hardware_estimator()), else ema")
+    p.add_argument("--alpha", type=float_arg("alpha", 0.0), default=None,
+                   help="holt: level weight per sample, in (0, 1]")
+    p.add_argument("--beta", type=float_arg("beta", 0.0), default=None,
+                   help="holt: trend weight per sample, in (0, 1]")
     p.add_argument("--pivot-velocity", choices=("measured", "command"), default="measured",
                    help="pivot velocity in the state: finite difference of the measured pivot (default) "
                         "or the last velocity command")
@@ -49,11 +58,21 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    from ..codegen import StepOptions, codegen
+    from ..codegen import codegen
+    from ..codegen.step import default_options
 
     system = load_system(args)
-    options = StepOptions(period=args.period, a_max=args.a_max, v_max=args.v_max, tau=args.tau,
-                          pivot_velocity=args.pivot_velocity)
+    if args.estimator == "holt" and (args.alpha is None or args.beta is None):
+        raise ValueError("alpha: --estimator holt needs --alpha and --beta")
+    if args.estimator != "holt" and (args.alpha is not None or args.beta is not None):
+        raise ValueError("alpha: --alpha/--beta need --estimator holt")
+    extra = {"tau": args.tau} if args.tau is not None else {}
+    if args.estimator is not None:
+        extra.update(estimator=args.estimator, estimator_source="--estimator (command line)")
+    if args.estimator == "holt":
+        extra.update(alpha=args.alpha, beta=args.beta)
+    options = default_options(args.controller, system, period=args.period, a_max=args.a_max, v_max=args.v_max,
+                              pivot_velocity=args.pivot_velocity, **extra)
     law_options = {}
     if args.horizon is not None:
         if args.controller != "mpc":
@@ -76,6 +95,10 @@ def run(args) -> int:
             print(f"  step time          C {res['ns_per_call_c']:.0f} ns/call"
                   + (f" (slowest bench input {worst:.0f} ns)" if worst is not None else "")
                   + f", ctypes binding {res['ns_per_call_python_binding'] / 1000:.1f} us/call")
+        est = res.get("estimator") or {}
+        print(f"  tray estimator     {est.get('kind')}"
+              + (f" (alpha {est['alpha']:g}, beta {est['beta']:g}, level as position)" if est.get("kind") == "holt"
+                 else f" (tau {est.get('tau_s', 0):g} s)"))
         print(f"  heap allocation    {res['heap_allocation']}")
         sol = res.get("solver")
         if sol:

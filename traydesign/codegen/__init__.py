@@ -23,7 +23,7 @@ from ..io import atomic_write_json
 from ..params import TraySystem
 from .bench import bench_codegen, calls_for, time_c
 from .binding import CompiledStep, PythonStep, StepController
-from .step import BUILTIN, STATUS_QP_FAILED, LawSpec, StepOptions, StepSpec, build_step
+from .step import BUILTIN, STATUS_QP_FAILED, LawSpec, StepOptions, StepSpec, build_step, default_options
 
 #: the verification tolerance (max abs error of any output, compiled vs Python)
 TOLERANCE = 1e-12
@@ -47,6 +47,8 @@ def codegen(controller: str, system: TraySystem, out_dir: str | Path, options: S
     if not (isinstance(n_verify, int) and n_verify > 0):
         raise ValueError(f"verify must be a positive integer, got {n_verify}")
     t0 = time.perf_counter()
+    if options is None:  # the CLI's defaults (for the mpc: the scoreboard's estimator)
+        options = default_options(controller, system)
     spec = build_step(controller, system, options, **law_options)
     py = PythonStep(spec)
     # the log: the Python step in the nominal closed loop, with a dropout
@@ -77,6 +79,7 @@ def codegen(controller: str, system: TraySystem, out_dir: str | Path, options: S
         "library": str(lib), "verified_max_abs_err": err, "ns_per_call_c": None,
         "ns_per_call_python_binding": None,
     }
+    result["estimator"] = spec.options.estimator_dict()
     details = {"verified": verified, "tolerance": TOLERANCE, "random_cases": cmp_random,
                "log": {"rows": int(len(log)), "max_abs_err": err_log, "status_match": log_status_ok,
                        "dropout_s": list(LOG_DROPOUT),
@@ -108,5 +111,5 @@ def _time_binding(compiled: CompiledStep, log, calls: int = 20_000) -> float:
     return time_evaluator(compiled, log, calls)
 
 
-__all__ = ["BUILTIN", "CompiledStep", "LawSpec", "PythonStep", "StepController", "StepOptions", "StepSpec",
+__all__ = ["BUILTIN", "CompiledStep", "default_options", "LawSpec", "PythonStep", "StepController", "StepOptions", "StepSpec",
            "TOLERANCE", "bench_codegen", "build_step", "codegen"]

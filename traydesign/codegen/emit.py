@@ -288,13 +288,30 @@ def _solver_values(spec: stepmod.StepSpec, libs: set[str]) -> dict[str, Any]:
     return vals
 
 
+def _estimator_text(o: stepmod.StepOptions) -> str:
+    """The API header's paragraph on the velocity estimates (C comment lines)."""
+    common = (f"Velocities by finite difference of the positions over h, the time since the last valid "
+              f"measurement (each component clamped to {stepmod.V_EST_MAX:g} m/s).  Pivot: exponentially "
+              f"smoothed with time constant tau = {o.tau:g} s (weight h / (tau + h)).  ")
+    if o.estimator == "holt":
+        tray = (f"Tray: Holt level + trend smoothing per world axis, alpha = {o.alpha:g}, beta = {o.beta:g}: "
+                "l = alpha p + (1 - alpha)(l_prev + h b_prev), b = beta (l - l_prev) / h + (1 - beta) b_prev "
+                "(state r_tray_prev = l, v_tray_hat = b; a (re)start stores l = p, b = 0); the level l is "
+                "used as the tray position and b as its velocity "
+                "(= traydesign.controllers.measurement.Estimator('holt', alpha, beta, 'smoothed')).  "
+                f"Source: {o.estimator_source}.")
+    else:
+        tray = "Tray: the same exponential smoothing of its finite difference; the raw position is used."
+    return _comment(common + tray)
+
+
 def template_values(spec: stepmod.StepSpec, system: TraySystem, libs: set[str] | None = None) -> dict[str, Any]:
     o = spec.options
     return {
         "controller": spec.controller, "version": __version__, "casadi_version": ca.__version__,
         "system_name": system.name, "period": _c_double(o.period), "rate_hz": f"{1.0 / o.period:g}",
         "a_max": _c_double(o.a_max), "v_max": _c_double(o.v_max), "gamma_max": f"{o.gamma_max:g}",
-        "tau": f"{o.tau:g}", "pivot_velocity": "measured (finite-difference)" if o.pivot_velocity == "measured"
+        "tau": f"{o.tau:g}", "estimator_text": _estimator_text(o), "pivot_velocity": "measured (finite-difference)" if o.pivot_velocity == "measured"
         else "commanded (last velocity command)",
         "v_est_max": f"{stepmod.V_EST_MAX:g}", "pos_max": f"{stepmod.POS_MAX:g}", "yaw_max": f"{stepmod.YAW_MAX:g}",
         "l_min": f"{stepmod.L_MIN:g}", "dt_max": _c_double(stepmod.DT_MAX), "nx": spec.nx,
@@ -320,7 +337,7 @@ def manifest(spec: stepmod.StepSpec, system: TraySystem, sources: dict[str, str]
         "system": to_dict(system),
         "parameters": {"period_s": o.period, "rate_hz": 1.0 / o.period, "a_max_mps2": o.a_max,
                        "v_max_mps": o.v_max, "gamma_max_ms": o.gamma_max, "tau_s": o.tau,
-                       "pivot_velocity": o.pivot_velocity, **law.parameters},
+                       "pivot_velocity": o.pivot_velocity, "estimator": o.estimator_dict(), **law.parameters},
         "gains": law.gains,
         "dt_s": o.period,
         "limits": {"a_max_mps2": o.a_max, "v_max_mps": o.v_max, "gamma_max_ms": o.gamma_max,

@@ -189,6 +189,30 @@ def check_against_step(mpc, law: ca.Function, n: int = 20, seed: int = 0) -> flo
     return err
 
 
+def _weights(mpc, state_weights) -> dict[str, Any]:
+    """The weights the generated QP(s) were built with: ``Q_diag`` (10 or 8, STATE_NAMES order,
+    without the integral pair if the MPC has none), ``q_diag`` (the 5 per-pair weights),
+    ``R_diag`` (2), and for the scheduled mode the near-rest QP's ``quiet_Q_diag``."""
+    from dataclasses import replace
+
+    cfg = mpc.cfg
+    Q = state_weights(cfg)
+    pairs = (cfg.q,) * 5 if cfg.q_diag is None else tuple(cfg.q_diag)
+    out: dict[str, Any] = {"Q_diag": Q.tolist(), "Q_states": [n for n in _state_names(cfg.integral)],
+                           "q_diag": [float(v) for v in pairs], "R_diag": [float(cfg.r)] * 2,
+                           "weights_source": "q_diag (per pair gamma, r, delta, r_dot, delta_dot)"
+                           if cfg.q_diag is not None else "q (scalar times identity)"}
+    if getattr(mpc, "quiet_qp", None) is not None and cfg.quiet_q_diag is not None:
+        out["quiet_Q_diag"] = state_weights(replace(cfg, q_diag=cfg.quiet_q_diag)).tolist()
+    return out
+
+
+def _state_names(integral: bool) -> list[str]:
+    from ..models import STATE_NAMES
+
+    return list(STATE_NAMES) if integral else list(STATE_NAMES[2:])
+
+
 def mpc_law(system: TraySystem, a_max: float = 1.0, v_max: float = 1.0, period: float = 0.04,
             cert_tol: float = CERT_TOL, **options) -> LawSpec:
     """The :class:`LawSpec` of the scoreboard's MPC for ``system`` (see the module docstring).
@@ -201,6 +225,11 @@ def mpc_law(system: TraySystem, a_max: float = 1.0, v_max: float = 1.0, period: 
         raise ValueError(f"cert_tol must be a positive number, got {cert_tol}")
     mpc = scoreboard_mpc(system, a_max=a_max, v_max=v_max, period=period, **options)
     cfg = mpc.cfg
+    # a scalar q is ignored by the MPC when per-pair weights are set: refuse it rather than
+    # generate (and report) weights the caller did not ask for
+    if "q" in options and cfg.q_diag is not None:
+        raise ValueError(f"q: the MPC uses per-pair state weights q_diag={tuple(cfg.q_diag)} that override q; "
+                         "pass q_diag (5 weights) instead, or q_diag=None with q")
     if cfg.plugin != "daqp":
         raise ValueError(f"controller: MPC plugin {cfg.plugin!r} is not supported by codegen (daqp is bundled)")
     if abs(cfg.dt - period) > 1e-12:
@@ -215,11 +244,17 @@ def mpc_law(system: TraySystem, a_max: float = 1.0, v_max: float = 1.0, period: 
     fm = cfg.friction
     import dataclasses
 
+    from ..controllers.mpc import state_weights
+
     simple = {f.name: getattr(cfg, f.name) for f in dataclasses.fields(cfg)
               if isinstance(getattr(cfg, f.name), (int, float, str, bool, tuple, type(None)))}
+    if cfg.q_diag is not None:  # q is not used: do not report it as if it were
+        del simple["q"]
+    weights = _weights(mpc, state_weights)
     params: dict[str, Any] = {
         "length_m": cfg.length, "length_model": "identified (ControllerModel of the controllers study)",
         "horizon_s": cfg.horizon, "horizon_steps": cfg.n_steps, "blocks": list(cfg.block_lengths),
+        **weights,
         "friction_surrogate": fm is not None, "scheduled": quiet is not None, "mpc_config": simple,
         "qp_count": len(qps), "qp_variables": max(int(q.H.shape[0]) for q in qps),
         "qp_constraints": max(int(q.A.shape[0]) for q in qps),

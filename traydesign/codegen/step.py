@@ -15,10 +15,16 @@ What it does, in order (all world frame, z up, except ``v_base``):
    range) is re-initialized (status bit ``BAD_STATE``).  Every branch is a select
    (``if_else``), and invalid values are replaced before any arithmetic, so no NaN reaches the
    outputs.
-2. Estimate: tray and pivot velocities by finite difference over the time since the stored
-   previous positions, clamped to ``V_EST_MAX`` and exponentially smoothed with time constant
-   ``tau`` (``alpha = h / (tau + h)``).  The first valid step only stores the positions (status
-   ``STARTUP``, command unchanged); the second seeds the filter with the raw difference.
+2. Estimate (``StepOptions.estimator``), ``h`` the time since the stored previous positions.
+   The pivot velocity is always the finite difference clamped to ``V_EST_MAX`` and exponentially
+   smoothed with time constant ``tau`` (``alpha = h / (tau + h)``).  The tray: ``'ema'`` the same
+   filter as the pivot; ``'holt'`` Holt's level + trend smoothing exactly as
+   :meth:`traydesign.controllers.measurement.Estimator.update` (``position='smoothed'``):
+   ``l = alpha p + (1 - alpha)(l_prev + h b_prev)``, ``b = beta (l - l_prev) / h + (1 - beta) b_prev``
+   (``r_tray_prev`` holds ``l``, ``v_tray_hat`` holds ``b``), the level ``l`` is passed on as the
+   tray position and ``b`` as its velocity.  The first valid step only stores the positions
+   (status ``STARTUP``, command unchanged; holt: ``l = p``, ``b = 0`` as ``Estimator.initial``);
+   the second seeds the ema with the raw difference (holt: runs the recursion from ``b = 0``).
 3. Control law: the reduced error state ``x' = [gamma, r - r_d, delta_xy, r_dot_xy,
    delta_dot_xy]`` of :class:`traydesign.controllers.lqr.LQRController` (same formulas: the
    measured unit vector from the pivot to the tray centre; the integral ``gamma`` of the pivot
@@ -50,6 +56,7 @@ import casadi as ca
 import numpy as np
 
 from ..controllers.lqr import GAMMA_MAX_DEFAULT, design_lqr
+from ..controllers.measurement import Estimator
 from ..models import STATE_NAMES, model_length
 from ..params import TraySystem
 
@@ -97,6 +104,8 @@ STATE_FIELDS = (
 )
 
 PIVOT_VELOCITY = ("measured", "command")
+#: tray estimators of the step (see :class:`StepOptions`)
+ESTIMATORS = ("ema", "holt")
 
 
 @dataclass(frozen=True)
@@ -140,6 +149,11 @@ class StepOptions:
     ``tau``: velocity smoothing time constant (s; 0 = raw finite difference).
     ``pivot_velocity``: ``'measured'`` (smoothed finite difference of the pivot) or
     ``'command'`` (the last velocity command: the base is velocity controlled) as ``r_dot``.
+    ``estimator``: tray estimator, ``'ema'`` (finite difference smoothed with ``tau``, like the
+    pivot) or ``'holt'`` (:class:`traydesign.controllers.measurement.Estimator` ``('holt',
+    alpha, beta, 'smoothed')``: weights per sample ``alpha`` of the level, ``beta`` of the trend,
+    both in (0, 1]; the level is the tray position); ``alpha``/``beta`` only with ``'holt'``.
+    ``estimator_source``: where the estimator came from (for the manifest; free text).
     """
 
     period: float = 0.04
@@ -148,6 +162,10 @@ class StepOptions:
     gamma_max: float = GAMMA_MAX_DEFAULT
     tau: float = 0.02
     pivot_velocity: str = "measured"
+    estimator: str = "ema"
+    alpha: float | None = None
+    beta: float | None = None
+    estimator_source: str = "given"
 
     def __post_init__(self):
         for name in ("period", "a_max", "v_max", "gamma_max"):
@@ -161,6 +179,71 @@ class StepOptions:
         if self.pivot_velocity not in PIVOT_VELOCITY:
             raise ValueError(f"pivot_velocity: unknown source {self.pivot_velocity!r} "
                              f"(choose from {', '.join(PIVOT_VELOCITY)})")
+        if self.estimator not in ESTIMATORS:
+            raise ValueError(f"estimator: unknown estimator {self.estimator!r} (choose from {', '.join(ESTIMATORS)})")
+        if self.estimator == "holt":
+            for name in ("alpha", "beta"):
+                val = getattr(self, name)
+                if not (isinstance(val, (int, float)) and not isinstance(val, bool) and math.isfinite(val)
+                        and 0 < val <= 1):
+                    raise ValueError(f"{name} must be in (0, 1] for the holt estimator, got {val}")
+        else:
+            for name in ("alpha", "beta"):
+                if getattr(self, name) is not None:
+                    raise ValueError(f"{name}: only the holt estimator takes {name} (ema uses tau)")
+
+    def tray_estimator(self) -> Estimator | None:
+        """The :class:`~traydesign.controllers.measurement.Estimator` the step's holt estimator
+        reproduces (``None`` for ``'ema'``, whose weight depends on ``h`` through ``tau``)."""
+        if self.estimator != "holt":
+            return None
+        return Estimator("holt", float(self.alpha), float(self.beta), "smoothed")
+
+    def estimator_dict(self) -> dict[str, Any]:
+        """The tray estimator for the manifest (SI units)."""
+        if self.estimator == "holt":
+            return {"kind": "holt", "alpha": self.alpha, "beta": self.beta, "position": "smoothed (level)",
+                    "source": self.estimator_source}
+        return {"kind": "ema", "tau_s": self.tau, "alpha": f"h / (tau + h) ({self.period / (self.tau + self.period):.6g}"
+                f" at the period)", "position": "raw", "source": self.estimator_source}
+
+
+def default_options(controller: str, system: TraySystem, **overrides) -> StepOptions:
+    """The default :class:`StepOptions` of ``controller`` (the CLI's defaults).
+
+    ``mpc``: unless ``overrides`` name an ``estimator``, the tray estimator of the controllers
+    study's hardware loop, :func:`traydesign.controllers.candidates.hardware_estimator` at the
+    step's period for the system's preset (``'paper'`` when the system is not a preset), so the
+    deployed MPC filters the tray as the scoreboard's MPC did.  Other controllers: ``ema``
+    with ``tau`` = 0.02 s.  ``overrides`` are :class:`StepOptions` fields.
+    """
+    bad = sorted(set(overrides) - set(StepOptions.__dataclass_fields__))
+    if bad:
+        raise ValueError(f"{bad[0]}: not a step option")
+    if controller == "mpc" and overrides.get("estimator") is None:
+        from ..controllers.candidates import NOISE_STD, hardware_estimator
+        from ..params import PRESETS
+
+        overrides.pop("estimator", None)
+        period = overrides.get("period", StepOptions.period)
+        name = system.name if system.name in PRESETS else "paper"
+        est = hardware_estimator(NOISE_STD, float(period), name)
+        src = (f"traydesign.controllers.candidates.hardware_estimator(noise_std={NOISE_STD:g}, period={period:g}, "
+               f"preset_name={name!r}) = {est.label()}")
+        if est.kind == "holt" and est.position == "smoothed":
+            if overrides.get("alpha") is not None or overrides.get("beta") is not None:
+                raise ValueError("alpha: give --estimator holt with alpha/beta, or neither (scoreboard's estimator)")
+            overrides.update(estimator="holt", alpha=est.alpha, beta=est.beta, estimator_source=src)
+        elif est.kind == "ema":  # same filter: alpha = h / (tau + h) at h = period
+            overrides.update(estimator="ema", tau=est.tau(float(period)), estimator_source=src)
+        else:
+            raise ValueError(f"estimator: the hardware loop's estimator {est.label()} is not supported by codegen "
+                             f"(choose --estimator ema|holt)")
+    else:
+        overrides = {k: v for k, v in overrides.items() if v is not None or k in ("alpha", "beta")}
+        overrides.setdefault("estimator_source", "default (ema, tau 0.02 s)" if "estimator" not in overrides
+                             else "given")
+    return StepOptions(**overrides)
 
 
 @dataclass(frozen=True)
@@ -363,15 +446,27 @@ def _build(sym, law: LawSpec, opt: StepOptions, prefix: str):
     vt_raw = _clamp((r_ts - rt_prev) / h, -V_EST_MAX, V_EST_MAX)
     vp_raw = _clamp((r_ps - rp_prev) / h, -V_EST_MAX, V_EST_MAX)
     alpha = h / (opt.tau + h)
-    vt_new = _sel(running, vt_hat + alpha * (vt_raw - vt_hat), vt_raw)
     vp_new = _sel(running, vp_hat + alpha * (vp_raw - vp_hat), vp_raw)
+    if opt.estimator == "holt":  # Estimator.update(kind='holt', position='smoothed'), per axis
+        a_l, b_t = float(opt.alpha), float(opt.beta)
+        trend_prev = _sel(running, vt_hat, zero(3))  # after the stored first sample: b = 0
+        level = a_l * r_ts + (1 - a_l) * (rt_prev + h * trend_prev)
+        trend = b_t * (level - rt_prev) / h + (1 - b_t) * trend_prev
+        # bounds only keep the state valid at absurd inputs (never active in operation)
+        level = _clamp(level, -POS_MAX, POS_MAX)
+        vt_new = _clamp(trend, -V_EST_MAX, V_EST_MAX)
+        # the level is the tray position (the raw one if the level sits on the pivot)
+        r_tray_est = _sel(ca.sqrt(ca.sumsqr(level - r_ps)) >= L_MIN, level, r_ts)
+    else:
+        vt_new = _sel(running, vt_hat + alpha * (vt_raw - vt_hat), vt_raw)
+        level = r_tray_est = r_ts
     target = _sel(target_set > 0.5, target_in, r_ps[:2])
 
     # 3. law -----------------------------------------------------------------------------------
     e = r_ps[:2] - target
     gamma_new = _clamp(gamma_in + h * e, -opt.gamma_max, opt.gamma_max) if law.uses_integral else zero(2)
     r_dot = vp_new if opt.pivot_velocity == "measured" else ca.vertcat(v_in, 0.0)
-    x = reduced_state_function(sym)(r_ts, r_ps, vt_new, vp_new, r_dot, gamma_new, target)
+    x = reduced_state_function(sym)(r_tray_est, r_ps, vt_new, vp_new, r_dot, gamma_new, target)
     if law.solver:  # a solver runs on every path: give it x = 0 (cheap) where its result is unused
         x = _sel(ca.logic_and(valid, have_prev), x, ca.DM.zeros(10, 1))
     outs = law.function(x, z_in)
@@ -390,9 +485,10 @@ def _build(sym, law: LawSpec, opt: StepOptions, prefix: str):
     n_phase = _sel(ca.logic_and(ca.logic_not(valid), h > DT_MAX), 0.0, n_phase)
     n_target_set = _sel(valid, 1.0, target_set)
     n_target = _sel(valid, target, target_in)
-    n_rt = _sel(valid, r_ts, rt_prev)
+    n_rt = _sel(compute, level, _sel(valid, r_ts, rt_prev))  # holt: the level (ema: the raw position)
     n_rp = _sel(valid, r_ps, rp_prev)
-    n_vt = _sel(compute, vt_new, vt_hat)
+    # holt: a (re)start stores b = 0 with l = p, as Estimator.initial
+    n_vt = _sel(compute, vt_new, _sel(valid, zero(3), vt_hat) if opt.estimator == "holt" else vt_hat)
     n_vp = _sel(compute, vp_new, vp_hat)
     n_gamma = _sel(compute, gamma_new, gamma_in)
     n_gap = _sel(valid, 0.0, _sel(ca.logic_and(dt_ok, h <= DT_MAX), h, 0.0))
@@ -458,6 +554,6 @@ def state_names(spec: StepSpec) -> list[str]:
     return out
 
 
-__all__ = ["BUILTIN", "LAW_STATUS_CODES", "LawSpec", "StepOptions", "StepSpec", "build_step", "lqr_law",
+__all__ = ["BUILTIN", "ESTIMATORS", "LAW_STATUS_CODES", "default_options", "LawSpec", "StepOptions", "StepSpec", "build_step", "lqr_law",
            "law_for", "reduced_state_function", "state_layout", "state_names", "STATUS_CODES", "STATUS_QP_FAILED",
            "STATE_FIELDS", "STATE_NAMES"]

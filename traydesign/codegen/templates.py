@@ -27,9 +27,8 @@ API_HEADER = Template(r"""/* traydesign_ctrl.h -- swing attenuation of a hanging
  *   state[TRAYDESIGN_CTRL_NX]  controller memory, owned by the caller, updated in place
  *
  * WHAT THE STEP DOES
- *   Velocities of tray and pivot by finite difference of the positions (over the time since the
- *   last valid measurement), each component clamped to $v_est_max m/s, exponentially smoothed with
- *   time constant tau = $tau s.  The reduced state x = [gamma, r - r_d, delta_xy, r_dot_xy,
+$estimator_text
+ *   The reduced state x = [gamma, r - r_d, delta_xy, r_dot_xy,
  *   delta_dot_xy] goes into the law: delta the unit vector from pivot to tray centre, r_dot the
  *   $pivot_velocity pivot velocity, gamma the integral of r - r_d
  *   clamped to +-$gamma_max m s (anti-windup).
