@@ -82,3 +82,32 @@ def test_bad_config_exits_2(tmp_path, content, needle):
 def test_help_lists_commands():
     code, out, _ = run_cli("--help")
     assert code == 0 and "params" in out and "model" in out
+
+
+def test_file_system_errors_exit_2_with_one_line(tmp_path):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("x")
+    code, _, err = run_cli("study", "pump-failure", "--quick", "--out", str(blocker / "sub"))
+    assert code == 2 and len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    code, _, err = run_cli("simulate", "--save", str(tmp_path), "--duration", "0.1")
+    assert code == 2 and "folder" in err
+
+
+def test_simulate_rejects_dt_that_does_not_divide_the_profile():
+    code, _, err = run_cli("simulate", "--dt", "0.03")
+    assert code == 2 and "dt" in err
+
+
+def test_atomic_writes_have_ordinary_permissions(tmp_path):
+    import os
+    import stat
+
+    from traydesign.io import atomic_write_text
+
+    path = tmp_path / "out.txt"
+    atomic_write_text(path, "hello")
+    umask = os.umask(0)
+    os.umask(umask)
+    assert stat.S_IMODE(path.stat().st_mode) == 0o666 & ~umask
+    with pytest.raises(ValueError, match="folder"):
+        atomic_write_text(tmp_path, "x")

@@ -278,28 +278,3 @@ def test_bad_scheduled_and_nonlinear_config():
         MPCConfig(L, q_diag=(1, 1, 1))
     with pytest.raises(ValueError, match="solver"):
         NonlinearMPC(MPCConfig(L, horizon=0.2), solver="snopt")
-
-
-def test_codegen_law_is_the_candidates_step(tmp_path, monkeypatch):
-    """codegen_law on the codegen state x equals LinearMPC.step of the same candidate, and its C
-    has no #error."""
-    from traydesign.controllers.candidates import ControllerModel, Task, mpc_config
-    from traydesign.controllers.mpc import codegen_law
-
-    spec = codegen_law(SYSTEM, candidate="mpc")
-    mpc = LinearMPC(mpc_config("mpc", Task(1.0), ControllerModel(SYSTEM)))
-    rng = np.random.default_rng(5)
-    saturated = []
-    for scale in (1e-3, 3e-3, 0.01, 0.03, 0.1, 0.3, 1.0, 3.0):
-        x = scale * np.concatenate([rng.uniform(-1, 1, 2), rng.normal(0, 1, 8)])
-        meas = np.concatenate([x[2:4], x[6:8], x[4:6], x[8:10]])
-        u_step = np.asarray(mpc.step(meas, x[:2], np.zeros(2), np.zeros(2))[0]).ravel()
-        u_law = np.asarray(spec["function"](x, np.zeros(0))[0]).ravel()
-        np.testing.assert_allclose(u_law, u_step, atol=1e-12)
-        saturated.append(np.linalg.norm(u_step) > 0.99 * np.cos(np.pi / 16))
-    assert any(saturated) and not all(saturated)  # constrained and unconstrained states were exercised
-    with pytest.raises(ValueError, match="candidate"):
-        codegen_law(SYSTEM, candidate="mpc-nl")
-    monkeypatch.chdir(tmp_path)
-    text = (tmp_path / spec["function"].generate("law.c")).read_text()
-    assert "#error" not in text and "daqp" in text.lower()

@@ -399,8 +399,10 @@ def loads_toml(text: str) -> TraySystem:
 def load(path: str | Path) -> TraySystem:
     """Load a system from a TOML file; ``ValueError`` if missing or invalid."""
     p = Path(path)
-    if not p.is_file():
+    if not p.exists():
         raise ValueError(f"config: no such file {str(p)!r}")
+    if not p.is_file():
+        raise ValueError(f"config: not a file {str(p)!r}")
     return loads_toml(p.read_text())
 
 

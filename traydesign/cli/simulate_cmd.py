@@ -9,6 +9,7 @@ Sec. VI-C instead (a = 0.5 m/s^2 for 2 s, then eq. (11) with the same magnitude)
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 
 from .common import add_system_args, float_arg, load_system, positive_float, print_json
 
@@ -78,9 +79,15 @@ def run(args) -> int:
         raise ValueError("point-mass: the point-mass limit is a hanging-tray mode (drop --tray static)")
     if args.pump and args.stabilize is not None:
         raise ValueError("stabilize: --pump runs eq. (11) after the push, with no stabilizer")
+    if args.save and Path(args.save).is_dir():
+        raise ValueError(f"save: {args.save} is a folder, expected a file name")
     system = _system(args)
     mode = "point-mass" if args.point_mass else args.tray
     accel = args.accel if args.accel is not None else (0.5 if args.pump else 1.0)
+    steps_per_phase = 2.0 / args.dt  # every phase of both experiments lasts 2 s
+    if abs(steps_per_phase - round(steps_per_phase)) > 1e-6:
+        raise ValueError(f"dt must divide the profile's 2 s phases (a sampled profile would not end at rest), "
+                         f"got {args.dt}")
     if accel < 0:
         raise ValueError(f"accel must be non-negative, got {accel}")
     if args.pump:

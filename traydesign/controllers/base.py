@@ -88,7 +88,7 @@ class Trapezoid:
 
     def accel_at(self, t: float) -> float:
         tau = t - self.t0
-        # half-step tolerance so a sampled profile puts exactly t_acc/dt steps in each phase
+        # round-off tolerance so a step grid that divides the phases puts t_acc/dt steps in each
         eps = 1e-9
         if tau < -eps or tau >= self.duration - eps:
             return 0.0

@@ -20,7 +20,8 @@ Condensing eliminates the states: the decision vector is ``U`` (2N inputs) plus 
 with a dense Hessian, so an active-set dense solver (``daqp``, CasADi plugin with C code
 generation) solves it.  :attr:`LinearMPC.step` is a ``casadi.Function`` mapping the
 measurement and the controller state to the input and the next state; it contains the QP
-solver call and can be code-generated (:func:`codegen_law` gives it on the codegen state).
+solver call and can be code-generated (``traydesign codegen --controller mpc``, see
+:mod:`traydesign.codegen.mpc_law`).
 
 Weights.  Unlike the LQR (the paper's ``Q = 1``, ``R = 0.1``), the MPC's weights are this
 project's design: per-pair state weights ``q_diag`` (gamma, r, delta, r_dot, delta_dot) with
@@ -934,39 +935,3 @@ class NonlinearMPC:
             u = self._linear_inputs(x0)[:, 0]
         self.gamma = np.clip(self.gamma + self.cfg.dt * x0[3:5], -self.cfg.gamma_max, self.cfg.gamma_max)
         return saturate(np.array([u[0], u[1], 0.0]), self.cfg.a_max)
-
-
-# --------------------------------------------------------------------------- code generation
-def codegen_law(system: TraySystem, *, a_max: float = 1.0, period: float = 0.04, candidate: str = "mpc",
-                v_max: float = 1.0, **mpc_options) -> dict:
-    """The linear MPC candidate ``candidate`` (``mpc``) of the controllers study as a
-    code-generation law: a dict of :class:`traydesign.codegen.step.LawSpec` fields (without
-    ``name``), so this module need not import the code generator.
-
-    ``function``: ``(x[10], z[0]) -> (u[2], z_next[0])`` with ``x`` the reduced error state in
-    :data:`traydesign.models.STATE_NAMES` order: :attr:`LinearMPC.law` (both QPs and the blend
-    in scheduled mode) at ``x`` (``x[2:]`` without the integral).  The MPC is built exactly as
-    :func:`traydesign.controllers.candidates.build` builds it for ``system`` (nominal belief)
-    with the limits ``a_max`` (m/s^2), ``v_max`` (m/s) and the control ``period`` (s).
-    """
-    from .candidates import MPC_CANDIDATES, ControllerModel, Task, mpc_config
-    from .shaping import MotionLimits
-
-    if candidate not in MPC_CANDIDATES or candidate == "mpc-nl":
-        raise ValueError(f"candidate: {candidate!r} is not a linear MPC candidate (choose mpc)")
-    task = Task(distance=1.0, limits=MotionLimits(v_max=v_max, a_max=a_max), control_period=period)
-    cfg = mpc_config(candidate, task, ControllerModel(system), mpc_options or None)
-    mpc = LinearMPC(cfg, name=candidate)
-    x, z = ca.SX.sym("x", 10), ca.SX.sym("z", 0)
-    x0 = x if cfg.integral else x[2:]
-    u = mpc.law(x0, ca.DM.zeros(2))
-    fn = ca.Function(f"{candidate.replace('-', '_')}_law", [x, z], [u, z], ["x", "z"], ["u", "z_next"])
-    params = {"candidate": candidate, "length_m": cfg.length, "horizon_s": cfg.horizon,
-              "blocks": list(cfg.block_lengths), "q_diag": list(state_weights(cfg)), "r": cfg.r,
-              "quiet_q_diag": None if cfg.quiet_q_diag is None else list(cfg.quiet_q_diag),
-              "blend_rad": None if cfg.blend is None else list(cfg.blend), "swing_omega": mpc.swing_omega,
-              "friction_surrogate": cfg.friction is not None, "plugin": cfg.plugin,
-              "qp_variables": int(mpc.qp.H.shape[0]), "qp_constraints": int(mpc.qp.A.shape[0])}
-    return {"function": fn, "z0": np.zeros(0), "uses_integral": cfg.integral, "parameters": params,
-            "gains": {"K_unconstrained": unconstrained_gain(mpc).tolist()}, "heap": "none", "reentrant": False,
-            "notes": f"{cfg.plugin} QP solve(s) inside the law ({1 + (mpc.quiet_qp is not None)} per step)"}
