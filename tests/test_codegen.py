@@ -44,20 +44,11 @@ def py_step(spec):
 
 
 @pytest.fixture(scope="module")
-def folder(tmp_path_factory):
+def folder(codegen_cli):
     """The folder written by ``traydesign codegen --json`` (the real command), and its JSON."""
     if not HAVE_GCC:
         pytest.skip("gcc/make not installed")
-    out = tmp_path_factory.mktemp("codegen") / "lqr"
-    import contextlib
-    import io
-
-    buf = io.StringIO()
-    with contextlib.redirect_stdout(buf):
-        rc = main(["codegen", "--controller", "lqr", "--preset", "paper", "--out", str(out), "--json",
-                   "--verify", "500", "--no-bench"])
-    assert rc == 0
-    return out, json.loads(buf.getvalue())
+    return codegen_cli("lqr", 500)
 
 
 @pytest.fixture(scope="module")

@@ -5,8 +5,6 @@ paths; no heap use per step (valgrind); the folder builds on its own (make, CMak
 
 from __future__ import annotations
 
-import contextlib
-import io
 import json
 import math
 import shutil
@@ -47,17 +45,11 @@ def py_step(spec):
 
 
 @pytest.fixture(scope="module")
-def folder(tmp_path_factory):
+def folder(codegen_cli):
     """The folder written by ``traydesign codegen --controller mpc --json`` (built once)."""
     if not HAVE_GCC:
         pytest.skip("gcc/make/binutils not installed")
-    out = tmp_path_factory.mktemp("codegen") / "mpc"
-    buf = io.StringIO()
-    with contextlib.redirect_stdout(buf):
-        rc = main(["codegen", "--controller", "mpc", "--preset", "paper", "--out", str(out), "--json",
-                   "--verify", "300", "--no-bench"])
-    assert rc == 0
-    return out, json.loads(buf.getvalue())
+    return codegen_cli("mpc", 300)
 
 
 @pytest.fixture(scope="module")

@@ -113,6 +113,16 @@ def spherical(length: float) -> ca.Function:
     return ca.Function("spherical", [x, u], [x_dot], ["x", "u"], ["x_dot"])
 
 
+def rk4_step(f: ca.Function, x, u, h):
+    """One classical Runge-Kutta step of ``x_dot = f(x, u)`` over ``h`` (s) with ``u`` held
+    (symbolic or numeric arguments)."""
+    k1 = f(x, u)
+    k2 = f(x + h / 2 * k1, u)
+    k3 = f(x + h / 2 * k2, u)
+    k4 = f(x + h * k3, u)
+    return x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+
 def hanging_equilibrium() -> np.ndarray:
     """Full 15-state at the hanging equilibrium, pivot at the origin."""
     x = np.zeros(15)

@@ -27,7 +27,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from .models import DELTA_HANGING, contact_demand, pendulum3d, spherical
+from .models import DELTA_HANGING, contact_demand, pendulum3d, rk4_step, spherical
 from .params import GRAVITY, TraySystem
 
 
@@ -91,11 +91,7 @@ def _rk4(f: ca.Function, nx: int, substeps: int) -> ca.Function:
     dt = h / substeps
     xk = x
     for _ in range(substeps):
-        k1 = f(xk, u)
-        k2 = f(xk + dt / 2 * k1, u)
-        k3 = f(xk + dt / 2 * k2, u)
-        k4 = f(xk + dt * k3, u)
-        xk = xk + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        xk = rk4_step(f, xk, u, dt)
     return ca.Function("rk4", [x, u, h], [xk], ["x", "u", "h"], ["x_next"])
 
 

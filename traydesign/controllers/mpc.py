@@ -57,7 +57,7 @@ import casadi as ca
 import numpy as np
 import scipy.linalg as sla
 
-from ..models import contact_demand, linearize_reduced
+from ..models import contact_demand, linearize_reduced, rk4_step
 from ..params import GRAVITY, TraySystem
 from .base import Observation, saturate
 from .lqr import GAMMA_MAX_DEFAULT, NOINT_INDEX, measured_state
@@ -772,11 +772,7 @@ def _rk4_block(f: ca.Function, x, u, h: float, steps: int):
     """States after each of ``steps`` RK4 steps of ``h`` (s) of ``f(x, u)`` with ``u`` held."""
     out = []
     for _ in range(steps):
-        k1 = f(x, u)
-        k2 = f(x + h / 2 * k1, u)
-        k3 = f(x + h / 2 * k2, u)
-        k4 = f(x + h * k3, u)
-        x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        x = rk4_step(f, x, u, h)
         out.append(x)
     return out
 
