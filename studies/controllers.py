@@ -27,11 +27,12 @@ from typing import Any
 
 import numpy as np
 
-from traydesign.controllers.candidates import (CANDIDATES, ControllerModel, Task, build, hardware_estimator,
-                                               wrap_loop)
+from traydesign.controllers.candidates import (CANDIDATES, PARTS, ControllerModel, Task, build,
+                                               hardware_estimator, wrap_loop)
 from traydesign.controllers.measurement import ESTIMATOR_RULE, Estimator, choose_estimator
 from traydesign.controllers.mpc import REST_POSITION, REST_SPEED
-from traydesign.controllers.shaping import MotionLimits, swing_period
+from traydesign.controllers.shaping import (MotionLimits, plan_key, remember_plan, solve_planned_move,
+                                            swing_period)
 from traydesign.ocp import equivalent_length, min_time_transport
 from traydesign.params import preset
 from traydesign.parallel import pmap
@@ -64,11 +65,11 @@ RULE = ("A scenario passes if the candidate settles (tray CoM speed relative to 
 
 
 def config(quick: bool = False) -> dict:
-    """Everything that determines the scoreboard.  ``quick``: 3 candidates x 2 scenarios, short runs."""
+    """Everything that determines the scoreboard.  ``quick``: 4 candidates x 2 scenarios, short runs."""
     limits = {"v_max": 1.0, "a_max": 1.0, "j_max": 5.0}
     if quick:
         return {"preset": "paper", "limits": limits, "control_period": 0.04, "dt": 0.01,
-                "candidates": ["lqr", "mpc", "ruckig-zv"], "kinds": ["nominal", "length+20pct"],
+                "candidates": ["lqr", "mpc", "ruckig-zv", "mintime+mpc"], "kinds": ["nominal", "length+20pct"],
                 "distances": [1.0], "duration": {"1": 8.0}, "ocp_n": 60, "mpc_horizon": 1.0, "seed": 0,
                 "noise_std": 1e-3, "estimator": "rule", "series": False}
     return {"preset": "paper", "limits": limits, "control_period": 0.04, "dt": 0.01,
@@ -150,6 +151,20 @@ def peak_swing_deg(rotvec: np.ndarray) -> float:
     return float(np.degrees(np.max(np.arccos(np.clip(czz, -1.0, 1.0)))))
 
 
+def _plan_task(args: tuple):
+    return solve_planned_move(*args)
+
+
+def _plan_args(cfg: dict, scenarios: list[dict]) -> list[tuple]:
+    """The minimum-time plans the ``mintime*`` candidates will need, one per (distance, belief)."""
+    if not any(PARTS[c][0] == "mintime" for c in cfg["candidates"]):
+        return []
+    lim = MotionLimits(**cfg["limits"])
+    args = {plan_key(sc["distance"], lim, sc["model"].period, cfg["control_period"]):
+            (sc["distance"], lim, sc["model"].period, cfg["control_period"]) for sc in scenarios}
+    return list(args.values())
+
+
 def _run_task(args: tuple) -> dict:
     cand, sc, cfg = args
     lim = MotionLimits(**cfg["limits"])
@@ -212,6 +227,10 @@ def run(config: dict, jobs: int | None = None, progress: bool | None = None) -> 
     btasks = [(k, tuple(sc["system"].combined_body.c), lim, config["ocp_n"]) for k, sc in keys.items()]
     bres = dict(zip(keys, pmap(_bound_task, btasks, jobs=jobs, desc="bounds", progress=progress)))
     bounds = {sc["name"]: bres[_bound_key(sc)]["T"] for sc in scenarios}
+    # plans solved once, in parallel; the candidate workers fork after this and reuse them
+    pargs = _plan_args(config, scenarios)
+    for a, move in zip(pargs, pmap(_plan_task, pargs, jobs=jobs, desc="plans", progress=progress)):
+        remember_plan(move, *a)
     runs = [(c, sc, config) for c in config["candidates"] for sc in scenarios]
     outs = pmap(_run_task, runs, jobs=jobs, desc="controllers", progress=progress)
     results: dict[str, dict[str, dict]] = {c: {} for c in config["candidates"]}

@@ -9,8 +9,9 @@ from traydesign.controllers import pump_schedule
 from traydesign.controllers.base import Sampled
 from traydesign.controllers.candidates import ControllerModel, Task, build, wrap_loop
 from traydesign.controllers.shaping import MotionLimits, make_move, swing_period
+from traydesign.controllers.shaping import Feedforward, GridMove
 from traydesign.ocp import (equivalent_length, friction_surrogate, min_time_damping, min_time_transport,
-                            simulate_spherical, worst_case_pumping)
+                            planned_transport, simulate_spherical, worst_case_pumping)
 from traydesign.params import preset
 from traydesign.sim import simulate, so3_exp
 
@@ -35,9 +36,60 @@ def test_min_time_transport_respects_its_constraints(transport_1m):
     assert r.T >= 2.0 - 1e-6
 
 
+@pytest.fixture(scope="module")
+def plan_1m():
+    return planned_transport(equivalent_length(SYSTEM), 1.0, 0.04, LIMITS.a_max, LIMITS.v_max, LIMITS.j_max,
+                             n_free=50)
+
+
+def test_planned_transport_is_on_the_grid_and_respects_every_limit(plan_1m, transport_1m):
+    r, h = plan_1m, 0.04
+    assert r.success and r.info["max_violation"] < 1e-6
+    n = len(r.u)
+    assert abs(r.T - n * h) < 1e-12 and np.allclose(np.diff(r.t), h)
+    # the grid costs less than one interval over the jerk-bounded free-time optimum, which
+    # costs more than the unbounded one
+    assert r.info["T_free"] - 1e-6 <= r.T < r.info["T_free"] + h + 1e-9
+    assert r.info["T_free"] > transport_1m.T
+    du = np.diff(np.vstack([np.zeros(2), r.u[:, :2], np.zeros(2)]), axis=0)
+    assert np.max(np.linalg.norm(du, axis=1)) <= LIMITS.j_max * h + 1e-6
+    assert np.max(np.linalg.norm(r.u[:, :2], axis=1)) <= LIMITS.a_max + 1e-6
+    xs = simulate_spherical(r.info["length"], r.x[0], r.u, h, substeps=12)
+    assert np.max(np.linalg.norm(xs[:, 9:11], axis=1)) <= LIMITS.v_max + 1e-6
+    assert abs(xs[-1, 3] - 1.0) < 1e-4 and np.max(np.abs(xs[-1, [6, 7, 9, 10, 12, 13]])) < 1e-4
+
+
+def test_grid_move_is_played_exactly_by_the_feedforward(plan_1m):
+    move = GridMove(plan_1m.u[:, 0], 0.04)
+    assert abs(move.distance - 1.0) < 1e-6 and abs(move.velocity(move.duration)) < 1e-9
+    ff = Feedforward(move, 0.04)
+    assert abs(ff.duration - move.duration) < 1e-12
+    for k in (0, 7, len(plan_1m.u) - 1):
+        assert abs(ff(k * 0.04)[0] - plan_1m.u[k, 0]) < 1e-12
+    # position is the exact double integral of the piecewise-constant input
+    t = 0.5 * 0.04 + 10 * 0.04
+    v10 = 0.04 * plan_1m.u[:10, 0].sum()
+    assert abs(move.velocity(t) - (v10 + 0.02 * plan_1m.u[10, 0])) < 1e-12
+    with pytest.raises(ValueError, match="accel"):
+        GridMove([], 0.04)
+
+
+def test_the_planned_move_leaves_the_true_tray_at_rest(plan_1m):
+    """Planar swing of the compound tray + box = the point pendulum of its equivalent length,
+    so the plan on the identified period arrives without swing on the full simulator."""
+    task = Task(1.0, LIMITS)
+    ctrl, info = build("mintime", task, ControllerModel(SYSTEM))
+    assert abs(info["t_arrival"] - plan_1m.T) < 1e-9
+    outer, _ = wrap_loop(ctrl, "ideal", task)
+    res = simulate(SYSTEM, outer, duration=info["t_arrival"] + 1.0, target_world=task.target_world)
+    after = res.t >= info["t_arrival"]
+    assert np.max(res.relative_tray_speed()[after]) < 0.01
+    assert abs(res.r[-1, 0] - 1.0) < 1e-3 and res.s_min > 0
+
+
 def test_no_planned_move_beats_the_bound(transport_1m):
     period = swing_period(SYSTEM)
-    for kind in ("plain", "zv", "zvd", "scurve"):
+    for kind in ("plain", "zv", "zvd", "scurve", "mintime"):
         assert make_move(kind, 1.0, LIMITS, period).duration > transport_1m.T
 
 
@@ -45,7 +97,7 @@ def test_no_candidate_beats_the_bound_in_the_simulator(transport_1m):
     from studies.controllers import settle_time
 
     task = Task(1.0, LIMITS)
-    for name in ("lqr", "ruckig-zv"):
+    for name in ("lqr", "ruckig-zv", "mintime+mpc"):
         ctrl, _ = build(name, task, ControllerModel(SYSTEM))
         outer, _ = wrap_loop(ctrl, "ideal", task)
         res = simulate(SYSTEM, outer, duration=6.0, target_world=task.target_world)

@@ -113,7 +113,14 @@ def simulate_spherical(length: float, x0: np.ndarray, u: np.ndarray, h: float, s
 
 
 def _min_time_rest(length: float, x0: np.ndarray, r_target: np.ndarray, a_max: float, v_max: float,
-                   n: int, substeps: int, T_guess: float, u_guess: np.ndarray | None, max_iter: int) -> OCPResult:
+                   n: int, substeps: int, T_guess: float, u_guess: np.ndarray | None, max_iter: int,
+                   j_max: float | None = None, h: float | None = None,
+                   x_guess: np.ndarray | None = None) -> OCPResult:
+    """Rest-to-rest OCP.  ``T`` free (minimized) unless the interval ``h`` (s) is fixed, in which
+    case ``T = n h`` and the input's squared increments are minimized instead (the smoothest
+    feasible move on that grid).  ``j_max`` (m/s^3): the input changes by at most ``j_max``
+    times the interval length between intervals, and from/to zero at the start/end (the mean
+    jerk of a piecewise-constant input, as a ruckig move's is bounded)."""
     for name, val in (("length", length), ("a_max", a_max), ("v_max", v_max), ("T_guess", T_guess)):
         if not (math.isfinite(val) and val > 0):
             raise ValueError(f"{name} must be positive, got {val}")
@@ -123,43 +130,50 @@ def _min_time_rest(length: float, x0: np.ndarray, r_target: np.ndarray, a_max: f
     opti = ca.Opti()
     X = opti.variable(15, n + 1)
     U = opti.variable(2, n)
-    T = opti.variable()
+    T = opti.variable() if h is None else n * h
     U3 = ca.vertcat(U, ca.DM.zeros(1, n))
-    opti.minimize(T)
+    dU = ca.horzcat(U[:, :1], ca.diff(U, 1, 1), -U[:, -1:])
+    opti.minimize(T if h is None else ca.sumsqr(dU))
     opti.subject_to(X[:, 1:] == step(X[:, :-1], U3, T / n))
     opti.subject_to(X[:, 0] == x0)
     opti.subject_to(ca.sum1(U**2) <= a_max**2)
     opti.subject_to(ca.sum1(X[9:11, :]**2) <= v_max**2)
+    if j_max is not None:
+        opti.subject_to(ca.sum1(dU**2) <= (j_max * T / n)**2)
     # rest on arrival: pivot at the target, tray hanging still below it (gamma free)
     xf = X[:, -1]
     opti.subject_to(xf[3:5] == r_target[:2])
     opti.subject_to(xf[6:8] == 0)
     opti.subject_to(xf[9:11] == 0)
     opti.subject_to(xf[12:14] == 0)
-    opti.subject_to(opti.bounded(0.1 * T_guess, T, 10 * T_guess))
-    # initial guess: a simulated (feasible, not at rest) input, else a straight line
+    if h is None:
+        opti.subject_to(opti.bounded(0.1 * T_guess, T, 10 * T_guess))
+        opti.set_initial(T, T_guess)
+    # initial guess: given states, else a simulated (feasible, not at rest) input
     if u_guess is None:
         u_guess = np.zeros((n, 3))
-    xg = simulate_spherical(length, x0, u_guess, T_guess / n, substeps)
-    opti.set_initial(X, xg.T)
+    xg = simulate_spherical(length, x0, u_guess, T_guess / n, substeps) if x_guess is None else x_guess
+    opti.set_initial(X, np.asarray(xg).T)
     opti.set_initial(U, np.asarray(u_guess)[:, :2].T)
-    opti.set_initial(T, T_guess)
     sol, ok, stats = _solve(opti, max_iter)
-    Tn = float(sol.value(T))
+    Tn = float(sol.value(T)) if h is None else n * h
     x = np.asarray(sol.value(X)).T
     u = np.column_stack([np.asarray(sol.value(U)).T, np.zeros(n)])
-    viol = _violation(length, x0, x, u, Tn / n, substeps, r_target, a_max, v_max)
+    viol = _violation(length, x0, x, u, Tn / n, substeps, r_target, a_max, v_max, j_max)
     return OCPResult(Tn, np.linspace(0, Tn, n + 1), x, u, ok,
                      str(stats.get("return_status", "")), {"iterations": int(stats.get("iter_count", -1)),
                                                            "max_violation": viol, "n": n, "length": length})
 
 
-def _violation(length, x0, x, u, h, substeps, r_target, a_max, v_max) -> float:
+def _violation(length, x0, x, u, h, substeps, r_target, a_max, v_max, j_max=None) -> float:
     """Largest constraint violation of a solution re-simulated from ``x0`` (input bound, speed
-    bound, terminal rest) -- independent of the NLP's own residual."""
+    bound, jerk bound if ``j_max``, terminal rest) -- independent of the NLP's own residual."""
     xs = simulate_spherical(length, x0, u, h, substeps)
     worst = max(0.0, float(np.max(np.linalg.norm(u[:, :2], axis=1)) - a_max),
                 float(np.max(np.linalg.norm(xs[:, 9:11], axis=1)) - v_max))
+    if j_max is not None:
+        du = np.diff(np.vstack([np.zeros(2), u[:, :2], np.zeros(2)]), axis=0)
+        worst = max(worst, float(np.max(np.linalg.norm(du, axis=1)) - j_max * h))
     xf = xs[-1]
     term = np.concatenate([xf[3:5] - r_target[:2], xf[6:8], xf[9:11], xf[12:14]])
     return max(worst, float(np.max(np.abs(term))))
@@ -202,6 +216,44 @@ def min_time_transport(length: float, distance: float, a_max: float = 1.0, v_max
     T0 *= 1.05
     return _min_time_rest(length, x0, np.array([distance, 0.0, 0.0]), a_max, v_max, n, substeps, T0,
                           bang_bang_guess(distance, a_max, v_max, period, n, T0), max_iter)
+
+
+def planned_transport(length: float, distance: float, period: float, a_max: float = 1.0, v_max: float = 1.0,
+                      j_max: float | None = None, n_free: int = 80, substeps: int = 3, max_extra: int = 5,
+                      max_iter: int = 3000) -> OCPResult:
+    """The fastest rest-to-rest transport that a base commanded every ``period`` s can play exactly.
+
+    Two solves: the minimum time ``T*`` with a free final time on ``n_free`` intervals (under
+    the jerk bound ``j_max`` too, if given), then the input on the control grid itself --
+    ``N = ceil(T* / period)`` intervals of exactly ``period`` s -- the smoothest one (least
+    squared input increments) that still ends at rest; ``N`` grows by one (at most
+    ``max_extra`` times) if that grid problem fails.  Same model and constraints as
+    :func:`min_time_transport`; ``length`` is the pendulum length the plan believes (m).
+    Returns the grid solution (``T = N period``); ``info['T_free']`` holds ``T*``.
+    """
+    for name, val in (("distance", distance), ("length", length), ("period", period), ("a_max", a_max),
+                      ("v_max", v_max)):
+        if not (isinstance(val, (int, float)) and math.isfinite(val) and val > 0):
+            raise ValueError(f"{name} must be positive, got {val}")
+    if j_max is not None and not (math.isfinite(j_max) and j_max > 0):
+        raise ValueError(f"j_max must be positive, got {j_max}")
+    free = min_time_transport(length, distance, a_max, v_max, n=n_free, substeps=substeps, max_iter=max_iter)
+    x0, target = spherical_state(), np.array([distance, 0.0, 0.0])
+    if j_max is not None:  # re-solve with the jerk bound, seeded with the unbounded solution
+        free = _min_time_rest(length, x0, target, a_max, v_max, n_free, substeps, free.T * 1.05, free.u, max_iter,
+                              j_max=j_max)
+    n = math.ceil(free.T / period - 1e-6)
+    for extra in range(max_extra + 1):
+        N = n + extra
+        tg = (np.arange(N) + 0.5) * period * free.T / (N * period)  # the free solution, stretched
+        ug = free.u[np.minimum((tg / (free.T / len(free.u))).astype(int), len(free.u) - 1)]
+        ug = ug * (free.T / (N * period)) ** 2
+        res = _min_time_rest(length, x0, target, a_max, v_max, N, substeps, N * period, ug, max_iter,
+                             j_max=j_max, h=period)
+        if res.success:
+            break
+    res.info.update(T_free=free.T, free_success=free.success, extra_intervals=extra, period=period, j_max=j_max)
+    return res
 
 
 def min_time_damping(length: float, delta0, delta_dot0=(0.0, 0.0, 0.0), a_max: float = 1.0,

@@ -26,8 +26,11 @@ def register(sub) -> None:
                     "verify the compiled step against the Python evaluation.")
     p.add_argument("--controller", default="lqr",
                    help="controller to generate: lqr, lqr-noint, mpc (the controllers study's MPC, solved "
-                        "by daqp, which is bundled and linked statically), or a module "
+                        "by daqp, which is bundled and linked statically), mintime+lqr, mintime+mpc (the "
+                        "minimum-time move planned for --distance, then the law), or a module "
                         "traydesign.controllers.NAME with codegen_law (default lqr)")
+    p.add_argument("--distance", type=positive_float("distance"), default=None, metavar="M",
+                   help="planned controllers only: the move the plan is made for, m (default 1)")
     add_system_args(p)
     p.add_argument("--out", default=None, metavar="DIR", help="output folder (default codegen/<controller>)")
     p.add_argument("--period", type=positive_float("period"), default=0.04,
@@ -59,7 +62,7 @@ def register(sub) -> None:
 
 def run(args) -> int:
     from ..codegen import codegen
-    from ..codegen.step import default_options
+    from ..codegen.step import PLANNED, default_options
 
     system = load_system(args)
     if args.estimator == "holt" and (args.alpha is None or args.beta is None):
@@ -75,9 +78,11 @@ def run(args) -> int:
                               pivot_velocity=args.pivot_velocity, **extra)
     law_options = {}
     if args.horizon is not None:
-        if args.controller != "mpc":
-            raise ValueError(f"horizon: only for --controller mpc, not {args.controller!r}")
+        if PLANNED.get(args.controller, args.controller) != "mpc":
+            raise ValueError(f"horizon: only for --controller mpc or mintime+mpc, not {args.controller!r}")
         law_options["horizon"] = args.horizon
+    if args.distance is not None:
+        law_options["distance"] = args.distance
     out = args.out or f"codegen/{args.controller}"
     res = codegen(args.controller, system, out, options, n_verify=args.verify, bench=not args.no_bench,
                   **law_options)
@@ -99,6 +104,10 @@ def run(args) -> int:
         print(f"  tray estimator     {est.get('kind')}"
               + (f" (alpha {est['alpha']:g}, beta {est['beta']:g}, level as position)" if est.get("kind") == "holt"
                  else f" (tau {est.get('tau_s', 0):g} s)"))
+        plan = res.get("plan")
+        if plan:
+            print(f"  planned move       {plan['distance_m']:g} m in {plan['n_periods']} periods "
+                  f"({plan['duration_s']:.2f} s), then the law; init with a target that far away")
         print(f"  heap allocation    {res['heap_allocation']}")
         sol = res.get("solver")
         if sol:

@@ -29,10 +29,12 @@ from .step import BUILTIN, STATUS_QP_FAILED, LawSpec, StepOptions, StepSpec, bui
 TOLERANCE = 1e-12
 #: dropout recorded in the example log: tray position reads NaN for these times (s)
 LOG_DROPOUT = (9.0, 9.2)
+#: planned controllers: a second dropout while the plan plays (s)
+PLAN_DROPOUT = (0.8, 0.9)
 
 
 def codegen(controller: str, system: TraySystem, out_dir: str | Path, options: StepOptions | None = None,
-            n_verify: int = 10_000, bench: bool = True, log_duration: float = 12.0,
+            n_verify: int = 10_000, bench: bool = True, log_duration: float = 12.0, distance: float | None = None,
             **law_options) -> dict[str, Any]:
     """Generate, build, verify and time ``controller`` for ``system`` into ``out_dir``.
 
@@ -49,15 +51,22 @@ def codegen(controller: str, system: TraySystem, out_dir: str | Path, options: S
     t0 = time.perf_counter()
     if options is None:  # the CLI's defaults (for the mpc: the scoreboard's estimator)
         options = default_options(controller, system)
-    spec = build_step(controller, system, options, **law_options)
+    spec = build_step(controller, system, options, distance=distance, **law_options)
     py = PythonStep(spec)
-    # the log: the Python step in the nominal closed loop, with a dropout
-    _, ctrl = verify.nominal_closed_loop(system, py, duration=log_duration, dropout=LOG_DROPOUT)
+    # the log: the Python step in the nominal closed loop (a planned controller: its task from
+    # rest, with a second dropout during the plan), with a dropout
+    if spec.plan is None:
+        _, ctrl = verify.nominal_closed_loop(system, py, duration=log_duration, dropout=LOG_DROPOUT)
+        target = None
+    else:
+        _, ctrl = verify.planned_closed_loop(system, py, spec.plan.distance, duration=log_duration,
+                                             dropout=LOG_DROPOUT, plan_dropout=PLAN_DROPOUT)
+        target = ctrl.target
     log = verify.log_array(ctrl)
-    vw, vb, st, _ = verify.replay(py, log)
+    vw, vb, st, _ = verify.replay(py, log, target)
     expected = emit.commands_csv(log[:, 0], vw, vb, st)
     out = Path(out_dir)
-    written = emit.emit(spec, system, out, log=log, expected=expected)
+    written = emit.emit(spec, system, out, log=log, expected=expected, target_xy=target)
     lib = emit.build(out)
     compiled = CompiledStep(lib)
     if compiled.nx != spec.nx:
@@ -80,6 +89,8 @@ def codegen(controller: str, system: TraySystem, out_dir: str | Path, options: S
         "ns_per_call_python_binding": None,
     }
     result["estimator"] = spec.options.estimator_dict()
+    result["plan"] = None if spec.plan is None else {k: v for k, v in spec.plan.parameters.items()
+                                                     if k != "velocity_mps"}
     details = {"verified": verified, "tolerance": TOLERANCE, "random_cases": cmp_random,
                "log": {"rows": int(len(log)), "max_abs_err": err_log, "status_match": log_status_ok,
                        "dropout_s": list(LOG_DROPOUT),

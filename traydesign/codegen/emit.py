@@ -249,8 +249,23 @@ def _solver_values(spec: stepmod.StepSpec, libs: set[str]) -> dict[str, Any]:
             " *   TRAYDESIGN_CTRL_QP_FAILED        the QP solution failed its check (not finite, or a QP\n"
             " *                                    constraint violated beyond the certificate tolerance):\n"
             " *                                    this step uses the fallback law (see above)\n")
+    plan = spec.plan
+    if plan is not None:
+        status_def.append(f"#define TRAYDESIGN_CTRL_PLAN {stepmod.STATUS_PLAN}\n")
+        status_doc.append(" *   TRAYDESIGN_CTRL_PLAN             this step played the planned move (the law was not used)\n")
+        status_def.append(f"#define TRAYDESIGN_CTRL_PLAN_PERIODS {plan.n}     /* periods of the planned move */\n"
+                          f"#define TRAYDESIGN_CTRL_PLAN_DISTANCE {_c_double(plan.distance)}  /* m, its length */\n")
     vals["status_law_doc"] = "".join(status_doc)
     vals["status_law_defines"] = "".join(status_def)
+    vals["plan_text"] = "" if plan is None else _comment(
+        f"PLANNED MOVE: from the first valid step, the step plays a minimum-time move of {plan.distance:g} m "
+        f"({plan.n} periods, {plan.n * spec.options.period:g} s at the nominal period) from the first valid pivot "
+        f"position toward the target given to init (init with a target {plan.distance:g} m away; a target closer "
+        f"than {stepmod.PLAN_MIN_DISTANCE * 1e3:g} mm skips the plan): the velocity command of period k is the "
+        "plan's (controller.json: plan.velocity_mps), open loop, whatever the measurement (a bad dt holds "
+        "instead and the plan waits; when it resumes, its command jumps back by what the hold took off).  It was planned on the swing model of the nominal system so that the "
+        "tray arrives at rest; the law (and its integral) starts when the plan ends.  The plan's command "
+        "changes by at most a_max * period per period.") + "\n"
     heap = ("The generated law allocates nothing." if law.heap == "none"
             else "The generated solver allocates once, at the first call, never per step.")
     if "daqp" in libs:
@@ -343,9 +358,12 @@ def manifest(spec: stepmod.StepSpec, system: TraySystem, sources: dict[str, str]
         "limits": {"a_max_mps2": o.a_max, "v_max_mps": o.v_max, "gamma_max_ms": o.gamma_max,
                    "dt_max_s": stepmod.DT_MAX, "pos_max_m": stepmod.POS_MAX, "yaw_max_rad": stepmod.YAW_MAX,
                    "l_min_m": stepmod.L_MIN, "v_est_max_mps": stepmod.V_EST_MAX},
-        "status_codes": stepmod.STATUS_CODES | law_bits | {"ERR_WORK": -1},
+        "status_codes": stepmod.STATUS_CODES | law_bits | ({"PLAN": stepmod.STATUS_PLAN} if spec.plan is not None
+                                                           else {}) | {"ERR_WORK": -1},
         "state": {"nx": spec.nx, "layout": {k: {"offset": off, "size": n} for k, (off, n) in spec.layout.items()},
-                  "fields": {name: doc for name, _, doc in stepmod.STATE_FIELDS}},
+                  "fields": {name: doc for name, _, doc in stepmod.STATE_FIELDS
+                             + (stepmod.PLAN_FIELDS if spec.plan is not None else ())}},
+        "plan": None if spec.plan is None else spec.plan.parameters,
         "api": {"header": "traydesign_ctrl.h", "init": "traydesign_ctrl_init", "step": "traydesign_ctrl_step",
                 "generated_step": f"{GEN}_step", "generated_init": f"{GEN}_init", "casadi_int": "long long int",
                 "work_sizes": work_sizes(spec), "step_function": str(spec.step), "sx": spec.is_sx,
@@ -368,12 +386,15 @@ def _csv(rows, header) -> str:
     return buf.getvalue()
 
 
-def log_csv(log: np.ndarray) -> str:
-    """``input_log.csv`` text of a log array (N, 9): t, r_tray (3), r_pivot (3), yaw, dt."""
+def log_csv(log: np.ndarray, target_xy=None) -> str:
+    """``input_log.csv`` text of a log array (N, 9): t, r_tray (3), r_pivot (3), yaw, dt.
+    ``target_xy`` (world, m): written first as ``# target x,y``, the target the example gives
+    to init (a planned controller needs it to know where to go)."""
     log = np.asarray(log, dtype=float)
     if log.ndim != 2 or log.shape[1] != len(LOG_COLUMNS):
         raise ValueError(f"log must have shape (N, {len(LOG_COLUMNS)}), got {log.shape}")
-    return _csv(log.tolist(), LOG_COLUMNS)
+    head = "" if target_xy is None else "# target {!r},{!r}\n".format(*map(float, np.asarray(target_xy)[:2]))
+    return head + _csv(log.tolist(), LOG_COLUMNS)
 
 
 def commands_csv(t, v_world, v_base, status) -> str:
@@ -394,11 +415,11 @@ def read_csv(path: str | Path) -> np.ndarray:
 
 
 def emit(spec: stepmod.StepSpec, system: TraySystem, out_dir: str | Path, log: np.ndarray | None = None,
-         expected: str | None = None) -> dict[str, Any]:
+         expected: str | None = None, target_xy=None) -> dict[str, Any]:
     """Write the folder ``out_dir``; returns ``{"files": [...], "manifest": {...}}``.
 
     ``log`` (N, 9) and ``expected`` (CSV text of the Python commands on it) become
-    ``input_log.csv`` and ``expected_commands.csv``.
+    ``input_log.csv`` and ``expected_commands.csv``; ``target_xy`` the log's init target.
     """
     out = Path(out_dir)
     sources = generate_sources(spec)
@@ -429,7 +450,7 @@ def emit(spec: stepmod.StepSpec, system: TraySystem, out_dir: str | Path, log: n
         hand[DAQP_ALLOC] = templates.DAQP_ALLOC.substitute(vals)
     data = {}
     if log is not None:
-        data[INPUT_LOG] = log_csv(log)
+        data[INPUT_LOG] = log_csv(log, target_xy)
     if expected is not None:
         data[EXPECTED] = expected
     for name, text in {**sources, **hand, **data}.items():

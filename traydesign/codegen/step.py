@@ -33,6 +33,13 @@ What it does, in order (all world frame, z up, except ``v_base``):
    velocity command, which is clamped to ``||v|| <= v_max`` (the same as
    :class:`traydesign.controllers.base.VelocityCommandLoop`).
 
+A planned controller (:data:`PLANNED`: ``mintime+lqr``, ``mintime+mpc``, the controllers study's
+winner) first plays its :class:`PlanSpec` -- the minimum-time move of the scoreboard, as a
+table of velocity commands, one per period, along the direction from the first valid pivot
+position to the target -- open loop from the first valid step (status :data:`STATUS_PLAN`);
+its law and the law's integral start when the plan ends, as the scoreboard's schedule switches
+at arrival.  The estimator runs throughout, so it is warm at the hand-over.
+
 A new controller plugs in by giving a :class:`LawSpec` (its law as a CasADi Function
 ``(x[10], z[nz]) -> (u[2], z_next[nz])``, ``z`` being the law's own memory, e.g. an MPC warm
 start; an optional third output ``status`` holds the law's own status bits, e.g.
@@ -61,7 +68,11 @@ from ..models import STATE_NAMES, model_length
 from ..params import TraySystem
 
 #: Built-in controllers (others are looked up as ``traydesign.controllers.<name>.codegen_law``).
-BUILTIN = ("lqr", "lqr-noint", "mpc")
+BUILTIN = ("lqr", "lqr-noint", "mpc", "mintime+lqr", "mintime+mpc")
+#: planned controllers: the minimum-time move on the control grid, then the stabilizer's law
+PLANNED = {"mintime+lqr": "lqr", "mintime+mpc": "mpc"}
+DEFAULT_PLAN_DISTANCE = 1.0  #: m, the move a planned controller is generated for unless told
+PLAN_MIN_DISTANCE = 1.0e-3  #: m, a target closer than this to the start skips the plan
 
 # --- validity bounds: a value outside is a bad measurement (or a corrupt state) -------------
 POS_MAX = 1.0e4  #: m, largest accepted |component| of a measured position
@@ -78,6 +89,7 @@ STATUS_BAD_MEASUREMENT = 2  #: NaN/inf/out-of-range position or yaw, or tray at 
 STATUS_BAD_DT = 4  #: dt NaN, <= 0 or > DT_MAX: hold (decay over the nominal period), restart
 STATUS_BAD_STATE = 8  #: the state passed in was corrupt: re-initialized
 STATUS_QP_FAILED = 16  #: solver-based laws only: the QP answer failed its check, fallback law used
+STATUS_PLAN = 32  #: planned controllers only: this step played the planned move (the law was not used)
 STATUS_CODES = {
     "OK": STATUS_OK,
     "STARTUP": STATUS_STARTUP,
@@ -101,6 +113,12 @@ STATE_FIELDS = (
     ("v_cmd", 2, "velocity command sent at the last step, world xy, m/s"),
     ("t_gap", 1, "time accumulated over invalid steps since the stored positions, s"),
     ("yaw_prev", 1, "base yaw at the last valid step, rad"),
+)
+
+#: State fields of a planned controller, between the common fields and the law memory.
+PLAN_FIELDS = (
+    ("plan_tick", 1, "periods of the planned move played so far (the law runs once it reaches n_plan)"),
+    ("plan_dir", 2, "unit direction of the move, world xy (start -> target; zero before the first valid step)"),
 )
 
 PIVOT_VELOCITY = ("measured", "command")
@@ -138,6 +156,54 @@ class LawSpec:
     @property
     def has_status(self) -> bool:
         return self.function.n_out() == 3
+
+
+@dataclass(frozen=True)
+class PlanSpec:
+    """A planned move played before the law: ``velocity`` (N,) the base velocity command (m/s,
+    along the move's direction) at the end of each of N control periods (the last is 0: the
+    move ends at rest), for a move of ``distance`` (m).  ``parameters`` go to the manifest."""
+
+    velocity: np.ndarray
+    distance: float
+    parameters: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        v = np.asarray(self.velocity, float).ravel()
+        if not v.size or not np.all(np.isfinite(v)):
+            raise ValueError("plan: velocity must be a non-empty finite array")
+        object.__setattr__(self, "velocity", v)
+
+    @property
+    def n(self) -> int:
+        return int(self.velocity.size)
+
+
+def plan_for(controller: str, system: TraySystem, options: "StepOptions", distance: float = DEFAULT_PLAN_DISTANCE,
+             j_max: float | None = None) -> PlanSpec:
+    """The plan of a :data:`PLANNED` controller: the scoreboard's minimum-time move
+    (:func:`traydesign.controllers.shaping.planned_move`) for the nominal belief
+    ``ControllerModel(system)`` over ``distance`` m, under the step's ``a_max``/``v_max`` and the
+    jerk bound ``j_max`` (default that of :class:`~traydesign.controllers.shaping.MotionLimits`),
+    on the step's period."""
+    from ..controllers.candidates import ControllerModel
+    from ..controllers.shaping import MotionLimits, planned_move
+
+    if controller not in PLANNED:
+        raise ValueError(f"controller: {controller!r} has no planned move (planned: {', '.join(PLANNED)})")
+    if not (isinstance(distance, (int, float)) and math.isfinite(distance) and distance > 0):
+        raise ValueError(f"distance must be a positive number, got {distance}")
+    limits = MotionLimits(v_max=options.v_max, a_max=options.a_max,
+                          **({} if j_max is None else {"j_max": j_max}))
+    period = ControllerModel(system).period
+    move = planned_move(float(distance), limits, period, options.period)
+    v = move.velocity_at_ticks()
+    v[-1] = 0.0  # rest-to-rest: the solver leaves ~1e-10 here
+    return PlanSpec(v, float(distance), {
+        "kind": "minimum-time move (traydesign.ocp.planned_transport, IPOPT on the spherical pendulum)",
+        "distance_m": float(distance), "n_periods": int(v.size), "duration_s": v.size * options.period,
+        "swing_period_s": period, "v_max_mps": limits.v_max, "a_max_mps2": limits.a_max,
+        "j_max_mps3": limits.j_max, "velocity_mps": v.tolist()})
 
 
 @dataclass(frozen=True)
@@ -220,7 +286,7 @@ def default_options(controller: str, system: TraySystem, **overrides) -> StepOpt
     bad = sorted(set(overrides) - set(StepOptions.__dataclass_fields__))
     if bad:
         raise ValueError(f"{bad[0]}: not a step option")
-    if controller == "mpc" and overrides.get("estimator") is None:
+    if PLANNED.get(controller, controller) == "mpc" and overrides.get("estimator") is None:
         from ..controllers.candidates import NOISE_STD, hardware_estimator
         from ..params import PRESETS
 
@@ -262,6 +328,7 @@ class StepSpec:
     law: LawSpec
     layout: dict[str, tuple[int, int]]
     nx: int
+    plan: PlanSpec | None = None
 
     @property
     def is_sx(self) -> bool:
@@ -303,7 +370,8 @@ def lqr_law(system: TraySystem, integral: bool = True, q=1.0, r=0.1, length: flo
 
 
 def law_for(name: str, system: TraySystem, options: StepOptions, **law_options) -> LawSpec:
-    """The :class:`LawSpec` of controller ``name``."""
+    """The :class:`LawSpec` of controller ``name`` (a :data:`PLANNED` one: its stabilizer's)."""
+    name = PLANNED.get(name, name)
     if name == "mpc":
         from .mpc_law import mpc_law
 
@@ -382,19 +450,29 @@ def reduced_state_function(sym=ca.SX) -> ca.Function:
                        ["r_tray", "r_pivot", "v_tray", "v_pivot", "r_dot", "gamma", "target"], ["x"])
 
 
-def state_layout(nz: int) -> dict[str, tuple[int, int]]:
+def state_layout(nz: int, plan: bool = False) -> dict[str, tuple[int, int]]:
     layout, off = {}, 0
-    for name, n, _ in STATE_FIELDS:
+    for name, n, _ in STATE_FIELDS + (PLAN_FIELDS if plan else ()):
         layout[name] = (off, n)
         off += n
     layout["z"] = (off, nz)
     return layout
 
 
-def _build(sym, law: LawSpec, opt: StepOptions, prefix: str):
+def _plan_velocity(plan: PlanSpec, tick):
+    """The plan's velocity command (m/s) after period ``tick`` (symbolic integer-valued): a sum
+    of selects, exact because exactly one term is non-zero."""
+    out = 0
+    for i, v in enumerate(plan.velocity):
+        if v != 0.0:
+            out = out + ca.if_else(tick == i, float(v), 0.0)
+    return out
+
+
+def _build(sym, law: LawSpec, opt: StepOptions, prefix: str, plan: PlanSpec | None = None):
     """Build (step, init) with symbols of type ``sym`` (SX or MX)."""
     nz = int(np.size(law.z0))
-    layout = state_layout(nz)
+    layout = state_layout(nz, plan is not None)
     nx = sum(n for _, n in layout.values())
     r_t, r_p = sym.sym("r_tray", 3), sym.sym("r_pivot", 3)
     yaw, dt = sym.sym("yaw"), sym.sym("dt")
@@ -409,7 +487,8 @@ def _build(sym, law: LawSpec, opt: StepOptions, prefix: str):
         _within(f["r_pivot_prev"], POS_MAX), _within(f["v_tray_hat"], V_EST_MAX),
         _within(f["v_pivot_hat"], V_EST_MAX), _within(f["gamma"], STATE_BOUND),
         _within(f["v_cmd"], STATE_BOUND), _within(f["t_gap"] - DT_MAX / 2, DT_MAX / 2),
-        _within(f["yaw_prev"], YAW_MAX)] + ([_within(f["z"], STATE_BOUND)] if nz else []))
+        _within(f["yaw_prev"], YAW_MAX)] + ([_within(f["z"], STATE_BOUND)] if nz else [])
+        + ([_within(f["plan_tick"] - plan.n / 2, plan.n / 2), _within(f["plan_dir"], 1.0)] if plan else []))
     zero = lambda n: ca.DM.zeros(n, 1)  # noqa: E731
     # a corrupt state restarts from scratch; a finite command is kept (clamped) for continuity
     v_in = _sat_norm(_sel(_within(f["v_cmd"], STATE_BOUND), f["v_cmd"], zero(2)), opt.v_max)
@@ -462,13 +541,38 @@ def _build(sym, law: LawSpec, opt: StepOptions, prefix: str):
         level = r_tray_est = r_ts
     target = _sel(target_set > 0.5, target_in, r_ps[:2])
 
+    # 2b. planned move: played open loop from the first valid step, period by period, as the
+    # velocity commands of the plan along the start -> target direction; the law (and its
+    # integral) starts when the plan ends, as the scoreboard's Schedule switches at arrival
+    if plan is not None:
+        tick = _sel(state_ok, ca.floor(f["plan_tick"]), 0.0)
+        dir_in = _sel(state_ok, f["plan_dir"], zero(2))
+        dir_set = ca.sumsqr(dir_in) > 0.25
+        to_go = target - r_ps[:2]
+        far = ca.sqrt(ca.sumsqr(to_go)) >= PLAN_MIN_DISTANCE
+        starting = _all([tick < 0.5, ca.logic_not(dir_set), valid])
+        direction = _sel(dir_set, dir_in, _sel(ca.logic_and(starting, far),
+                                               to_go / ca.fmax(ca.sqrt(ca.sumsqr(to_go)), PLAN_MIN_DISTANCE),
+                                               zero(2)))
+        # a bad measurement does not stop the plan once its direction is known (it needs none)
+        playing = _all([tick < plan.n, dt_ok, ca.logic_or(dir_set, ca.logic_and(starting, far))])
+        skip = ca.logic_and(starting, ca.logic_not(far))  # no move to make: straight to the law
+        pending = ca.logic_and(tick < plan.n, ca.logic_not(skip))
+        n_tick = _sel(playing, tick + 1, _sel(skip, float(plan.n), tick))
+        v_plan = _sat_norm(direction * _plan_velocity(plan, tick), opt.v_max)
+    else:
+        playing = pending = 0
+
     # 3. law -----------------------------------------------------------------------------------
     e = r_ps[:2] - target
     gamma_new = _clamp(gamma_in + h * e, -opt.gamma_max, opt.gamma_max) if law.uses_integral else zero(2)
+    if plan is not None and law.uses_integral:  # the integral starts with the law
+        gamma_new = _sel(pending, zero(2), gamma_new)
     r_dot = vp_new if opt.pivot_velocity == "measured" else ca.vertcat(v_in, 0.0)
     x = reduced_state_function(sym)(r_tray_est, r_ps, vt_new, vp_new, r_dot, gamma_new, target)
+    law_used = _all([valid, have_prev, ca.logic_not(pending)]) if plan is not None else ca.logic_and(valid, have_prev)
     if law.solver:  # a solver runs on every path: give it x = 0 (cheap) where its result is unused
-        x = _sel(ca.logic_and(valid, have_prev), x, ca.DM.zeros(10, 1))
+        x = _sel(law_used, x, ca.DM.zeros(10, 1))
     outs = law.function(x, z_in)
     u_law, z_law = outs[0], outs[1]
     law_status = outs[2] if len(outs) == 3 else None
@@ -477,8 +581,10 @@ def _build(sym, law: LawSpec, opt: StepOptions, prefix: str):
     u = _sat_norm(u_law, opt.a_max)
     v_ctrl = _sat_norm(v_in + dts * u, opt.v_max)
     v_hold = v_in - _sat_norm(v_in, opt.a_max * dts)  # toward zero within the acceleration limit
-    compute = ca.logic_and(valid, have_prev)
-    v_out = _sel(compute, v_ctrl, _sel(valid, v_in, v_hold))  # startup: zero acceleration
+    compute = ca.logic_and(valid, have_prev)  # the estimator has a new estimate
+    v_out = _sel(law_used, v_ctrl, _sel(valid, v_in, v_hold))  # startup: zero acceleration
+    if plan is not None:
+        v_out = _sel(playing, v_plan, v_out)
 
     # next state -------------------------------------------------------------------------------
     n_phase = _sel(valid, _sel(have_prev, 2.0, 1.0), _sel(dt_ok, phase, 0.0))
@@ -493,15 +599,18 @@ def _build(sym, law: LawSpec, opt: StepOptions, prefix: str):
     n_gamma = _sel(compute, gamma_new, gamma_in)
     n_gap = _sel(valid, 0.0, _sel(ca.logic_and(dt_ok, h <= DT_MAX), h, 0.0))
     n_yaw = _sel(meas_ok, yaw_s, yaw_prev)
-    n_z = _sel(compute, z_law, z_in) if nz else z_in
+    n_z = _sel(law_used, z_law, z_in) if nz else z_in
+    n_plan = [n_tick, direction] if plan is not None else []
     state_next = ca.vertcat(n_phase, n_target_set, n_target, n_rt, n_rp, n_vt, n_vp, n_gamma, v_out,
-                            n_gap, n_yaw, n_z)
+                            n_gap, n_yaw, *n_plan, n_z)
 
     status = (_sel(ca.logic_and(valid, ca.logic_not(have_prev)), STATUS_STARTUP, 0)
               + _sel(meas_ok, 0, STATUS_BAD_MEASUREMENT) + _sel(dt_ok, 0, STATUS_BAD_DT)
               + _sel(state_ok, 0, STATUS_BAD_STATE))
     if law_status is not None:  # the law's own bits count only when its result is used
-        status = status + _sel(compute, law_status, 0)
+        status = status + _sel(law_used, law_status, 0)
+    if plan is not None:
+        status = status + _sel(playing, STATUS_PLAN, 0)
     c, sn = ca.cos(yaw_s), ca.sin(yaw_s)
     v_world = ca.vertcat(v_out, 0.0)
     v_base = ca.vertcat(c * v_out[0] + sn * v_out[1], -sn * v_out[0] + c * v_out[1], 0.0)
@@ -513,20 +622,27 @@ def _build(sym, law: LawSpec, opt: StepOptions, prefix: str):
     has = ca.logic_and(has_t > 0.5, _within(tg, POS_MAX))
     v0s = _sat_norm(_sel(_within(v0, STATE_BOUND), v0, zero(2)), opt.v_max)
     s0 = ca.vertcat(0.0, _sel(has, 1.0, 0.0), _sel(has, tg, zero(2)), zero(3), zero(3), zero(3), zero(3),
-                    zero(2), v0s, 0.0, 0.0, z0)
+                    zero(2), v0s, 0.0, 0.0, *([0.0, zero(2)] if plan is not None else []), z0)
     init = ca.Function(f"{prefix}_init", [tg, has_t, v0], [s0], ["target", "has_target", "v0"], ["state"])
     return step, init, layout, nx
 
 
 def build_step(controller: str, system: TraySystem, options: StepOptions | None = None,
-               prefix: str = "traydesign_gen", law: LawSpec | None = None, **law_options) -> StepSpec:
+               prefix: str = "traydesign_gen", law: LawSpec | None = None, plan: PlanSpec | None = None,
+               distance: float | None = None, **law_options) -> StepSpec:
     """Build the step and init Functions of ``controller`` for ``system``.
 
     ``law_options`` go to the law builder (for the LQR: ``q``, ``r``, ``length``,
-    ``length_model``); ``law`` gives the :class:`LawSpec` directly instead.  The step is SX
+    ``length_model``); ``law`` gives the :class:`LawSpec` directly instead.  A :data:`PLANNED`
+    controller plays ``plan`` first (default :func:`plan_for` over ``distance`` m, default
+    :data:`DEFAULT_PLAN_DISTANCE`); ``distance`` is refused for the others.  The step is SX
     when the law expands to SX (the LQR), else MX.
     """
     options = options or StepOptions()
+    if controller in PLANNED and plan is None:
+        plan = plan_for(controller, system, options, DEFAULT_PLAN_DISTANCE if distance is None else distance)
+    elif distance is not None and controller not in PLANNED:
+        raise ValueError(f"distance: only planned controllers ({', '.join(PLANNED)}) take a distance")
     if law is None:
         law = law_for(controller, system, options, **law_options)
     fn = law.function
@@ -540,10 +656,10 @@ def build_step(controller: str, system: TraySystem, options: StepOptions | None 
         except RuntimeError:  # not expandable (e.g. a solver call): the step stays MX
             law_sx = None
     if law_sx is not None:
-        step, init, layout, nx = _build(ca.SX, law_sx, options, prefix)
+        step, init, layout, nx = _build(ca.SX, law_sx, options, prefix, plan)
     else:
-        step, init, layout, nx = _build(ca.MX, law, options, prefix)
-    return StepSpec(controller, step, init, options, law, layout, nx)
+        step, init, layout, nx = _build(ca.MX, law, options, prefix, plan)
+    return StepSpec(controller, step, init, options, law, layout, nx, plan)
 
 
 def state_names(spec: StepSpec) -> list[str]:
@@ -554,6 +670,7 @@ def state_names(spec: StepSpec) -> list[str]:
     return out
 
 
-__all__ = ["BUILTIN", "ESTIMATORS", "LAW_STATUS_CODES", "default_options", "LawSpec", "StepOptions", "StepSpec", "build_step", "lqr_law",
+__all__ = ["BUILTIN", "ESTIMATORS", "LAW_STATUS_CODES", "PLANNED", "PLAN_FIELDS", "STATUS_PLAN", "default_options",
+           "LawSpec", "PlanSpec", "plan_for", "StepOptions", "StepSpec", "build_step", "lqr_law",
            "law_for", "reduced_state_function", "state_layout", "state_names", "STATUS_CODES", "STATUS_QP_FAILED",
            "STATE_FIELDS", "STATE_NAMES"]

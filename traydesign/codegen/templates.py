@@ -33,7 +33,7 @@ $estimator_text
  *   $pivot_velocity pivot velocity, gamma the integral of r - r_d
  *   clamped to +-$gamma_max m s (anti-windup).
 $law_text
- *   The acceleration is saturated to ||u|| <= $a_max m/s^2 and integrated over dt into the
+$plan_text *   The acceleration is saturated to ||u|| <= $a_max m/s^2 and integrated over dt into the
  *   velocity command, clamped to ||v|| <= $v_max m/s.  Consecutive
  *   commands never differ by more than a_max * dt (a_max * period when dt is invalid).
  *   The target r_d is the target given to init, or the first valid pivot position.
@@ -191,7 +191,8 @@ EXAMPLE = Template(r"""/* example.c -- run the controller over a recorded input 
  *   ./traydesign_ctrl_example input_log.csv [expected_commands.csv]
  *
  * input_log.csv rows: t,r_tray_x,r_tray_y,r_tray_z,r_pivot_x,r_pivot_y,r_pivot_z,yaw,dt
- * (world frame, m, rad, s; "nan" marks a lost measurement).  Prints
+ * (world frame, m, rad, s; "nan" marks a lost measurement); an optional first line
+ * "# target x,y" gives init its target (world, m; else NULL).  Prints
  * t,v_world_x,v_world_y,v_world_z,v_base_x,v_base_y,v_base_z,status.  With a second file
  * (the commands traydesign computed in Python) it compares and exits 1 if any value differs by
  * more than 1e-12 or any status differs.
@@ -228,10 +229,10 @@ static int next_row(FILE *f, double *v, int n) {
 
 int main(int argc, char **argv) {
   double state[TRAYDESIGN_CTRL_NX], in[N_IN], ex[N_OUT], out[N_OUT];
-  double max_err = 0.0;
+  double max_err = 0.0, target[2] = {0.0, 0.0};
   long rows = 0, status_mismatch = 0;
   FILE *fin, *fex = NULL;
-  int rc, i;
+  int rc, i, has_target = 0;
   if (argc < 2 || argc > 3) {
     fprintf(stderr, "usage: %s input_log.csv [expected_commands.csv]\n", argv[0]);
     return 2;
@@ -239,7 +240,13 @@ int main(int argc, char **argv) {
   fin = fopen(argv[1], "r");
   if (!fin) { perror(argv[1]); return 2; }
   if (argc == 3 && !(fex = fopen(argv[2], "r"))) { perror(argv[2]); return 2; }
-  if (traydesign_ctrl_init(state, NULL, NULL) != 0) { fprintf(stderr, "init failed\n"); return 2; }
+  { /* an optional first line "# target x,y" (world, m) is the target given to init */
+    char first[256];
+    if (fgets(first, sizeof first, fin) && sscanf(first, "# target %lf,%lf", &target[0], &target[1]) == 2)
+      has_target = 1;
+    rewind(fin);
+  }
+  if (traydesign_ctrl_init(state, has_target ? target : NULL, NULL) != 0) { fprintf(stderr, "init failed\n"); return 2; }
   printf("t,v_world_x,v_world_y,v_world_z,v_base_x,v_base_y,v_base_z,status\n");
   while ((rc = next_row(fin, in, N_IN)) == 1) {
     int st = traydesign_ctrl_step(in + 1, in + 4, in[7], in[8], state, out + 1, out + 4);

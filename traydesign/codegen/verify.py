@@ -28,7 +28,8 @@ def random_cases(spec: stepmod.StepSpec, n: int, seed: int = 0) -> dict[str, np.
     Pivots within 5 m of the origin, trays 0.1-0.6 m below them tilted up to 0.5 rad, dt in
     [0.005, 0.2] s, yaw in [-pi, pi]; states with random phase 0/1/2, set or unset target,
     velocity estimates up to 2 m/s, integrals up to the clamp (and 20 % beyond, to exercise
-    it), commands up to 1.2 v_max (clamped on entry), small gaps.
+    it), commands up to 1.2 v_max (clamped on entry), small gaps; a planned controller's
+    plan anywhere from its start to its end, its direction set (80 %) or not.
     """
     rng = np.random.default_rng(seed)
     o = spec.options
@@ -57,6 +58,10 @@ def random_cases(spec: stepmod.StepSpec, n: int, seed: int = 0) -> dict[str, np.
     put("v_cmd", rng.uniform(-1.2, 1.2, (n, 2)) * o.v_max / math.sqrt(2))
     put("t_gap", np.where(rng.random(n) < 0.2, rng.uniform(0, 0.5, n), 0.0))
     put("yaw_prev", rng.uniform(-math.pi, math.pi, n))
+    if "plan_tick" in spec.layout:  # anywhere in the plan, direction set or not yet
+        put("plan_tick", rng.integers(0, spec.plan.n + 1, n))
+        ang = rng.uniform(-math.pi, math.pi, n)
+        put("plan_dir", np.where(rng.random((n, 1)) < 0.2, 0.0, np.stack([np.cos(ang), np.sin(ang)], axis=1)))
     nz = spec.layout["z"][1]
     if nz:
         put("z", np.tile(np.asarray(spec.law.z0, float), (n, 1)) + rng.normal(0, 0.01, (n, nz)))
@@ -113,6 +118,30 @@ def nominal_closed_loop(system: TraySystem, evaluator, duration: float = 12.0, d
     sched = Schedule([(0.0, prof), (t_stab, ctrl)])
     res = simulate(system, sched, duration=duration, dt=dt, plant=plant,
                    target_world=np.array([prof.distance, 0.0, 0.0]), meta={"t_stabilize": t_stab})
+    return res, ctrl
+
+
+def planned_closed_loop(system: TraySystem, evaluator, distance: float, duration: float = 12.0, dt: float = 0.01,
+                        yaw: float = 0.0, dropout: tuple[float, float] | None = None,
+                        plan_dropout: tuple[float, float] | None = None,
+                        plant: Plant | None = None) -> tuple[SimResult, StepController]:
+    """A planned controller's task: the step in the loop from ``t = 0`` with the target
+    ``distance`` m along +x (it plays its planned move, then its law).  ``dropout`` and
+    ``plan_dropout``: motion-capture dropouts (s), e.g. one during the plan.  Returns the
+    result and the controller, as :func:`nominal_closed_loop`."""
+    target = np.array([distance, 0.0, 0.0])
+    drops = [d for d in (dropout, plan_dropout) if d is not None]
+
+    def measure(t, obs):
+        for d in drops:
+            rt, rp = Dropout(*d)(t, obs)
+            if np.isnan(rt).any():
+                return rt, rp
+        return np.asarray(obs.r_tray_world, float), np.asarray(obs.r_pivot_world, float)
+
+    ctrl = StepController(evaluator, yaw=yaw, target_world=target, measure=measure if drops else None)
+    res = simulate(system, ctrl, duration=duration, dt=dt, plant=plant, target_world=target,
+                   meta={"t_stabilize": 0.0})
     return res, ctrl
 
 

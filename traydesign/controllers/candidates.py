@@ -12,7 +12,12 @@ rest there -- and runs on the base's control grid (25 Hz):
   with this project's tuned weights (:data:`~.mpc.FAST_WEIGHTS`, friction surrogate on), and
   the same MPC on the nonlinear spherical model (:class:`~.mpc.NonlinearMPC`, SQP, no
   friction surrogate);
-* ``ruckig-zv+lqr``, ``ruckig-zvd+lqr``  the shaped move, then the integral LQR at arrival.
+* ``ruckig-zv+lqr``, ``ruckig-zvd+lqr``  the shaped move, then the integral LQR at arrival;
+* ``mintime``, ``mintime+lqr``, ``mintime+mpc``  the minimum-time move planned on the
+  candidate's model on the control grid (:func:`~.shaping.planned_move`: IPOPT on the spherical
+  pendulum of the believed length, same v/a/j limits, tray at rest on arrival), open loop or
+  with the integral LQR / the MPC switched on at arrival.  The plan is computed before the
+  move (about 2-3 s of IPOPT) and assumes the tray starts at rest.
 
 A candidate only sees a :class:`ControllerModel` -- what the designer believes about the tray
 (possibly wrong) -- never the simulated system.  :func:`wrap_loop` adds the loop: an ideal
@@ -37,8 +42,15 @@ from .mpc import (FAST_WEIGHTS, REST_SPEED, TUNED_SLACK_WEIGHT, LinearMPC, MPCCo
                   default_blocks, shear_model)
 from .shaping import Feedforward, MotionLimits, make_move, swing_period
 
-CANDIDATES = ("lqr", "lqr-noint", "mpc", "mpc-nl", "ruckig", "ruckig-zv", "ruckig-zvd", "ruckig-scurve",
-              "ruckig-zv+lqr", "ruckig-zvd+lqr")
+#: candidate -> (move kind of :func:`~.shaping.make_move`, stabilizer switched on at arrival or None)
+PARTS: dict[str, tuple[str, str | None]] = {
+    "lqr": ("plain", "lqr"), "lqr-noint": ("plain", "lqr-noint"), "mpc": ("plain", "mpc"),
+    "mpc-nl": ("plain", "mpc-nl"),
+    "ruckig": ("plain", None), "ruckig-zv": ("zv", None), "ruckig-zvd": ("zvd", None),
+    "ruckig-scurve": ("scurve", None), "ruckig-zv+lqr": ("zv", "lqr"), "ruckig-zvd+lqr": ("zvd", "lqr"),
+    "mintime": ("mintime", None), "mintime+lqr": ("mintime", "lqr"), "mintime+mpc": ("mintime", "mpc"),
+}
+CANDIDATES = tuple(PARTS)
 MPC_CANDIDATES = ("mpc", "mpc-nl")
 LOOPS = ("ideal", "hardware")
 NOISE_STD = 1e-3  #: m, tray-position noise of the hardware-like loop (each axis)
@@ -156,15 +168,10 @@ def build(name: str, task: Task, model: ControllerModel, mpc_options: dict | Non
     """
     if name not in CANDIDATES:
         raise ValueError(f"candidate: unknown candidate {name!r} (choose from {', '.join(CANDIDATES)})")
-    move_kind, stab = {
-        "lqr": ("plain", "lqr"), "lqr-noint": ("plain", "lqr-noint"), "mpc": ("plain", "mpc"),
-        "mpc-nl": ("plain", "mpc-nl"),
-        "ruckig": ("plain", None), "ruckig-zv": ("zv", None), "ruckig-zvd": ("zvd", None),
-        "ruckig-scurve": ("scurve", None), "ruckig-zv+lqr": ("zv", "lqr"), "ruckig-zvd+lqr": ("zvd", "lqr"),
-    }[name]
+    move_kind, stab = PARTS[name]
     P = task.control_period
     move = make_move(move_kind, task.distance, task.limits, model.period, P)
-    ff = Feedforward(move, P, name=f"ruckig-{move_kind}")
+    ff = Feedforward(move, P, name="mintime" if move_kind == "mintime" else f"ruckig-{move_kind}")
     info = {"move": move_kind, "t_arrival": ff.duration, "stabilizer": stab, "period": model.period,
             "length": model.length}
     if stab is None:
