@@ -166,9 +166,11 @@ def _plan_args(cfg: dict, scenarios: list[dict]) -> list[tuple]:
 
 
 def _run_task(args: tuple) -> dict:
-    cand, sc, cfg = args
+    cand, sc, cfg, plan = args
     lim = MotionLimits(**cfg["limits"])
     task = Task(sc["distance"], lim, cfg["control_period"])
+    if plan is not None:  # solved once by run(); the worker reuses it instead of solving again
+        remember_plan(plan, sc["distance"], lim, sc["model"].period, cfg["control_period"])
     ctrl, info = build(cand, task, sc["model"], {"horizon": cfg["mpc_horizon"]})
     outer, timed = wrap_loop(ctrl, sc["loop"], task, seed=cfg["seed"], noise_std=cfg["noise_std"],
                              estimator=estimator_of(cfg))
@@ -227,15 +229,22 @@ def run(config: dict, jobs: int | None = None, progress: bool | None = None) -> 
     btasks = [(k, tuple(sc["system"].combined_body.c), lim, config["ocp_n"]) for k, sc in keys.items()]
     bres = dict(zip(keys, pmap(_bound_task, btasks, jobs=jobs, desc="bounds", progress=progress)))
     bounds = {sc["name"]: bres[_bound_key(sc)]["T"] for sc in scenarios}
-    # plans solved once, in parallel; the candidate workers fork after this and reuse them
+    # plans solved once, in parallel, and handed to the runs that need them
     pargs = _plan_args(config, scenarios)
-    for a, move in zip(pargs, pmap(_plan_task, pargs, jobs=jobs, desc="plans", progress=progress)):
-        remember_plan(move, *a)
-    runs = [(c, sc, config) for c in config["candidates"] for sc in scenarios]
+    plans = dict(zip((plan_key(*a) for a in pargs), pmap(_plan_task, pargs, jobs=jobs, desc="plans",
+                                                         progress=progress)))
+    lim_obj = MotionLimits(**lim)
+
+    def plan_of(c, sc):
+        if PARTS[c][0] != "mintime":
+            return None
+        return plans[plan_key(sc["distance"], lim_obj, sc["model"].period, config["control_period"])]
+
+    runs = [(c, sc, config, plan_of(c, sc)) for c in config["candidates"] for sc in scenarios]
     outs = pmap(_run_task, runs, jobs=jobs, desc="controllers", progress=progress)
     results: dict[str, dict[str, dict]] = {c: {} for c in config["candidates"]}
     series: dict[str, np.ndarray] = {}
-    for (c, sc, _), o in zip(runs, outs):
+    for (c, sc, _, _), o in zip(runs, outs):
         m = o["metrics"]
         m["ratio_to_bound"] = None if m["task_time"] is None else m["task_time"] / bounds[sc["name"]]
         results[c][sc["name"]] = m

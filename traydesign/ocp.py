@@ -239,9 +239,11 @@ def planned_transport(length: float, distance: float, period: float, a_max: floa
         raise ValueError(f"j_max must be positive, got {j_max}")
     free = min_time_transport(length, distance, a_max, v_max, n=n_free, substeps=substeps, max_iter=max_iter)
     x0, target = spherical_state(), np.array([distance, 0.0, 0.0])
-    if j_max is not None:  # re-solve with the jerk bound, seeded with the unbounded solution
+    if j_max is not None and free.success:  # re-solve with the jerk bound, seeded with the unbounded solution
         free = _min_time_rest(length, x0, target, a_max, v_max, n_free, substeps, free.T * 1.05, free.u, max_iter,
                               j_max=j_max)
+    if not free.success:  # the grid size would come from a failed iterate
+        raise ValueError(f"distance: no minimum-time transport over {distance} m ({free.status})")
     n = math.ceil(free.T / period - 1e-6)
     for extra in range(max_extra + 1):
         N = n + extra

@@ -107,7 +107,8 @@ def run(args) -> int:
         plan = res.get("plan")
         if plan:
             print(f"  planned move       {plan['distance_m']:g} m in {plan['n_periods']} periods "
-                  f"({plan['duration_s']:.2f} s), then the law; init with a target that far away")
+                  f"({plan['duration_s']:.2f} s), then the law; init with a target that far away "
+                  f"(+-{100 * plan['distance_tolerance_m']:g} cm)")
         print(f"  heap allocation    {res['heap_allocation']}")
         sol = res.get("solver")
         if sol:

@@ -252,20 +252,24 @@ def _solver_values(spec: stepmod.StepSpec, libs: set[str]) -> dict[str, Any]:
     plan = spec.plan
     if plan is not None:
         status_def.append(f"#define TRAYDESIGN_CTRL_PLAN {stepmod.STATUS_PLAN}\n")
-        status_doc.append(" *   TRAYDESIGN_CTRL_PLAN             this step played the planned move (the law was not used)\n")
+        status_doc.append(" *   TRAYDESIGN_CTRL_PLAN             this step played the planned move (the law was not used)\n"
+                          " *   TRAYDESIGN_CTRL_PLAN_SKIPPED     the target is not the plan's distance away: the plan is\n"
+                          " *                                    skipped and the law alone drives to the target\n")
+        status_def.append(f"#define TRAYDESIGN_CTRL_PLAN_SKIPPED {stepmod.STATUS_PLAN_SKIPPED}\n")
         status_def.append(f"#define TRAYDESIGN_CTRL_PLAN_PERIODS {plan.n}     /* periods of the planned move */\n"
                           f"#define TRAYDESIGN_CTRL_PLAN_DISTANCE {_c_double(plan.distance)}  /* m, its length */\n")
     vals["status_law_doc"] = "".join(status_doc)
     vals["status_law_defines"] = "".join(status_def)
     vals["plan_text"] = "" if plan is None else _comment(
         f"PLANNED MOVE: from the first valid step, the step plays a minimum-time move of {plan.distance:g} m "
-        f"({plan.n} periods, {plan.n * spec.options.period:g} s at the nominal period) from the first valid pivot "
-        f"position toward the target given to init (init with a target {plan.distance:g} m away; a target closer "
-        f"than {stepmod.PLAN_MIN_DISTANCE * 1e3:g} mm skips the plan): the velocity command of period k is the "
-        "plan's (controller.json: plan.velocity_mps), open loop, whatever the measurement (a bad dt holds "
-        "instead and the plan waits; when it resumes, its command jumps back by what the hold took off).  It was planned on the swing model of the nominal system so that the "
-        "tray arrives at rest; the law (and its integral) starts when the plan ends.  The plan's command "
-        "changes by at most a_max * period per period.") + "\n"
+        f"({plan.n} periods, {plan.duration:g} s) from the first valid pivot position toward the target given "
+        f"to init, if that target is {plan.distance:g} m (+-{stepmod.PLAN_DISTANCE_TOL * 100:g} cm) away; "
+        "otherwise the plan is skipped (TRAYDESIGN_CTRL_PLAN_SKIPPED) and the law alone drives there.  The "
+        "command is the plan's velocity at the time into the move (controller.json: plan.velocity_mps, one "
+        "value per period, linear in between), open loop whatever the measurement, and within a_max * dt of "
+        "the previous command (at the nominal period that is the plan itself); a bad dt holds instead and "
+        "the plan's clock waits.  It was planned on the swing model of the nominal system so that the tray "
+        "arrives at rest; the law (and its integral) starts when the plan's time reaches its duration") + "\n"
     heap = ("The generated law allocates nothing." if law.heap == "none"
             else "The generated solver allocates once, at the first call, never per step.")
     if "daqp" in libs:
@@ -358,8 +362,9 @@ def manifest(spec: stepmod.StepSpec, system: TraySystem, sources: dict[str, str]
         "limits": {"a_max_mps2": o.a_max, "v_max_mps": o.v_max, "gamma_max_ms": o.gamma_max,
                    "dt_max_s": stepmod.DT_MAX, "pos_max_m": stepmod.POS_MAX, "yaw_max_rad": stepmod.YAW_MAX,
                    "l_min_m": stepmod.L_MIN, "v_est_max_mps": stepmod.V_EST_MAX},
-        "status_codes": stepmod.STATUS_CODES | law_bits | ({"PLAN": stepmod.STATUS_PLAN} if spec.plan is not None
-                                                           else {}) | {"ERR_WORK": -1},
+        "status_codes": stepmod.STATUS_CODES | law_bits | ({"PLAN": stepmod.STATUS_PLAN,
+                                                            "PLAN_SKIPPED": stepmod.STATUS_PLAN_SKIPPED}
+                                                           if spec.plan is not None else {}) | {"ERR_WORK": -1},
         "state": {"nx": spec.nx, "layout": {k: {"offset": off, "size": n} for k, (off, n) in spec.layout.items()},
                   "fields": {name: doc for name, _, doc in stepmod.STATE_FIELDS
                              + (stepmod.PLAN_FIELDS if spec.plan is not None else ())}},

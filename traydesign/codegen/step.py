@@ -35,10 +35,13 @@ What it does, in order (all world frame, z up, except ``v_base``):
 
 A planned controller (:data:`PLANNED`: ``mintime+lqr``, ``mintime+mpc``, the controllers study's
 winner) first plays its :class:`PlanSpec` -- the minimum-time move of the scoreboard, as a
-table of velocity commands, one per period, along the direction from the first valid pivot
-position to the target -- open loop from the first valid step (status :data:`STATUS_PLAN`);
-its law and the law's integral start when the plan ends, as the scoreboard's schedule switches
-at arrival.  The estimator runs throughout, so it is warm at the hand-over.
+table of velocity commands, one per period, interpolated at the time into the move, along the
+direction from the first valid pivot position to the target -- open loop from the first valid
+step (status :data:`STATUS_PLAN`), if the target is the plan's distance away (within
+:data:`PLAN_DISTANCE_TOL`; else :data:`STATUS_PLAN_SKIPPED` and the law alone).  The command
+stays within ``a_max dt`` of the previous one.  The law and its integral start when the plan
+ends, as the scoreboard's schedule switches at arrival; the estimator runs throughout, so it
+is warm at the hand-over.
 
 A new controller plugs in by giving a :class:`LawSpec` (its law as a CasADi Function
 ``(x[10], z[nz]) -> (u[2], z_next[nz])``, ``z`` being the law's own memory, e.g. an MPC warm
@@ -62,17 +65,20 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from ..controllers.candidates import PARTS
 from ..controllers.lqr import GAMMA_MAX_DEFAULT, design_lqr
 from ..controllers.measurement import Estimator
 from ..models import STATE_NAMES, model_length
 from ..params import TraySystem
 
+#: planned controllers (the scoreboard's ``mintime+*`` candidates): the minimum-time move on the
+#: control grid, then the law of their stabilizer
+PLANNED = {name: stab for name, (move, stab) in PARTS.items() if move == "mintime" and stab is not None}
 #: Built-in controllers (others are looked up as ``traydesign.controllers.<name>.codegen_law``).
-BUILTIN = ("lqr", "lqr-noint", "mpc", "mintime+lqr", "mintime+mpc")
-#: planned controllers: the minimum-time move on the control grid, then the stabilizer's law
-PLANNED = {"mintime+lqr": "lqr", "mintime+mpc": "mpc"}
+BUILTIN = ("lqr", "lqr-noint", "mpc", *PLANNED)
 DEFAULT_PLAN_DISTANCE = 1.0  #: m, the move a planned controller is generated for unless told
-PLAN_MIN_DISTANCE = 1.0e-3  #: m, a target closer than this to the start skips the plan
+PLAN_DISTANCE_TOL = 0.01  #: m, the plan starts only if the target is this close to its distance away
+PLAN_EPS = 1.0e-9  #: s, plan time within this of the plan's duration counts as the end
 
 # --- validity bounds: a value outside is a bad measurement (or a corrupt state) -------------
 POS_MAX = 1.0e4  #: m, largest accepted |component| of a measured position
@@ -90,6 +96,7 @@ STATUS_BAD_DT = 4  #: dt NaN, <= 0 or > DT_MAX: hold (decay over the nominal per
 STATUS_BAD_STATE = 8  #: the state passed in was corrupt: re-initialized
 STATUS_QP_FAILED = 16  #: solver-based laws only: the QP answer failed its check, fallback law used
 STATUS_PLAN = 32  #: planned controllers only: this step played the planned move (the law was not used)
+STATUS_PLAN_SKIPPED = 64  #: planned controllers only: the target is not the plan's distance away: law only
 STATUS_CODES = {
     "OK": STATUS_OK,
     "STARTUP": STATUS_STARTUP,
@@ -117,8 +124,10 @@ STATE_FIELDS = (
 
 #: State fields of a planned controller, between the common fields and the law memory.
 PLAN_FIELDS = (
-    ("plan_tick", 1, "periods of the planned move played so far (the law runs once it reaches n_plan)"),
-    ("plan_dir", 2, "unit direction of the move, world xy (start -> target; zero before the first valid step)"),
+    ("plan_time", 1, "time into the planned move, s (0 before it starts; the law runs once it reaches the "
+                     "plan's duration)"),
+    ("plan_dir", 2, "unit direction of the move, world xy (start -> target; zero before it starts or if "
+                    "it was skipped)"),
 )
 
 PIVOT_VELOCITY = ("measured", "command")
@@ -161,22 +170,30 @@ class LawSpec:
 @dataclass(frozen=True)
 class PlanSpec:
     """A planned move played before the law: ``velocity`` (N,) the base velocity command (m/s,
-    along the move's direction) at the end of each of N control periods (the last is 0: the
-    move ends at rest), for a move of ``distance`` (m).  ``parameters`` go to the manifest."""
+    along the move's direction) at the end of each of N control periods of ``period`` s (the
+    last is 0: the move ends at rest; in between the command is interpolated linearly), for a
+    move of ``distance`` (m).  ``parameters`` go to the manifest."""
 
     velocity: np.ndarray
     distance: float
+    period: float
     parameters: dict = field(default_factory=dict)
 
     def __post_init__(self):
         v = np.asarray(self.velocity, float).ravel()
         if not v.size or not np.all(np.isfinite(v)):
             raise ValueError("plan: velocity must be a non-empty finite array")
+        if not (math.isfinite(self.period) and self.period > 0):
+            raise ValueError(f"plan: period must be positive, got {self.period}")
         object.__setattr__(self, "velocity", v)
 
     @property
     def n(self) -> int:
         return int(self.velocity.size)
+
+    @property
+    def duration(self) -> float:
+        return self.n * self.period
 
 
 def plan_for(controller: str, system: TraySystem, options: "StepOptions", distance: float = DEFAULT_PLAN_DISTANCE,
@@ -199,9 +216,9 @@ def plan_for(controller: str, system: TraySystem, options: "StepOptions", distan
     move = planned_move(float(distance), limits, period, options.period)
     v = move.velocity_at_ticks()
     v[-1] = 0.0  # rest-to-rest: the solver leaves ~1e-10 here
-    return PlanSpec(v, float(distance), {
+    return PlanSpec(v, float(distance), options.period, {
         "kind": "minimum-time move (traydesign.ocp.planned_transport, IPOPT on the spherical pendulum)",
-        "distance_m": float(distance), "n_periods": int(v.size), "duration_s": v.size * options.period,
+        "distance_m": float(distance), "distance_tolerance_m": PLAN_DISTANCE_TOL, "n_periods": int(v.size), "duration_s": v.size * options.period,
         "swing_period_s": period, "v_max_mps": limits.v_max, "a_max_mps2": limits.a_max,
         "j_max_mps3": limits.j_max, "velocity_mps": v.tolist()})
 
@@ -459,14 +476,31 @@ def state_layout(nz: int, plan: bool = False) -> dict[str, tuple[int, int]]:
     return layout
 
 
-def _plan_velocity(plan: PlanSpec, tick):
-    """The plan's velocity command (m/s) after period ``tick`` (symbolic integer-valued): a sum
-    of selects, exact because exactly one term is non-zero."""
+def _plan_velocity(plan: PlanSpec, t):
+    """The plan's velocity command (m/s) at time ``t`` (s) into the move: linear between the
+    grid points ``k period`` (exactly the table there), zero outside ``(0, duration)``.  A sum
+    of selects, one non-zero term (no solver, no lookup: plain arithmetic in the C)."""
+    v = np.concatenate([[0.0], plan.velocity])
+    P = plan.period
     out = 0
-    for i, v in enumerate(plan.velocity):
-        if v != 0.0:
-            out = out + ca.if_else(tick == i, float(v), 0.0)
+    for k in range(plan.n):
+        if v[k] == 0.0 and v[k + 1] == 0.0:
+            continue
+        inside = ca.logic_and(t >= k * P, t < (k + 1) * P)
+        out = out + ca.if_else(inside, float(v[k]) + (t - k * P) * float((v[k + 1] - v[k]) / P), 0.0)
     return out
+
+
+def _plan_state_ok(plan: PlanSpec, t, d):
+    """The plan fields are consistent: not started (t = 0, no direction), playing (0 < t <
+    duration, a unit direction) or over (t = duration, a unit direction or none if skipped)."""
+    T = plan.duration
+    n2 = ca.sumsqr(d)
+    unit = ca.fabs(n2 - 1.0) <= 1e-9
+    none = n2 == 0
+    return _all([_within(d, 1.0), ca.logic_or(ca.logic_or(
+        ca.logic_and(t == 0, none), _all([t > 0, t < T - PLAN_EPS, unit])),
+        ca.logic_and(t == T, ca.logic_or(unit, none)))])
 
 
 def _build(sym, law: LawSpec, opt: StepOptions, prefix: str, plan: PlanSpec | None = None):
@@ -488,7 +522,7 @@ def _build(sym, law: LawSpec, opt: StepOptions, prefix: str, plan: PlanSpec | No
         _within(f["v_pivot_hat"], V_EST_MAX), _within(f["gamma"], STATE_BOUND),
         _within(f["v_cmd"], STATE_BOUND), _within(f["t_gap"] - DT_MAX / 2, DT_MAX / 2),
         _within(f["yaw_prev"], YAW_MAX)] + ([_within(f["z"], STATE_BOUND)] if nz else [])
-        + ([_within(f["plan_tick"] - plan.n / 2, plan.n / 2), _within(f["plan_dir"], 1.0)] if plan else []))
+        + ([_plan_state_ok(plan, f["plan_time"], f["plan_dir"])] if plan else []))
     zero = lambda n: ca.DM.zeros(n, 1)  # noqa: E731
     # a corrupt state restarts from scratch; a finite command is kept (clamped) for continuity
     v_in = _sat_norm(_sel(_within(f["v_cmd"], STATE_BOUND), f["v_cmd"], zero(2)), opt.v_max)
@@ -541,25 +575,29 @@ def _build(sym, law: LawSpec, opt: StepOptions, prefix: str, plan: PlanSpec | No
         level = r_tray_est = r_ts
     target = _sel(target_set > 0.5, target_in, r_ps[:2])
 
-    # 2b. planned move: played open loop from the first valid step, period by period, as the
-    # velocity commands of the plan along the start -> target direction; the law (and its
-    # integral) starts when the plan ends, as the scoreboard's Schedule switches at arrival
+    # 2b. planned move: the plan's velocity command at the time into the move, along the start
+    # -> target direction, open loop from the first valid step and rate-limited to a_max dt
+    # (identity at the nominal period); the law and its integral start when the plan ends, as
+    # the scoreboard's Schedule switches at arrival
     if plan is not None:
-        tick = _sel(state_ok, ca.floor(f["plan_tick"]), 0.0)
+        T = plan.duration
+        t_in = _sel(state_ok, f["plan_time"], 0.0)
         dir_in = _sel(state_ok, f["plan_dir"], zero(2))
-        dir_set = ca.sumsqr(dir_in) > 0.25
+        dir_set = ca.sumsqr(dir_in) > 0.5
         to_go = target - r_ps[:2]
-        far = ca.sqrt(ca.sumsqr(to_go)) >= PLAN_MIN_DISTANCE
-        starting = _all([tick < 0.5, ca.logic_not(dir_set), valid])
-        direction = _sel(dir_set, dir_in, _sel(ca.logic_and(starting, far),
-                                               to_go / ca.fmax(ca.sqrt(ca.sumsqr(to_go)), PLAN_MIN_DISTANCE),
-                                               zero(2)))
-        # a bad measurement does not stop the plan once its direction is known (it needs none)
-        playing = _all([tick < plan.n, dt_ok, ca.logic_or(dir_set, ca.logic_and(starting, far))])
-        skip = ca.logic_and(starting, ca.logic_not(far))  # no move to make: straight to the law
-        pending = ca.logic_and(tick < plan.n, ca.logic_not(skip))
-        n_tick = _sel(playing, tick + 1, _sel(skip, float(plan.n), tick))
-        v_plan = _sat_norm(direction * _plan_velocity(plan, tick), opt.v_max)
+        dist = ca.sqrt(ca.sumsqr(to_go))
+        starting = _all([t_in == 0, ca.logic_not(dir_set), valid])
+        match = ca.fabs(dist - plan.distance) <= PLAN_DISTANCE_TOL
+        start = ca.logic_and(starting, match)
+        skip = ca.logic_and(starting, ca.logic_not(match))  # the plan is for another move: law only
+        direction = _sel(dir_set, dir_in, _sel(start, to_go / ca.fmax(dist, PLAN_DISTANCE_TOL), zero(2)))
+        pending = ca.logic_and(t_in < T - PLAN_EPS, ca.logic_not(skip))
+        # a bad measurement does not stop a started plan (it needs none); a bad dt holds it
+        playing = _all([pending, dt_ok, ca.logic_or(dir_set, start)])
+        t_next = t_in + dts
+        n_time = _sel(playing, _sel(t_next >= T - PLAN_EPS, T, t_next), _sel(skip, T, t_in))
+        v_goal = direction * _plan_velocity(plan, t_next)
+        v_plan = _sat_norm(v_in + _sat_norm(v_goal - v_in, opt.a_max * dts), opt.v_max)
     else:
         playing = pending = 0
 
@@ -600,7 +638,7 @@ def _build(sym, law: LawSpec, opt: StepOptions, prefix: str, plan: PlanSpec | No
     n_gap = _sel(valid, 0.0, _sel(ca.logic_and(dt_ok, h <= DT_MAX), h, 0.0))
     n_yaw = _sel(meas_ok, yaw_s, yaw_prev)
     n_z = _sel(law_used, z_law, z_in) if nz else z_in
-    n_plan = [n_tick, direction] if plan is not None else []
+    n_plan = [n_time, direction] if plan is not None else []
     state_next = ca.vertcat(n_phase, n_target_set, n_target, n_rt, n_rp, n_vt, n_vp, n_gamma, v_out,
                             n_gap, n_yaw, *n_plan, n_z)
 
@@ -610,7 +648,7 @@ def _build(sym, law: LawSpec, opt: StepOptions, prefix: str, plan: PlanSpec | No
     if law_status is not None:  # the law's own bits count only when its result is used
         status = status + _sel(law_used, law_status, 0)
     if plan is not None:
-        status = status + _sel(playing, STATUS_PLAN, 0)
+        status = status + _sel(playing, STATUS_PLAN, 0) + _sel(skip, STATUS_PLAN_SKIPPED, 0)
     c, sn = ca.cos(yaw_s), ca.sin(yaw_s)
     v_world = ca.vertcat(v_out, 0.0)
     v_base = ca.vertcat(c * v_out[0] + sn * v_out[1], -sn * v_out[0] + c * v_out[1], 0.0)
@@ -639,10 +677,13 @@ def build_step(controller: str, system: TraySystem, options: StepOptions | None 
     when the law expands to SX (the LQR), else MX.
     """
     options = options or StepOptions()
+    if distance is not None and (controller not in PLANNED or plan is not None):
+        raise ValueError(f"distance: only planned controllers ({', '.join(PLANNED)}) without a given plan "
+                         "take a distance")
     if controller in PLANNED and plan is None:
         plan = plan_for(controller, system, options, DEFAULT_PLAN_DISTANCE if distance is None else distance)
-    elif distance is not None and controller not in PLANNED:
-        raise ValueError(f"distance: only planned controllers ({', '.join(PLANNED)}) take a distance")
+    if plan is not None and abs(plan.period - options.period) > 1e-12:
+        raise ValueError(f"plan: made for a period of {plan.period} s, the step runs at {options.period} s")
     if law is None:
         law = law_for(controller, system, options, **law_options)
     fn = law.function
@@ -670,7 +711,8 @@ def state_names(spec: StepSpec) -> list[str]:
     return out
 
 
-__all__ = ["BUILTIN", "ESTIMATORS", "LAW_STATUS_CODES", "PLANNED", "PLAN_FIELDS", "STATUS_PLAN", "default_options",
+__all__ = ["BUILTIN", "ESTIMATORS", "LAW_STATUS_CODES", "PLANNED", "PLAN_FIELDS", "STATUS_PLAN",
+           "STATUS_PLAN_SKIPPED", "default_options",
            "LawSpec", "PlanSpec", "plan_for", "StepOptions", "StepSpec", "build_step", "lqr_law",
            "law_for", "reduced_state_function", "state_layout", "state_names", "STATUS_CODES", "STATUS_QP_FAILED",
            "STATE_FIELDS", "STATE_NAMES"]

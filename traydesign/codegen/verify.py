@@ -29,7 +29,7 @@ def random_cases(spec: stepmod.StepSpec, n: int, seed: int = 0) -> dict[str, np.
     [0.005, 0.2] s, yaw in [-pi, pi]; states with random phase 0/1/2, set or unset target,
     velocity estimates up to 2 m/s, integrals up to the clamp (and 20 % beyond, to exercise
     it), commands up to 1.2 v_max (clamped on entry), small gaps; a planned controller's
-    plan anywhere from its start to its end, its direction set (80 %) or not.
+    plan not started, anywhere in it, or over (some skipped).
     """
     rng = np.random.default_rng(seed)
     o = spec.options
@@ -58,10 +58,15 @@ def random_cases(spec: stepmod.StepSpec, n: int, seed: int = 0) -> dict[str, np.
     put("v_cmd", rng.uniform(-1.2, 1.2, (n, 2)) * o.v_max / math.sqrt(2))
     put("t_gap", np.where(rng.random(n) < 0.2, rng.uniform(0, 0.5, n), 0.0))
     put("yaw_prev", rng.uniform(-math.pi, math.pi, n))
-    if "plan_tick" in spec.layout:  # anywhere in the plan, direction set or not yet
-        put("plan_tick", rng.integers(0, spec.plan.n + 1, n))
+    if "plan_time" in spec.layout:  # not started (20 %), playing (60 %) or over (20 %, 1 in 4 skipped)
+        T = spec.plan.duration
+        kind = rng.random(n)
         ang = rng.uniform(-math.pi, math.pi, n)
-        put("plan_dir", np.where(rng.random((n, 1)) < 0.2, 0.0, np.stack([np.cos(ang), np.sin(ang)], axis=1)))
+        unit = np.stack([np.cos(ang), np.sin(ang)], axis=1)
+        t_plan = np.where(kind < 0.2, 0.0, np.where(kind < 0.8, rng.uniform(0.0, T, n), T))
+        none = (kind < 0.2) | (kind > 0.95)
+        put("plan_time", np.where((kind >= 0.2) & (kind < 0.8) & (t_plan == 0.0), T / 2, t_plan))
+        put("plan_dir", np.where(none[:, None], 0.0, unit))
     nz = spec.layout["z"][1]
     if nz:
         put("z", np.tile(np.asarray(spec.law.z0, float), (n, 1)) + rng.normal(0, 0.01, (n, nz)))

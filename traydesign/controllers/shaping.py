@@ -200,8 +200,8 @@ class GridMove(_Move):
         return float(self._p[k] + self._v[k] * tau + 0.5 * a * tau * tau), float(self._v[k] + a * tau), float(a)
 
 
-#: plans already solved in this process, by :func:`plan_key` (a study solves them in parallel
-#: and stores them here before its workers fork, see :func:`remember_plan`)
+#: plans already solved in this process, by :func:`plan_key` (a study solves them once, in
+#: parallel, and hands each worker the ones it needs, see :func:`remember_plan`)
 _PLANS: dict[tuple, GridMove] = {}
 
 
