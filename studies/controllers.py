@@ -1,5 +1,5 @@
-"""Controller scoreboard: LQR vs MPC vs ruckig anti-swing moves on equal terms, against the
-minimum-time bound of each task (issue 5).
+"""Controller scoreboard: LQR vs MPC vs ruckig anti-swing moves vs planned minimum-time moves on
+equal terms, against the minimum-time bound of each task (issue 5).
 
 Every candidate of :mod:`traydesign.controllers.candidates` runs every scenario on the full
 simulator (contact SOCP each step).  The bound of a scenario is the minimum-time rest-to-rest
@@ -40,7 +40,7 @@ from traydesign.sim import simulate, so3_exp
 from traydesign.study import StudyOutput
 
 NAME = "controllers"
-TITLE = "Controller scoreboard: LQR, MPC and ruckig moves vs the minimum-time bound"
+TITLE = "Controller scoreboard: LQR, MPC, ruckig and planned moves vs the minimum-time bound"
 
 #: scenario kind -> (system changes, model length scale, model knows the change, initial tilt deg, loop)
 KINDS: dict[str, dict[str, Any]] = {

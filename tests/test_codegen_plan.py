@@ -185,3 +185,35 @@ def test_distance_is_only_for_planned_controllers(capsys, spec):
     with pytest.raises(ValueError, match="plan"):
         build_step("mintime+lqr", SYSTEM, StepOptions(period=0.02), plan=spec.plan)
     assert math.isclose(spec.plan.duration, spec.plan.n * P)
+
+
+def test_generated_winner_in_the_loop_matches_the_scoreboards_candidate():
+    """Two independent paths to the same controller: the scoreboard's ``mintime+mpc`` (Python
+    objects in the hardware-like loop) and the generated step (one CasADi Function, its own
+    estimator and command integration) with the same 1 mm tray noise: same task time to within
+    one control period, both at the target."""
+    from studies.controllers import settle_time
+    from traydesign.codegen.binding import StepController
+    from traydesign.codegen.step import default_options
+
+    task = Task(1.0)
+    tgt = task.target_world
+
+    def task_time(res):
+        err = np.linalg.norm(res.r[:, :2] - tgt[:2], axis=1)
+        return settle_time(res.t, res.relative_tray_speed(), err)
+
+    cand, _ = build("mintime+mpc", task, ControllerModel(SYSTEM))
+    outer, _ = wrap_loop(cand, "hardware", task, seed=0)
+    ref = simulate(SYSTEM, outer, duration=5.0, target_world=tgt)
+    spec = build_step("mintime+mpc", SYSTEM, default_options("mintime+mpc", SYSTEM), distance=1.0)
+    rng = np.random.default_rng(1)
+
+    def noisy(t, obs):
+        return np.asarray(obs.r_tray_world) + rng.normal(0.0, 1e-3, 3), np.asarray(obs.r_pivot_world)
+
+    gen = simulate(SYSTEM, StepController(PythonStep(spec), target_world=tgt, measure=noisy), duration=5.0,
+                   target_world=tgt)
+    t_ref, t_gen = task_time(ref), task_time(gen)
+    assert t_ref is not None and t_gen is not None and abs(t_ref - t_gen) <= P + 1e-9
+    assert ref.pivot_error_final < 0.01 and gen.pivot_error_final < 0.01 and gen.s_min > 0
