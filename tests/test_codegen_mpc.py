@@ -343,10 +343,11 @@ def test_bench_codegen_mpc_reports_all_paths():
     assert b["goal_ns_per_call_c"] == 2_000_000.0 and b["solver"] == "daqp"
 
 
-def test_horizon_option_is_mpc_only(capsys):
-    assert main(["codegen", "--controller", "lqr", "--horizon", "1.5", "--out", "/nonexistent/x"]) == 2
+@pytest.mark.parametrize("flag,value", [("--horizon", "1.5"), ("--state-steps", "blocks")])
+def test_mpc_options_are_mpc_only(capsys, flag, value):
+    assert main(["codegen", "--controller", "lqr", flag, value, "--out", "/nonexistent/x"]) == 2
     err = capsys.readouterr().err
-    assert "horizon" in err and len(err.strip().splitlines()) == 1
+    assert flag[2:] in err and len(err.strip().splitlines()) == 1
 
 
 def test_unsupported_mpc_options_are_one_line_errors():

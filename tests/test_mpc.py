@@ -70,10 +70,10 @@ def _cvxpy_solve(mpc, x0):
     return z.value, prob.value
 
 
-@pytest.mark.parametrize("friction", [False, True])
-def test_qp_solutions_match_cvxpy_clarabel(friction):
+@pytest.mark.parametrize("friction,state_steps", [(False, "all"), (True, "all"), (True, "blocks")])
+def test_qp_solutions_match_cvxpy_clarabel(friction, state_steps):
     cfg = MPCConfig(L, horizon=1.2, blocks=default_blocks(30), friction=shear_model(SYSTEM) if friction else None,
-                    v_max=0.3)
+                    v_max=0.3, state_steps=state_steps)
     mpc = LinearMPC(cfg, target_world=(0, 0, 0))
     rng = np.random.default_rng(1)
     active = 0
@@ -89,6 +89,25 @@ def test_qp_solutions_match_cvxpy_clarabel(friction):
         np.testing.assert_allclose(z, zc, atol=1e-5)
         active += np.linalg.norm(z[:2]) > 0.99 * cfg.a_max * np.cos(np.pi / cfg.sides)
     assert active >= 1  # some of the states saturate the input
+
+
+def test_block_state_constraints_are_the_rows_of_every_step_at_the_block_ends():
+    """``state_steps='blocks'`` keeps the soft speed rows at each block's end and the friction
+    rows at each block's first step, identical to those rows of the every-step QP."""
+    blocks = default_blocks(50)
+    base = dict(length=L, horizon=2.0, blocks=blocks, friction=shear_model(SYSTEM))
+    full, few = (LinearMPC(MPCConfig(**base, state_steps=m)).qp for m in ("all", "blocks"))
+    sides = MPCConfig(L).state_sides
+    ends = np.cumsum(blocks)
+    starts = np.concatenate([[0], ends[:-1]])
+    for name, steps, first in (("speed", ends, 1), ("friction", starts, 0)):
+        rows = np.concatenate([np.arange(sides) + sides * (k - first) for k in steps])
+        sl_full, sl_few = full.rows[name], few.rows[name]
+        assert sl_few.stop - sl_few.start == sides * len(blocks)
+        for M in ("A", "Bx"):
+            np.testing.assert_array_equal(getattr(few, M)[sl_few], getattr(full, M)[sl_full][rows])
+        np.testing.assert_array_equal(few.b0[sl_few], full.b0[sl_full][rows])
+    assert len(few.b0) == len(full.b0) - 2 * sides * (50 - len(blocks))
 
 
 def test_step_function_equals_direct_solve():

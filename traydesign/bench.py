@@ -235,7 +235,13 @@ def bench_codegen_mpc_section(cfg: BenchConfig) -> dict[str, Any]:
     from .codegen import bench_codegen
 
     res = bench_codegen("mpc", preset=cfg.preset)
-    return {f"codegen_mpc_{k}": v for k, v in res.items()}
+    out = {f"codegen_mpc_{k}": v for k, v in res.items()}
+    # the same MPC with its soft state constraints only at the input blocks' ends (fewer QP rows)
+    few = bench_codegen("mpc", preset=cfg.preset, state_steps="blocks")
+    out["codegen_mpc_blocks_ns_per_call_c"] = few["ns_per_call_c"]
+    out["codegen_mpc_blocks_ns_worst_input_c"] = few["ns_worst_input_c"]
+    out["codegen_mpc_ratio_all_over_blocks"] = res["ns_per_call_c"] / few["ns_per_call_c"]
+    return out
 
 
 def run(cfg: BenchConfig | None = None, sections: list[str] | None = None,
@@ -288,6 +294,11 @@ def format_text(res: dict[str, Any]) -> str:
                          f"{res[pre + 'ns_per_call_python_casadi'] / 1e3:.1f} us "
                          f"({res[pre + 'ratio_casadi_over_c']:.1f}x); goal <= "
                          f"{res[pre + 'goal_ns_per_call_c'] / 1e3:g} us: {'met' if res[pre + 'meets_goal'] else 'NOT met'}")
+    if "codegen_mpc_blocks_ns_per_call_c" in res:
+        lines.append(f"  same MPC, soft state constraints at block ends only: C "
+                     f"{res['codegen_mpc_blocks_ns_per_call_c'] / 1e3:.2f} us/call (worst bench input "
+                     f"{res['codegen_mpc_blocks_ns_worst_input_c'] / 1e3:.2f} us; every step / block ends "
+                     f"{res['codegen_mpc_ratio_all_over_blocks']:.2f}x)")
     known = {"step", "contact", "nominal", "environment", "codegen", "codegen-mpc"}
     extra = [n for n in res.get("sections", []) if n not in known]
     if extra:

@@ -53,6 +53,9 @@ def register(sub) -> None:
                         "or the last velocity command")
     p.add_argument("--horizon", type=positive_float("horizon"), default=None, metavar="S",
                    help="MPC prediction horizon, s (mpc only; default that of the controllers study, 2 s)")
+    p.add_argument("--state-steps", choices=("all", "blocks"), default=None,
+                   help="MPC only: soft speed/friction constraints at every prediction step (default, as the "
+                        "controllers study) or only at the input blocks' ends (about half the QP rows)")
     p.add_argument("--verify", type=_positive_int, default=10_000, metavar="N",
                    help="random valid inputs on which compiled and Python must agree (default 10000)")
     p.add_argument("--no-bench", action="store_true", help="skip the timing")
@@ -81,6 +84,10 @@ def run(args) -> int:
         if PLANNED.get(args.controller, args.controller) != "mpc":
             raise ValueError(f"horizon: only for --controller mpc or mintime+mpc, not {args.controller!r}")
         law_options["horizon"] = args.horizon
+    if args.state_steps is not None:
+        if PLANNED.get(args.controller, args.controller) != "mpc":
+            raise ValueError(f"state-steps: only for --controller mpc or mintime+mpc, not {args.controller!r}")
+        law_options["state_steps"] = args.state_steps
     if args.distance is not None:
         law_options["distance"] = args.distance
     out = args.out or f"codegen/{args.controller}"

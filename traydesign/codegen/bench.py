@@ -62,13 +62,15 @@ def time_evaluator(evaluator, log: np.ndarray, calls: int = 20_000) -> float:
 
 
 def bench_codegen(controller: str = "lqr", preset: str = "paper", calls_c: int | None = None,
-                  calls_python: int | None = None, out_dir: str | Path | None = None) -> dict[str, Any]:
+                  calls_python: int | None = None, out_dir: str | Path | None = None,
+                  **law_options) -> dict[str, Any]:
     """Generate and build ``controller`` (in a temporary folder unless ``out_dir``) and time it.
 
     Returns ns per call of the raw C step (``traydesign_ctrl_step`` and the generated function
     alone, timed in C over ``calls_c`` calls), of the ctypes binding and of the CasADi Function
     evaluated in Python (``calls_python`` calls each, same inputs), the ratios to C, and whether
-    the C goal (1 us for the LQR, 2 ms for a solver-based step) is met.  ``None`` calls:
+    the C goal (1 us for the LQR, 2 ms for a solver-based step) is met.  ``law_options`` go to
+    :func:`~.step.build_step` (e.g. ``state_steps`` of the MPC).  ``None`` calls:
     :func:`calls_for` (fewer for a solver-based step such as ``mpc``).  ``ns_max_single_call_c``
     is the slowest single API call (each timed alone; includes preemption by other load);
     ``ns_worst_input_c`` the slowest input of the bench sequence, each input's fastest of three
@@ -80,7 +82,7 @@ def bench_codegen(controller: str = "lqr", preset: str = "paper", calls_c: int |
     from .step import build_step
 
     system = get_preset(preset)
-    spec = build_step(controller, system)
+    spec = build_step(controller, system, **law_options)
     dc, dp = calls_for(spec)
     calls_c = dc if calls_c is None else int(calls_c)
     calls_python = dp if calls_python is None else int(calls_python)

@@ -114,7 +114,10 @@ class MPCConfig:
     ``sides`` of the polygons; ``friction`` a :class:`ShearModel` or ``None`` with the
     required ``s_min`` (N); ``integral`` offset-free integral state with anti-windup
     ``gamma_max`` (m s); ``plugin`` the CasADi conic plugin; ``slack_weight`` the penalty of
-    the soft constraints."""
+    the soft constraints; ``state_steps`` where the soft speed and friction constraints are
+    imposed: ``'all'`` prediction steps, or ``'blocks'``, the end (speed) and first step
+    (friction) of every input block -- about half the QP rows of the default horizon, for a
+    cheaper solve; between those steps the soft bounds are not checked."""
 
     length: float
     dt: float = 0.04
@@ -132,6 +135,7 @@ class MPCConfig:
     slack_weight: float = 1e5
     blocks: tuple[int, ...] | None = None  # input move-blocking lengths (sum = n_steps); None: none
     state_sides: int = 8  # polygon sides of the (soft) speed and friction constraints
+    state_steps: str = "all"  # prediction steps of the soft state constraints: "all" or "blocks" (block ends)
     input_weight_ref: float = 0.0  # > 0: safety-filter mode, cost w ||u_0 - u_ref||^2 added
     q_diag: tuple[float, ...] | None = None  # per-pair state weights (gamma, r, delta, r_dot, delta_dot); overrides q
     quiet_q_diag: tuple[float, ...] | None = None  # scheduled mode: weights of the near-rest QP
@@ -162,6 +166,8 @@ class MPCConfig:
             raise ValueError(f"horizon must be at least dt, got {self.horizon}")
         if int(self.state_sides) != self.state_sides or self.state_sides < 4:
             raise ValueError(f"state_sides must be an integer >= 4, got {self.state_sides}")
+        if self.state_steps not in ("all", "blocks"):
+            raise ValueError(f"state_steps must be 'all' or 'blocks', got {self.state_steps!r}")
         if self.blocks is not None and (sum(self.blocks) != self.n_steps or min(self.blocks) < 1):
             raise ValueError(f"blocks must be positive and sum to the {self.n_steps} horizon steps, got {self.blocks}")
         if self.plugin not in ("daqp", "osqp", "highs", "qrqp", "qpoases", "proxqp", "piqp"):
@@ -303,22 +309,28 @@ def build_qp(cfg: MPCConfig) -> tuple[CondensedQP, dict]:
     Au = np.kron(np.eye(len(blocks)), D)
     add("input", np.hstack([Au, np.zeros((len(Au), n_s))]), np.full(len(Au), c * cfg.a_max),
         np.zeros((len(Au), nx + nref)))
-    # ||r_dot_k|| <= v_max, k = 1..N (soft)
+    # soft state constraints at the steps ks (1..N): every step, or the end of every input block
+    ks = list(range(1, N + 1)) if cfg.state_steps == "all" else list(np.cumsum(blocks))
+    # ||r_dot_k|| <= v_max (soft)
     iv = nx - 4  # r_dot_x index: [.., r_dot (2), delta_dot (2)]
-    Sv = np.zeros((2 * N, (N + 1) * nx))
-    for k in range(1, N + 1):
-        Sv[2 * (k - 1):2 * k, k * nx + iv:k * nx + iv + 2] = np.eye(2)
-    Dv = np.kron(np.eye(N), Ds)
+    Sv = np.zeros((2 * len(ks), (N + 1) * nx))
+    for j, k in enumerate(ks):
+        Sv[2 * j:2 * j + 2, k * nx + iv:k * nx + iv + 2] = np.eye(2)
+    Dv = np.kron(np.eye(len(ks)), Ds)
     Av = np.hstack([Dv @ Sv @ Gam, -np.ones((len(Dv), 1)), np.zeros((len(Dv), n_s - 1))])
     add("speed", Av, np.full(len(Dv), cs * cfg.v_max), np.hstack([-Dv @ Sv @ Phi, np.zeros((len(Dv), nref))]))
     if cfg.friction is not None:
         fm = cfg.friction
         Jx = fm.Jx[:, idx]
-        Sf = np.zeros((2 * N, (N + 1) * nx))
-        for k in range(N):
-            Sf[2 * k:2 * k + 2, k * nx:(k + 1) * nx] = Jx
-        Fu = Sf @ Gam + np.kron(np.eye(N), fm.Ju) @ Tb
-        Df = np.kron(np.eye(N), Ds)
+        # the shear at step k depends on x_k and u_k: steps 0..N-1 (all), or each block's first step
+        kf = list(range(N)) if cfg.state_steps == "all" else [0] + [int(k) for k in np.cumsum(blocks)[:-1]]
+        Sf = np.zeros((2 * len(kf), (N + 1) * nx))
+        Su = np.zeros((2 * len(kf), 2 * N))
+        for j, k in enumerate(kf):
+            Sf[2 * j:2 * j + 2, k * nx:(k + 1) * nx] = Jx
+            Su[2 * j:2 * j + 2, 2 * k:2 * k + 2] = fm.Ju
+        Fu = Sf @ Gam + Su @ Tb
+        Df = np.kron(np.eye(len(kf)), Ds)
         bound = cs * (fm.mu * fm.normal - fm.n_contacts * cfg.s_min)
         add("friction", np.hstack([Df @ Fu, np.zeros((len(Df), 1)), -np.ones((len(Df), 1))]),
             np.full(len(Df), bound), np.hstack([-Df @ Sf @ Phi, np.zeros((len(Df), nref))]))
