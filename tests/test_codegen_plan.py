@@ -109,7 +109,7 @@ def test_a_target_at_another_distance_skips_the_plan(py_step, spec):
 
 def test_off_nominal_dt_keeps_the_acceleration_limit_and_the_plans_clock(spec, py_step):
     """At dt = 0.02 s the plan is read at the time into the move (not one entry per call) and
-    the command never changes by more than a_max dt; a bad dt holds the plan's clock."""
+    the command never changes by more than a_max dt; a bad dt counts as one nominal period."""
     state = py_step.init([1.0, 0.0], None)
     rt, rp = np.array([0.0, 0.0, -0.3]), np.zeros(3)
     v_prev, t_plan = 0.0, []
@@ -120,7 +120,7 @@ def test_off_nominal_dt_keeps_the_acceleration_limit_and_the_plans_clock(spec, p
         v_prev = vw[0]
         t_plan.append(spec.field(state, "plan_time")[0])
         assert bool(status & STATUS_BAD_DT) == (dt != dt)
-    assert abs(t_plan[-1] - 38 * 0.02) < 1e-12  # two held steps did not advance it
+    assert abs(t_plan[-1] - (38 * 0.02 + 2 * P)) < 1e-12  # the two bad dt advanced it by a period each
     # at the plan's grid points the command is the plan's own (0.02 s = half a period)
     vw_grid = []
     state = py_step.init([1.0, 0.0], None)
@@ -128,6 +128,29 @@ def test_off_nominal_dt_keeps_the_acceleration_limit_and_the_plans_clock(spec, p
         vw, _, state, _ = py_step.step(rt, rp, 0.0, 0.02, state)
         vw_grid.append(vw[0])
     assert np.allclose(vw_grid[1::2], spec.plan.velocity[:10], atol=1e-12)
+
+
+def test_bad_dt_during_the_plan_costs_nothing(spec):
+    """A timing glitch mid-move (dt NaN for three steps) neither stops the plan nor leaves it
+    short: it ends where it should, and the task takes as long as without the glitch."""
+    from studies.controllers import settle_time
+
+    class Glitch(PythonStep):
+        calls = 0
+
+        def step(self, r_tray, r_pivot, yaw, dt, state):
+            Glitch.calls += 1
+            return super().step(r_tray, r_pivot, yaw, float("nan") if Glitch.calls in (25, 26, 27) else dt, state)
+
+    times = []
+    for ev in (PythonStep(spec), Glitch(spec)):
+        res, ctrl = verify.planned_closed_loop(SYSTEM, ev, 1.0, duration=5.0)
+        k = int(round(spec.plan.duration / 0.01))
+        assert abs(res.r[k, 0] - 1.0) < 2e-3
+        err = np.linalg.norm(res.r[:, :2] - np.array([1.0, 0.0]), axis=1)
+        times.append(settle_time(res.t, res.relative_tray_speed(), err))
+    assert np.sum((_status(ctrl) & STATUS_BAD_DT) > 0) == 3
+    assert times[0] is not None and times[1] is not None and abs(times[1] - times[0]) <= 2 * P + 1e-9
 
 
 def test_inconsistent_plan_state_is_reinitialized(spec, py_step):
@@ -178,8 +201,9 @@ def test_distance_is_only_for_planned_controllers(capsys, spec):
         rc = main(["codegen", "--controller", "lqr", "--distance", "2", "--out", "/nonexistent/x"])
     err = capsys.readouterr().err
     assert rc == 2 and err.count("\n") == 1 and "distance" in err
-    with pytest.raises(ValueError, match="distance"):
-        build_step("mintime+lqr", SYSTEM, StepOptions(), distance=-1.0)
+    for bad in (-1.0, 2 * PLAN_DISTANCE_TOL):  # too short: a target at the start would match it
+        with pytest.raises(ValueError, match="distance"):
+            build_step("mintime+lqr", SYSTEM, StepOptions(), distance=bad)
     with pytest.raises(ValueError, match="distance"):
         build_step("mintime+lqr", SYSTEM, StepOptions(), plan=spec.plan, distance=1.0)
     with pytest.raises(ValueError, match="plan"):

@@ -253,8 +253,8 @@ def _solver_values(spec: stepmod.StepSpec, libs: set[str]) -> dict[str, Any]:
     if plan is not None:
         status_def.append(f"#define TRAYDESIGN_CTRL_PLAN {stepmod.STATUS_PLAN}\n")
         status_doc.append(" *   TRAYDESIGN_CTRL_PLAN             this step played the planned move (the law was not used)\n"
-                          " *   TRAYDESIGN_CTRL_PLAN_SKIPPED     the target is not the plan's distance away: the plan is\n"
-                          " *                                    skipped and the law alone drives to the target\n")
+                          " *   TRAYDESIGN_CTRL_PLAN_SKIPPED     (on the step that decides) the target is not the plan's\n"
+                          " *                                    distance away: the plan is skipped, the law alone drives\n")
         status_def.append(f"#define TRAYDESIGN_CTRL_PLAN_SKIPPED {stepmod.STATUS_PLAN_SKIPPED}\n")
         status_def.append(f"#define TRAYDESIGN_CTRL_PLAN_PERIODS {plan.n}     /* periods of the planned move */\n"
                           f"#define TRAYDESIGN_CTRL_PLAN_DISTANCE {_c_double(plan.distance)}  /* m, its length */\n")
@@ -266,9 +266,10 @@ def _solver_values(spec: stepmod.StepSpec, libs: set[str]) -> dict[str, Any]:
         f"to init, if that target is {plan.distance:g} m (+-{stepmod.PLAN_DISTANCE_TOL * 100:g} cm) away; "
         "otherwise the plan is skipped (TRAYDESIGN_CTRL_PLAN_SKIPPED) and the law alone drives there.  The "
         "command is the plan's velocity at the time into the move (controller.json: plan.velocity_mps, one "
-        "value per period, linear in between), open loop whatever the measurement, and within a_max * dt of "
-        "the previous command (at the nominal period that is the plan itself); a bad dt holds instead and "
-        "the plan's clock waits.  It was planned on the swing model of the nominal system so that the tray "
+        "value per period, linear in between), open loop whatever the measurement (a bad dt counts as one "
+        "nominal period), and within a_max * dt of the previous command (at the nominal period that is the "
+        "plan itself).  The plan assumes the base is at rest at init (v0 = 0).  It was planned on the swing "
+        "model of the nominal system so that the tray "
         "arrives at rest; the law (and its integral) starts when the plan's time reaches its duration") + "\n"
     heap = ("The generated law allocates nothing." if law.heap == "none"
             else "The generated solver allocates once, at the first call, never per step.")

@@ -272,7 +272,8 @@ def mpc_law(system: TraySystem, a_max: float = 1.0, v_max: float = 1.0, period: 
             f"integral state; constraints ||u|| <= {cfg.a_max:g} m/s^2 (hard, {cfg.sides}-gon), "
             f"||r_dot|| <= {cfg.v_max:g} m/s (soft)"
             + (", friction-margin surrogate s* >= " f"{cfg.s_min:g} N (soft)" if fm is not None else "")
-            + (" at every prediction step" if cfg.state_steps == "all" else " at the input blocks' ends only")
+            + (" at every prediction step" if cfg.state_steps == "all" else
+               " (speed at the input blocks' ends, friction at their first steps)")
             + "; solved by daqp (dual active set) every step." + sched + "  If a QP solution fails its certificate "
             "(finite, primal feasible within the tolerance) the step uses the MPC's discrete LQR gain "
             "u = -K x and sets TRAYDESIGN_CTRL_QP_FAILED.")

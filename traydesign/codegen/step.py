@@ -39,7 +39,8 @@ table of velocity commands, one per period, interpolated at the time into the mo
 direction from the first valid pivot position to the target -- open loop from the first valid
 step (status :data:`STATUS_PLAN`), if the target is the plan's distance away (within
 :data:`PLAN_DISTANCE_TOL`; else :data:`STATUS_PLAN_SKIPPED` and the law alone).  The command
-stays within ``a_max dt`` of the previous one.  The law and its integral start when the plan
+stays within ``a_max dt`` of the previous one; measurement dropouts do not stop the plan and
+a bad dt counts as one nominal period.  The plan assumes the base starts at rest.  The law and its integral start when the plan
 ends, as the scoreboard's schedule switches at arrival; the estimator runs throughout, so it
 is warm at the hand-over.
 
@@ -96,7 +97,8 @@ STATUS_BAD_DT = 4  #: dt NaN, <= 0 or > DT_MAX: hold (decay over the nominal per
 STATUS_BAD_STATE = 8  #: the state passed in was corrupt: re-initialized
 STATUS_QP_FAILED = 16  #: solver-based laws only: the QP answer failed its check, fallback law used
 STATUS_PLAN = 32  #: planned controllers only: this step played the planned move (the law was not used)
-STATUS_PLAN_SKIPPED = 64  #: planned controllers only: the target is not the plan's distance away: law only
+STATUS_PLAN_SKIPPED = 64  #: planned controllers only, on the step that decides: the target is not the plan's
+#: distance away, so the plan is skipped and the law alone drives to the target
 STATUS_CODES = {
     "OK": STATUS_OK,
     "STARTUP": STATUS_STARTUP,
@@ -185,6 +187,10 @@ class PlanSpec:
             raise ValueError("plan: velocity must be a non-empty finite array")
         if not (math.isfinite(self.period) and self.period > 0):
             raise ValueError(f"plan: period must be positive, got {self.period}")
+        if not (math.isfinite(self.distance) and self.distance > 2 * PLAN_DISTANCE_TOL):
+            # a shorter plan would match targets at the start, where no direction is defined
+            raise ValueError(f"distance must be more than {2 * PLAN_DISTANCE_TOL:g} m for a planned move, "
+                             f"got {self.distance}")
         object.__setattr__(self, "velocity", v)
 
     @property
@@ -208,8 +214,8 @@ def plan_for(controller: str, system: TraySystem, options: "StepOptions", distan
 
     if controller not in PLANNED:
         raise ValueError(f"controller: {controller!r} has no planned move (planned: {', '.join(PLANNED)})")
-    if not (isinstance(distance, (int, float)) and math.isfinite(distance) and distance > 0):
-        raise ValueError(f"distance must be a positive number, got {distance}")
+    if not (isinstance(distance, (int, float)) and math.isfinite(distance) and distance > 2 * PLAN_DISTANCE_TOL):
+        raise ValueError(f"distance must be more than {2 * PLAN_DISTANCE_TOL:g} m for a planned move, got {distance}")
     limits = MotionLimits(v_max=options.v_max, a_max=options.a_max,
                           **({} if j_max is None else {"j_max": j_max}))
     period = ControllerModel(system).period
@@ -592,8 +598,9 @@ def _build(sym, law: LawSpec, opt: StepOptions, prefix: str, plan: PlanSpec | No
         skip = ca.logic_and(starting, ca.logic_not(match))  # the plan is for another move: law only
         direction = _sel(dir_set, dir_in, _sel(start, to_go / ca.fmax(dist, PLAN_DISTANCE_TOL), zero(2)))
         pending = ca.logic_and(t_in < T - PLAN_EPS, ca.logic_not(skip))
-        # a bad measurement does not stop a started plan (it needs none); a bad dt holds it
-        playing = _all([pending, dt_ok, ca.logic_or(dir_set, start)])
+        # neither a bad measurement nor a bad dt stops a started plan: it needs no measurement,
+        # and a bad dt counts as one nominal period (dts), as the hold and the estimator assume
+        playing = ca.logic_and(pending, ca.logic_or(dir_set, start))
         t_next = t_in + dts
         n_time = _sel(playing, _sel(t_next >= T - PLAN_EPS, T, t_next), _sel(skip, T, t_in))
         v_goal = direction * _plan_velocity(plan, t_next)

@@ -117,7 +117,9 @@ class MPCConfig:
     the soft constraints; ``state_steps`` where the soft speed and friction constraints are
     imposed: ``'all'`` prediction steps, or ``'blocks'``, the end (speed) and first step
     (friction) of every input block -- about half the QP rows of the default horizon, for a
-    cheaper solve; between those steps the soft bounds are not checked."""
+    cheaper solve.  The speed bound loses nothing (within a block the input is constant, so
+    the velocity is linear in the step and the polygon's worst case is at an end); the
+    friction surrogate is not checked inside a block."""
 
     length: float
     dt: float = 0.04
