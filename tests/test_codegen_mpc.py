@@ -338,8 +338,9 @@ def test_bench_codegen_mpc_reports_all_paths():
 
     b = bench_codegen("mpc", calls_c=20, calls_python=5)
     for k in ("ns_per_call_c", "ns_per_call_c_generated", "ns_per_call_python_binding", "ns_per_call_python_casadi",
-              "ns_max_single_call_c", "ns_worst_input_c"):
+              "ns_max_single_call_c", "ns_worst_input_c", "ns_per_call_best_of_3_c"):
         assert b[k] > 0
+    assert b["ns_per_call_best_of_3_c"] <= b["ns_worst_input_c"]  # a mean of the per-input minima
     assert b["goal_ns_per_call_c"] == 2_000_000.0 and b["solver"] == "daqp"
 
 

@@ -240,7 +240,10 @@ def bench_codegen_mpc_section(cfg: BenchConfig) -> dict[str, Any]:
     few = bench_codegen("mpc", preset=cfg.preset, state_steps="blocks")
     out["codegen_mpc_blocks_ns_per_call_c"] = few["ns_per_call_c"]
     out["codegen_mpc_blocks_ns_worst_input_c"] = few["ns_worst_input_c"]
-    out["codegen_mpc_ratio_all_over_blocks"] = res["ns_per_call_c"] / few["ns_per_call_c"]
+    out["codegen_mpc_blocks_ns_per_call_best_of_3_c"] = few["ns_per_call_best_of_3_c"]
+    # the ratio of the best-of-3 means: the two builds run one after the other, so a load spike
+    # during one plain mean would skew it
+    out["codegen_mpc_ratio_all_over_blocks"] = res["ns_per_call_best_of_3_c"] / few["ns_per_call_best_of_3_c"]
     return out
 
 
@@ -295,10 +298,12 @@ def format_text(res: dict[str, Any]) -> str:
                          f"({res[pre + 'ratio_casadi_over_c']:.1f}x); goal <= "
                          f"{res[pre + 'goal_ns_per_call_c'] / 1e3:g} us: {'met' if res[pre + 'meets_goal'] else 'NOT met'}")
     if "codegen_mpc_blocks_ns_per_call_c" in res:
-        lines.append(f"  same MPC, soft state constraints at block ends only: C "
-                     f"{res['codegen_mpc_blocks_ns_per_call_c'] / 1e3:.2f} us/call (worst bench input "
-                     f"{res['codegen_mpc_blocks_ns_worst_input_c'] / 1e3:.2f} us; every step / block ends "
-                     f"{res['codegen_mpc_ratio_all_over_blocks']:.2f}x)")
+        lines.append(f"  mpc, best of 3 passes per input: every-step state constraints "
+                     f"{res['codegen_mpc_ns_per_call_best_of_3_c'] / 1e3:.1f} us, at block ends only (--state-steps "
+                     f"blocks) {res['codegen_mpc_blocks_ns_per_call_best_of_3_c'] / 1e3:.1f} us: "
+                     f"{res['codegen_mpc_ratio_all_over_blocks']:.2f}x; worst input "
+                     f"{res['codegen_mpc_ns_worst_input_c'] / 1e3:.1f} vs "
+                     f"{res['codegen_mpc_blocks_ns_worst_input_c'] / 1e3:.1f} us")
     known = {"step", "contact", "nominal", "environment", "codegen", "codegen-mpc"}
     extra = [n for n in res.get("sections", []) if n not in known]
     if extra:

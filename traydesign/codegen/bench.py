@@ -74,7 +74,8 @@ def bench_codegen(controller: str = "lqr", preset: str = "paper", calls_c: int |
     :func:`calls_for` (fewer for a solver-based step such as ``mpc``).  ``ns_max_single_call_c``
     is the slowest single API call (each timed alone; includes preemption by other load);
     ``ns_worst_input_c`` the slowest input of the bench sequence, each input's fastest of three
-    passes (the solver's own worst case there, less sensitive to load).
+    passes (the solver's own worst case there, less sensitive to load), and
+    ``ns_per_call_best_of_3_c`` the mean over the inputs of those fastest passes.
     """
     from ..params import preset as get_preset
     from . import emit
@@ -102,6 +103,7 @@ def bench_codegen(controller: str = "lqr", preset: str = "paper", calls_c: int |
         "ns_per_call_c": ns_c, "ns_per_call_c_generated": float(c["ns_per_call_generated"]),
         "ns_max_single_call_c": float(c.get("ns_max_single_call", math.nan)),
         "ns_worst_input_c": float(c.get("ns_worst_input", math.nan)),
+        "ns_per_call_best_of_3_c": float(c.get("ns_per_call_best_of_3", math.nan)),
         "ns_per_call_python_binding": ns_binding, "ns_per_call_python_casadi": ns_python,
         "ratio_binding_over_c": ns_binding / ns_c, "ratio_casadi_over_c": ns_python / ns_c,
         "calls_c": int(c["calls"]), "calls_python": int(calls_python),

@@ -298,7 +298,7 @@ int main(int argc, char **argv) {
   long n = argc > 1 ? atol(argv[1]) : 1000000, k;
   static double rt[M][3], rp[3] = {0.0, 0.0, 1.0};
   double state[TRAYDESIGN_CTRL_NX], state2[TRAYDESIGN_CTRL_NX], vw[3], vb[3], status, yaw = 0.0, dt = $period;
-  double sum = 0.0, t0, t_api, t_gen, t_max = 0.0, t_worst = 0.0;
+  double sum = 0.0, t0, t_api, t_gen, t_max = 0.0, t_worst = 0.0, t_best = 0.0;
   static double t_min[M];
   long kk;
   int pass;
@@ -350,10 +350,14 @@ int main(int argc, char **argv) {
       sum += vw[0];
     }
   }
-  for (k = 0; k < kk; k++)
+  for (k = 0; k < kk; k++) {
     if (t_min[k] > t_worst) t_worst = t_min[k];
+    t_best += t_min[k];
+  }
+  t_best /= kk; /* mean over the inputs of each one's fastest pass: little affected by other load */
   printf("{\"calls\": %ld, \"ns_per_call\": %.3f, \"ns_per_call_generated\": %.3f, \"ns_max_single_call\": %.1f, "
-         "\"ns_worst_input\": %.1f, \"checksum\": %.17g}\n", n, t_api, t_gen, t_max, t_worst, sum);
+         "\"ns_worst_input\": %.1f, \"ns_per_call_best_of_3\": %.1f, \"checksum\": %.17g}\n", n, t_api, t_gen,
+         t_max, t_worst, t_best, sum);
   return 0;
 }
 """)
