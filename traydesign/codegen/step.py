@@ -48,8 +48,8 @@ A new controller plugs in by giving a :class:`LawSpec` (its law as a CasADi Func
 ``(x[10], z[nz]) -> (u[2], z_next[nz])``, ``z`` being the law's own memory, e.g. an MPC warm
 start; an optional third output ``status`` holds the law's own status bits, e.g.
 :data:`STATUS_QP_FAILED`, added to the step's status when the law's result is used).  The
-built-in ``mpc`` is the controllers study's winner (:mod:`traydesign.codegen.mpc_law`).
-Controllers other than the built-in ``lqr``/``lqr-noint``/``mpc`` are looked up as
+built-in ``mpc`` is the controllers study's MPC, the law of its winner ``mintime+mpc`` (:mod:`traydesign.codegen.mpc_law`).
+Controllers other than the built-in ones (:data:`BUILTIN`) are looked up as
 ``traydesign.controllers.<name>.codegen_law(system, a_max=..., period=..., **options)``
 returning a :class:`LawSpec` or a dict of its fields without ``name`` (so the controller
 module need not import this package: imports flow controllers -> codegen).  A law that is not SX-expandable (e.g. a solver call) makes the
