@@ -159,7 +159,11 @@ class Schedule:
 
 
 class Sampled:
-    """Zero-order hold: calls ``inner`` every ``period`` seconds (e.g. the base's 25 Hz)."""
+    """Zero-order hold: calls ``inner`` every ``period`` seconds (e.g. the base's 25 Hz).
+
+    Subclasses change what one sample does by overriding :meth:`sample`; the hold and its
+    timing live here only.
+    """
 
     def __init__(self, inner: Controller, period: float = 0.04):
         if not period > 0:
@@ -172,14 +176,18 @@ class Sampled:
         self._next = -math.inf
         self._u = np.zeros(3)
 
+    def sample(self, t: float, obs: Observation) -> np.ndarray:
+        """The acceleration (3,) held from ``t`` for one period."""
+        return self.inner(t, obs)
+
     def __call__(self, t: float, obs: Observation) -> np.ndarray:
         if t >= self._next - 1e-9:
-            self._u = np.asarray(self.inner(t, obs), dtype=float)
+            self._u = np.asarray(self.sample(t, obs), dtype=float)
             self._next = t + self.period
         return self._u
 
 
-class VelocityCommandLoop:
+class VelocityCommandLoop(Sampled):
     """A velocity-controlled base running ``inner`` at ``period``.
 
     Every period the acceleration from ``inner`` is saturated to ``a_max``, integrated into a
@@ -190,25 +198,19 @@ class VelocityCommandLoop:
 
     def __init__(self, inner: Controller, period: float = 0.04, a_max: float = math.inf,
                  v_max: float = math.inf):
-        if not period > 0:
-            raise ValueError(f"period must be positive, got {period}")
-        self.inner, self.period, self.a_max, self.v_max = inner, period, a_max, v_max
-        self.reset()
+        self.a_max, self.v_max = a_max, v_max
+        super().__init__(inner, period)
 
     def reset(self) -> None:
-        self.inner.reset()
-        self._next = -math.inf
-        self._u = np.zeros(3)
+        super().reset()
         self.v_cmd = None
 
-    def __call__(self, t: float, obs: Observation) -> np.ndarray:
-        if t >= self._next - 1e-9:
-            v = np.asarray(obs.v_pivot_world, dtype=float)
-            if self.v_cmd is None:
-                self.v_cmd = v.copy()
-            a = saturate(np.asarray(self.inner(t, obs), dtype=float), self.a_max)
-            self.v_cmd = saturate(self.v_cmd + a * self.period, self.v_max)
-            self._u = (self.v_cmd - v) / self.period
-            self._u[2] = 0.0
-            self._next = t + self.period
-        return self._u
+    def sample(self, t: float, obs: Observation) -> np.ndarray:
+        v = np.asarray(obs.v_pivot_world, dtype=float)
+        if self.v_cmd is None:
+            self.v_cmd = v.copy()
+        a = saturate(np.asarray(self.inner(t, obs), dtype=float), self.a_max)
+        self.v_cmd = saturate(self.v_cmd + a * self.period, self.v_max)
+        u = (self.v_cmd - v) / self.period
+        u[2] = 0.0
+        return u
