@@ -155,14 +155,10 @@ def _plan_task(args: tuple):
     return solve_planned_move(*args)
 
 
-def _plan_args(cfg: dict, scenarios: list[dict]) -> list[tuple]:
-    """The minimum-time plans the ``mintime*`` candidates will need, one per (distance, belief)."""
-    if not any(PARTS[c][0] == "mintime" for c in cfg["candidates"]):
-        return []
-    lim = MotionLimits(**cfg["limits"])
-    args = {plan_key(sc["distance"], lim, sc["model"].period, cfg["control_period"]):
-            (sc["distance"], lim, sc["model"].period, cfg["control_period"]) for sc in scenarios}
-    return list(args.values())
+def _plan_args(cfg: dict, sc: dict) -> tuple:
+    """The arguments of the minimum-time plan a ``mintime*`` candidate needs in scenario ``sc``
+    (:func:`~traydesign.controllers.shaping.solve_planned_move`)."""
+    return sc["distance"], MotionLimits(**cfg["limits"]), sc["model"].period, cfg["control_period"]
 
 
 def _run_task(args: tuple) -> dict:
@@ -170,7 +166,7 @@ def _run_task(args: tuple) -> dict:
     lim = MotionLimits(**cfg["limits"])
     task = Task(sc["distance"], lim, cfg["control_period"])
     if plan is not None:  # solved once by run(); the worker reuses it instead of solving again
-        remember_plan(plan, sc["distance"], lim, sc["model"].period, cfg["control_period"])
+        remember_plan(plan, *_plan_args(cfg, sc))
     ctrl, info = build(cand, task, sc["model"], {"horizon": cfg["mpc_horizon"]})
     outer, timed = wrap_loop(ctrl, sc["loop"], task, seed=cfg["seed"], noise_std=cfg["noise_std"],
                              estimator=estimator_of(cfg))
@@ -229,18 +225,12 @@ def run(config: dict, jobs: int | None = None, progress: bool | None = None) -> 
     btasks = [(k, tuple(sc["system"].combined_body.c), lim, config["ocp_n"]) for k, sc in keys.items()]
     bres = dict(zip(keys, pmap(_bound_task, btasks, jobs=jobs, desc="bounds", progress=progress)))
     bounds = {sc["name"]: bres[_bound_key(sc)]["T"] for sc in scenarios}
-    # plans solved once, in parallel, and handed to the runs that need them
-    pargs = _plan_args(config, scenarios)
-    plans = dict(zip((plan_key(*a) for a in pargs), pmap(_plan_task, pargs, jobs=jobs, desc="plans",
-                                                         progress=progress)))
-    lim_obj = MotionLimits(**lim)
-
-    def plan_of(c, sc):
-        if PARTS[c][0] != "mintime":
-            return None
-        return plans[plan_key(sc["distance"], lim_obj, sc["model"].period, config["control_period"])]
-
-    runs = [(c, sc, config, plan_of(c, sc)) for c in config["candidates"] for sc in scenarios]
+    # plans solved once per (distance, belief), in parallel, and handed to the runs that need them
+    planned = [c for c in config["candidates"] if PARTS[c][0] == "mintime"]
+    pargs = {plan_key(*_plan_args(config, sc)): _plan_args(config, sc) for sc in scenarios} if planned else {}
+    plans = dict(zip(pargs, pmap(_plan_task, list(pargs.values()), jobs=jobs, desc="plans", progress=progress)))
+    runs = [(c, sc, config, plans[plan_key(*_plan_args(config, sc))] if c in planned else None)
+            for c in config["candidates"] for sc in scenarios]
     outs = pmap(_run_task, runs, jobs=jobs, desc="controllers", progress=progress)
     results: dict[str, dict[str, dict]] = {c: {} for c in config["candidates"]}
     series: dict[str, np.ndarray] = {}

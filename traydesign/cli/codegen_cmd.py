@@ -81,14 +81,11 @@ def run(args) -> int:
     options = default_options(args.controller, system, period=args.period, a_max=args.a_max, v_max=args.v_max,
                               pivot_velocity=args.pivot_velocity, **extra)
     law_options = {}
-    if args.horizon is not None:
-        if PLANNED.get(args.controller, args.controller) != "mpc":
-            raise ValueError(f"horizon: only for --controller mpc or mintime+mpc, not {args.controller!r}")
-        law_options["horizon"] = args.horizon
-    if args.state_steps is not None:
-        if PLANNED.get(args.controller, args.controller) != "mpc":
-            raise ValueError(f"state-steps: only for --controller mpc or mintime+mpc, not {args.controller!r}")
-        law_options["state_steps"] = args.state_steps
+    for flag, key in (("horizon", "horizon"), ("state-steps", "state_steps")):  # options of the MPC law
+        if getattr(args, key) is not None:
+            if PLANNED.get(args.controller, args.controller) != "mpc":
+                raise ValueError(f"{flag}: only for --controller mpc or mintime+mpc, not {args.controller!r}")
+            law_options[key] = getattr(args, key)
     if args.distance is not None:
         law_options["distance"] = args.distance
     out = args.out or f"codegen/{args.controller}"

@@ -66,9 +66,10 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from ..controllers.candidates import PARTS
+from ..controllers.candidates import PARTS, ControllerModel
 from ..controllers.lqr import GAMMA_MAX_DEFAULT, design_lqr
 from ..controllers.measurement import Estimator
+from ..controllers.shaping import MotionLimits, planned_move
 from ..models import STATE_NAMES, model_length
 from ..params import TraySystem
 
@@ -209,9 +210,6 @@ def plan_for(controller: str, system: TraySystem, options: "StepOptions", distan
     ``ControllerModel(system)`` over ``distance`` m, under the step's ``a_max``/``v_max`` and the
     jerk bound ``j_max`` (default that of :class:`~traydesign.controllers.shaping.MotionLimits`),
     on the step's period."""
-    from ..controllers.candidates import ControllerModel
-    from ..controllers.shaping import MotionLimits, planned_move
-
     if controller not in PLANNED:
         raise ValueError(f"controller: {controller!r} has no planned move (planned: {', '.join(PLANNED)})")
     if not (isinstance(distance, (int, float)) and math.isfinite(distance) and distance > 2 * PLAN_DISTANCE_TOL):

@@ -135,14 +135,14 @@ def planned_closed_loop(system: TraySystem, evaluator, distance: float, duration
     ``plan_dropout``: motion-capture dropouts (s), e.g. one during the plan.  Returns the
     result and the controller, as :func:`nominal_closed_loop`."""
     target = np.array([distance, 0.0, 0.0])
-    drops = [d for d in (dropout, plan_dropout) if d is not None]
+    drops = [Dropout(*d) for d in (dropout, plan_dropout) if d is not None]
 
     def measure(t, obs):
         for d in drops:
-            rt, rp = Dropout(*d)(t, obs)
+            rt, rp = d(t, obs)
             if np.isnan(rt).any():
                 return rt, rp
-        return np.asarray(obs.r_tray_world, float), np.asarray(obs.r_pivot_world, float)
+        return rt, rp
 
     ctrl = StepController(evaluator, yaw=yaw, target_world=target, measure=measure if drops else None)
     res = simulate(system, ctrl, duration=duration, dt=dt, plant=plant, target_world=target,
