@@ -147,7 +147,8 @@ def _bound_task(args: tuple) -> dict:
     if rotvec is not None:
         c = np.asarray(system_dict_c, float)
         delta0 = so3_exp(np.asarray(rotvec)) @ (c / np.linalg.norm(c))
-    res = min_time_transport(length, distance, lim["a_max"], lim["v_max"], delta0=delta0, n=n)
+    res = min_time_transport(length, distance, lim["a_max"], lim["v_max"], delta0=delta0, n=n,
+                             hessian="limited-memory")  # only T is used
     return {"T": res.T, "success": res.success, "status": res.status, "violation": res.info["max_violation"]}
 
 
@@ -194,6 +195,12 @@ def _fastest_task(args: tuple):
         return solve_grid_move(*args)
     except ValueError as exc:
         return str(exc)
+
+
+def _prep_task(job: tuple):
+    """One piece of work before the runs: ``("bound" | "plan" | "fastest", args)``."""
+    kind, args = job
+    return {"bound": _bound_task, "plan": _plan_task, "fastest": _fastest_task}[kind](args)
 
 
 def _run_task(args: tuple) -> dict:
@@ -273,16 +280,19 @@ def run(config: dict, jobs: int | None = None, progress: bool | None = None) -> 
     for sc in scenarios:
         keys.setdefault(_bound_key(sc), sc)
     btasks = [(k, tuple(sc["system"].combined_body.c), lim, config["ocp_n"]) for k, sc in keys.items()]
-    bres = dict(zip(keys, pmap(_bound_task, btasks, jobs=jobs, desc="bounds", progress=progress)))
-    bounds = {sc["name"]: bres[_bound_key(sc)]["T"] for sc in scenarios}
-    # plans solved once per (distance, belief), in parallel, and handed to the runs that need them
+    # plans solved once per (distance, belief) and handed to the runs that need them; bounds and
+    # plans in one map, the slowest kind first, so that neither waits for the other's stragglers
     planned = [c for c in config["candidates"] if PARTS[c][0] == "mintime"]
     pargs = {plan_key(*_plan_args(config, sc)): _plan_args(config, sc) for sc in scenarios} if planned else {}
-    plans = dict(zip(pargs, pmap(_plan_task, list(pargs.values()), jobs=jobs, desc="plans", progress=progress)))
     fast = [c for c in config["candidates"] if PARTS[c][0] == "fastest"]
     fargs = {move_key(*_fastest_args(config, sc)): _fastest_args(config, sc) for sc in scenarios} if fast else {}
-    fplans = dict(zip(fargs, pmap(_fastest_task, list(fargs.values()), jobs=jobs, desc="non-sliding plans",
-                                  progress=progress)))
+    prep = ([("fastest", a) for a in fargs.values()] + [("plan", a) for a in pargs.values()]
+            + [("bound", a) for a in btasks])
+    done = iter(pmap(_prep_task, prep, jobs=jobs, desc="plans and bounds", progress=progress))
+    fplans = {k: next(done) for k in fargs}
+    plans = {k: next(done) for k in pargs}
+    bres = {k: next(done) for k in keys}
+    bounds = {sc["name"]: bres[_bound_key(sc)]["T"] for sc in scenarios}
 
     def plan_of(c, sc):
         if c in fast:

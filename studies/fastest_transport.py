@@ -78,7 +78,9 @@ def run(cfg: dict, jobs: int | None = None, progress: bool | None = None) -> Stu
     rob = cfg.get("robust")
     robust = [] if not rob else [(rob["preset"], "hanging", rob["distance"], rob["a_max"], cfg["margin"],
                                   rob["intervals"], None, r, nd) for r, nd in [(0.0, 4)] + list(rob["cases"])]
-    outs = pmap(_plan_task, grid + sweep + robust, jobs=jobs, desc=NAME, progress=progress)
+    # the robust plans first: they take the longest, and a map's last tasks leave cores idle
+    outs = pmap(_plan_task, robust + grid + sweep, jobs=jobs, desc=NAME, progress=progress)
+    outs = outs[len(robust):] + outs[:len(robust)]
     series = {}
     rows = []
     for args, o in zip(grid, outs[:len(grid)]):

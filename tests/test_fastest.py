@@ -198,3 +198,24 @@ def test_too_fine_a_period_is_refused_before_solving(monkeypatch):
     monkeypatch.setattr(F, "_run", no_solve)
     with pytest.raises(ValueError, match="bang-bang move .* more than 400 intervals"):
         F.plan_fastest(PAPER, 1.0, period=1e-9)
+
+
+def test_robust_solve_falls_back_to_the_initial_move(monkeypatch):
+    """A robust free-time solve that fails from the nominal optimum is tried again from the
+    initial move; one that succeeds is not repeated."""
+    calls = []
+
+    def run(models, tray, distance, d, n, a_max, j_max, v_max, margin, period, accel0, T0, max_iter):
+        calls.append(T0)
+        ok = T0 == 3.0 or succeed_first
+        return np.zeros(n), T0, ok, "Solve_Succeeded" if ok else "Error_In_Step_Computation", 7, 0.0
+
+    monkeypatch.setattr(F, "_run", run)
+    args = ([preset("paper")], "hanging", 1.0, np.array([1.0, 0.0]), 10, 1.0, (None, None), F.DEFAULT_MARGIN)
+    succeed_first = False
+    res = F._robust_free(*args, (np.ones(10), 2.0), (np.ones(10), 3.0), 50)
+    assert calls == [2.0, 3.0] and res[2] and res[1] == 3.0 and res[4] == 14
+    calls.clear()
+    succeed_first = True
+    res = F._robust_free(*args, (np.ones(10), 2.0), (np.ones(10), 3.0), 50)
+    assert calls == [2.0] and res[1] == 2.0 and res[4] == 7

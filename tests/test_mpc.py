@@ -365,3 +365,20 @@ def test_controller_with_workspace_pickles():
     u = mpc.control(x)
     copy = pickle.loads(pickle.dumps(mpc))
     np.testing.assert_allclose(copy.control(x), u, rtol=0, atol=1e-12)
+
+
+def test_controllers_of_one_design_share_it_but_not_their_workspaces():
+    """Two controllers of equal configurations reuse one design (the QP and its Functions), and
+    interleaved calls on them give what each gives alone: the solver state is per instance."""
+    cfg = MPCConfig(L, horizon=0.8)
+    a, b = LinearMPC(cfg, target_world=(0, 0, 0)), LinearMPC(MPCConfig(L, horizon=0.8), target_world=(0, 0, 0))
+    assert a.qp is b.qp and a.law is b.law and a.workspace is not b.workspace
+    rng = np.random.default_rng(1)
+    xa, xb = rng.normal(size=(20, 10)) * 0.2, -rng.normal(size=(20, 10)) * 0.2
+    both = [(a.control(p), b.control(q)) for p, q in zip(xa, xb)]
+    alone_a = LinearMPC(cfg, target_world=(0, 0, 0))
+    alone_b = LinearMPC(cfg, target_world=(0, 0, 0))
+    for (ua, ub), p, q in zip(both, xa, xb):
+        np.testing.assert_allclose(ua, alone_a.control(p), rtol=0, atol=1e-12)
+        np.testing.assert_allclose(ub, alone_b.control(q), rtol=0, atol=1e-12)
+    assert LinearMPC(MPCConfig(L, horizon=1.0)).qp is not a.qp  # another configuration, another design

@@ -152,3 +152,13 @@ def test_bad_inputs():
         min_time_transport(0.3, 1.0, a_max=0.0)
     with pytest.raises(ValueError, match="^a "):
         worst_case_pumping(SYSTEM, a=-1)
+
+
+def test_limited_memory_hessian_finds_the_same_minimum_time(transport_1m):
+    """L-BFGS (what the bounds and the plans' free-time phase use) and the exact Hessian find the
+    same T on the same problem."""
+    quick = min_time_transport(equivalent_length(SYSTEM), 1.0, LIMITS.a_max, LIMITS.v_max, n=50,
+                               hessian="limited-memory")
+    assert quick.success and transport_1m.success
+    assert abs(quick.T - transport_1m.T) <= 1e-6
+    assert quick.info["max_violation"] <= 1e-6

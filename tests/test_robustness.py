@@ -180,6 +180,17 @@ def test_pmap_orders_and_names_failures_on_both_executors():
         parallel.pmap(_boom, range(5), jobs=2)
 
 
+def _blas_threads(_):
+    from threadpoolctl import threadpool_info
+
+    return max((p["num_threads"] for p in threadpool_info() if p["user_api"] == "blas"), default=1)
+
+
+def test_local_workers_run_blas_on_one_thread():
+    """Workers of a map share the cores with each other: their BLAS must not add threads."""
+    assert parallel.pmap(_blas_threads, range(2), jobs=2) == [1, 1]
+
+
 def test_dask_reruns_the_task_of_a_worker_that_died(tmp_path):
     from _worker_tasks import die_once
 

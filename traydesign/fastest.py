@@ -662,6 +662,20 @@ def _run(models, tray, distance, d, n, a_max, j_max, v_max, margin, period, acce
     return accel, T, ok, str(stats.get("return_status", "")), int(stats.get("iter_count", -1)), wall
 
 
+def _robust_free(models, tray, distance, d, n, a_max, bounds, margin, nominal, initial, max_iter):
+    """The free-time robust problem, seeded with the nominal optimum, else with the initial move:
+    the nominal optimum rides the nominal model's friction bounds, which the displaced models then
+    violate, and from there IPOPT sometimes stalls (Error_In_Step_Computation) where the slower,
+    interior initial move converges -- and the other way round.  Returns :func:`_run`'s tuple, its
+    iteration count the sum of both attempts."""
+    j_max, v_max = bounds
+    res = _run(models, tray, distance, d, n, a_max, j_max, v_max, margin, None, *nominal, max_iter)
+    if res[2]:
+        return res
+    again = _run(models, tray, distance, d, n, a_max, j_max, v_max, margin, None, *initial, max_iter)
+    return again[:4] + (res[4] + again[4],) + again[5:]
+
+
 def plan_fastest(system: TraySystem, distance: float, tray: str = "hanging", direction=(1.0, 0.0),
                  a_max: float = 1.0, j_max: float | None = None, v_max: float | None = None,
                  margin: float = DEFAULT_MARGIN, robust_offset: float = 0.0, directions: int = 4,
@@ -722,16 +736,16 @@ def plan_fastest(system: TraySystem, distance: float, tray: str = "hanging", dir
     accel, T, ok, status, it, _ = _run(models[:1], tray, distance, d, n_free, a_max, j_max, v_max, margin, None,
                                        accel0, T0, max_iter)
     iters += it
-    if ok and len(models) > 1 and period is None:
-        accel, T, ok, status, it, _ = _run(models, tray, distance, d, n_free, a_max, j_max, v_max, margin, None,
-                                           accel, T, max_iter)
-        iters += it
-    elif ok and len(models) > 1:
+    if ok and len(models) > 1:
         # a robust grid plan: the free-time robust optimum without the jerk and speed bounds (the
         # free-time problem with them is the hard one for IPOPT) tells where the grid search starts
-        res = _run(models, tray, distance, d, n_free, a_max, None, None, margin, None, accel, T, max_iter)
+        bounds = (j_max, v_max) if period is None else (None, None)
+        res = _robust_free(models, tray, distance, d, n_free, a_max, bounds, margin, (accel, T), (accel0, T0),
+                           max_iter)
         iters += res[4]
-        if res[2]:
+        if period is None:
+            accel, T, ok, status = res[:4]
+        elif res[2]:
             accel, T = res[0], res[1]
     h = T / n_free
     if ok and period is not None:

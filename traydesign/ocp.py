@@ -69,16 +69,17 @@ def equivalent_length(system: TraySystem, direction=(1.0, 0.0, 0.0)) -> float:
     return float(axis @ body.inertia_pivot @ axis / (body.mass * np.linalg.norm(body.c)))
 
 
-def _ipopt_opts(max_iter: int) -> dict:
+def _ipopt_opts(max_iter: int, hessian: str = "exact") -> dict:
     # show_eval_warnings off: a failed solve is reported once, not as one CasADi warning per NaN iterate
     return {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.max_iter": max_iter,
-            "show_eval_warnings": False,
+            "show_eval_warnings": False, "ipopt.hessian_approximation": hessian,
             "ipopt.tol": 1e-9, "ipopt.constr_viol_tol": 1e-9}
 
 
-def _solve(opti: ca.Opti, max_iter: int):
-    """Solve with IPOPT; on failure keep the last iterate (``opti.debug``) and report it."""
-    opti.solver("ipopt", _ipopt_opts(max_iter))
+def _solve(opti: ca.Opti, max_iter: int, hessian: str = "exact"):
+    """Solve with IPOPT (``hessian``: ``"exact"`` or ``"limited-memory"``); on failure keep the
+    last iterate (``opti.debug``) and report it."""
+    opti.solver("ipopt", _ipopt_opts(max_iter, hessian))
     try:
         sol, ok = opti.solve(), True
     except RuntimeError:
@@ -117,12 +118,13 @@ def simulate_spherical(length: float, x0: np.ndarray, u: np.ndarray, h: float, s
 def _min_time_rest(length: float, x0: np.ndarray, r_target: np.ndarray, a_max: float, v_max: float,
                    n: int, substeps: int, T_guess: float, u_guess: np.ndarray | None, max_iter: int,
                    j_max: float | None = None, h: float | None = None,
-                   x_guess: np.ndarray | None = None) -> OCPResult:
+                   x_guess: np.ndarray | None = None, hessian: str = "exact") -> OCPResult:
     """Rest-to-rest OCP.  ``T`` free (minimized) unless the interval ``h`` (s) is fixed, in which
     case ``T = n h`` and the input's squared increments are minimized instead (the smoothest
     feasible move on that grid).  ``j_max`` (m/s^3): the input changes by at most ``j_max``
     times the interval length between intervals, and from/to zero at the start/end (the mean
-    jerk of a piecewise-constant input, as a ruckig move's is bounded)."""
+    jerk of a piecewise-constant input, as a ruckig move's is bounded).  ``hessian``: IPOPT's
+    ``"exact"`` Hessian or its ``"limited-memory"`` (L-BFGS) approximation."""
     for name, val in (("length", length), ("a_max", a_max), ("v_max", v_max), ("T_guess", T_guess)):
         if not (math.isfinite(val) and val > 0):
             raise ValueError(f"{name} must be positive, got {val}")
@@ -157,7 +159,7 @@ def _min_time_rest(length: float, x0: np.ndarray, r_target: np.ndarray, a_max: f
     xg = simulate_spherical(length, x0, u_guess, T_guess / n, substeps) if x_guess is None else x_guess
     opti.set_initial(X, np.asarray(xg).T)
     opti.set_initial(U, np.asarray(u_guess)[:, :2].T)
-    sol, ok, stats = _solve(opti, max_iter)
+    sol, ok, stats = _solve(opti, max_iter, hessian)
     Tn = float(sol.value(T)) if h is None else n * h
     x = np.asarray(sol.value(X)).T
     u = np.column_stack([np.asarray(sol.value(U)).T, np.zeros(n)])
@@ -199,7 +201,7 @@ def bang_bang_guess(distance: float, a_max: float, v_max: float, period: float, 
 
 def min_time_transport(length: float, distance: float, a_max: float = 1.0, v_max: float = 1.0,
                        delta0=DELTA_HANGING, delta_dot0=(0.0, 0.0, 0.0), n: int = 120, substeps: int = 3,
-                       max_iter: int = 3000) -> OCPResult:
+                       max_iter: int = 3000, hessian: str = "exact") -> OCPResult:
     """Minimum-time rest-to-rest transport of the pivot by ``distance`` (m) along +x.
 
     Starts at the origin with zero pivot velocity and the tray direction ``delta0`` /
@@ -207,6 +209,11 @@ def min_time_transport(length: float, distance: float, a_max: float = 1.0, v_max
     pivot velocity and the tray hanging still.  ``length``: pendulum length (m), e.g.
     :func:`equivalent_length` of the true system.  Returns the :class:`OCPResult`; the
     spherical 15-state in ``x``.
+
+    ``hessian="limited-memory"`` (L-BFGS) finds the same ``T`` (to 1e-8 s at n = 120) 3-4x faster:
+    the exact Hessian of the mapped RK4 costs ~16 ms an iteration, L-BFGS iterations ~5 ms and
+    fewer of them.  The input is not unique at the optimum (the bang-bang move has flat
+    directions), so where the input itself seeds another problem the exact one stays the default.
     """
     for name, val in (("distance", distance), ("length", length), ("a_max", a_max), ("v_max", v_max)):
         if not (isinstance(val, (int, float)) and math.isfinite(val) and val > 0):
@@ -217,14 +224,14 @@ def min_time_transport(length: float, distance: float, a_max: float = 1.0, v_max
     T0 = distance / v_peak + v_peak / a_max + period / 2
     T0 *= 1.05
     return _min_time_rest(length, x0, np.array([distance, 0.0, 0.0]), a_max, v_max, n, substeps, T0,
-                          bang_bang_guess(distance, a_max, v_max, period, n, T0), max_iter)
+                          bang_bang_guess(distance, a_max, v_max, period, n, T0), max_iter, hessian=hessian)
 
 
 #: IPOPT iterations allowed to a grid attempt of :func:`planned_transport` that is not the last:
-#: a feasible grid solves in about 20 from the stretched free solution, while an infeasible
-#: one took 250-2,200 iterations (up to 80 s) to be declared so; past this the next, longer
-#: grid is tried instead
-GRID_ATTEMPT_ITER = 100
+#: a feasible grid solved in 15-24 iterations from the stretched free solution (lengths 0.24-0.36 m,
+#: 1 and 3 m, a_max 0.8-1.2), while an infeasible one took 176-750 iterations (up to 23 s) to be
+#: declared so; past this the next, longer grid is tried instead
+GRID_ATTEMPT_ITER = 40
 
 
 def planned_transport(length: float, distance: float, period: float, a_max: float = 1.0, v_max: float = 1.0,
@@ -247,11 +254,13 @@ def planned_transport(length: float, distance: float, period: float, a_max: floa
             raise ValueError(f"{name} must be positive, got {val}")
     if j_max is not None and not (math.isfinite(j_max) and j_max > 0):
         raise ValueError(f"j_max must be positive, got {j_max}")
-    free = min_time_transport(length, distance, a_max, v_max, n=n_free, substeps=substeps, max_iter=max_iter)
+    # the free-time solves give T* and a seed; the grid problem's own optimum fixes the input
+    free = min_time_transport(length, distance, a_max, v_max, n=n_free, substeps=substeps, max_iter=max_iter,
+                              hessian="limited-memory")
     x0, target = spherical_state(), np.array([distance, 0.0, 0.0])
     if j_max is not None and free.success:  # re-solve with the jerk bound, seeded with the unbounded solution
         free = _min_time_rest(length, x0, target, a_max, v_max, n_free, substeps, free.T * 1.05, free.u, max_iter,
-                              j_max=j_max)
+                              j_max=j_max, hessian="limited-memory")
     if not free.success:  # the grid size would come from a failed iterate
         raise ValueError(f"distance: no minimum-time transport over {distance} m ({free.status})")
     n = math.ceil(free.T / period - 1e-6)

@@ -67,6 +67,15 @@ def default_jobs() -> int:
     return os.cpu_count() or 1
 
 
+def single_threaded_blas() -> None:
+    """Limit BLAS/OpenMP to one thread in this process.  Every matrix here is small (the largest,
+    an MPC condensation, is 1,088 x 38), so threads only contend with each other and with the
+    other workers of a map: a condensed MPC QP builds in 10 ms on one thread and 35-130 ms on two."""
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(1)
+
+
 def current_executor() -> str:
     """``"local"`` or ``"dask"``: where :func:`pmap` sends tasks right now."""
     b = _ACTIVE.get()
@@ -112,6 +121,8 @@ def executor(kind: str = "local", scheduler: str | None = None, jobs: int | None
             cluster = stack.enter_context(LocalCluster(n_workers=n, threads_per_worker=1, processes=processes,
                                                        dashboard_address=None, silence_logs=40, **where))
             client = stack.enter_context(Client(cluster))
+            if processes:
+                client.run(single_threaded_blas)
         else:
             try:
                 client = stack.enter_context(Client(scheduler, timeout=CONNECT_TIMEOUT_S))
@@ -167,7 +178,7 @@ def pmap(fn: Callable[[Any], Any], tasks: Sequence[Any] | Iterable[Any], jobs: i
                     raise _failed(desc, i, t, exc, describe) from exc
                 bar.update()
             return out
-        with ProcessPoolExecutor(max_workers=min(jobs, len(tasks))) as ex:
+        with ProcessPoolExecutor(max_workers=min(jobs, len(tasks)), initializer=single_threaded_blas) as ex:
             futures = [ex.submit(fn, t) for t in tasks]
             for f in futures:
                 f.add_done_callback(lambda _f: bar.update())

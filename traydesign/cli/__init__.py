@@ -79,6 +79,7 @@ def _check_args(parser: argparse.ArgumentParser, args: argparse.Namespace) -> No
 
 
 def main(argv: list[str] | None = None) -> int:
+    from ..parallel import single_threaded_blas
     from .common import set_json_indent
 
     argv = sys.argv[1:] if argv is None else list(argv)
@@ -90,6 +91,7 @@ def main(argv: list[str] | None = None) -> int:
     except SystemExit as exc:
         return exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 2)
     set_json_indent(getattr(args, "indent", None))
+    single_threaded_blas()
     try:
         return int(args.func(args) or 0)
     except ValueError as exc:

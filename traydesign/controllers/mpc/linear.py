@@ -17,6 +17,7 @@ between ``a0`` (3x its noise RMS at rest) and ``a1 = 2 a0``
 from __future__ import annotations
 
 import math
+import pickle
 from dataclasses import replace
 
 import casadi as ca
@@ -27,6 +28,12 @@ from ..base import Observation, saturate
 from ..lqr import measured_state
 from .qp import CondensedQP, MPCConfig, build_qp, default_blocks, shear_model
 from .workspace import QPWorkspace
+
+#: the designs built in this process, by configuration: a study builds the same MPC for hundreds of
+#: runs, and a design (condensation, Riccati, two CasADi Functions) costs ~40 ms; the workspaces,
+#: which hold a controller's solver state, stay per instance
+_DESIGNS: dict[bytes, tuple] = {}
+_MAX_DESIGNS = 32
 
 
 def _conic_options(plugin: str) -> dict:
@@ -77,21 +84,36 @@ class LinearMPC:
 
     def __init__(self, cfg: MPCConfig, target_world=None, u_ref=None, name: str = "mpc"):
         self.cfg, self.name = cfg, name
-        self.qp, self.model = build_qp(cfg)
-        self.solver = self._conic("mpc_qp", self.qp)
-        self.quiet_qp = self.quiet_model = self.quiet_solver = None
-        if cfg.quiet_q_diag is not None:
-            qcfg = replace(cfg, q_diag=cfg.quiet_q_diag, quiet_q_diag=None, blend=None)
-            self.quiet_qp, self.quiet_model = build_qp(qcfg)
-            self.quiet_solver = self._conic("mpc_qp_quiet", self.quiet_qp)
-        self.law = self._build_law()
-        self.step = self._build_step()
+        key = pickle.dumps(cfg)
+        design = _DESIGNS.get(key)
+        if design is None:
+            design = self._design()
+            if len(_DESIGNS) >= _MAX_DESIGNS:
+                _DESIGNS.pop(next(iter(_DESIGNS)))
+            _DESIGNS[key] = design
+        (self.qp, self.model, self.solver, self.quiet_qp, self.quiet_model, self.quiet_solver, self.law,
+         self.step, self._blend_fn) = design
         daqp_ = cfg.plugin == "daqp"  # other plugins: the CasADi law at every call
         self.workspace = QPWorkspace(self.qp) if daqp_ else None
         self.quiet_workspace = QPWorkspace(self.quiet_qp) if daqp_ and self.quiet_qp is not None else None
         self._fixed_target = None if target_world is None else np.asarray(target_world, float)[:2]
         self.u_ref = u_ref
         self.reset()
+
+    def _design(self) -> tuple:
+        """What a configuration fixes: both QPs, their conic solvers and the law and step Functions."""
+        cfg = self.cfg
+        self.qp, self.model = build_qp(cfg)
+        self.solver = self._conic("mpc_qp", self.qp)
+        self.quiet_qp = self.quiet_model = self.quiet_solver = self._blend_fn = None
+        if cfg.quiet_q_diag is not None:
+            qcfg = replace(cfg, q_diag=cfg.quiet_q_diag, quiet_q_diag=None, blend=None)
+            self.quiet_qp, self.quiet_model = build_qp(qcfg)
+            self.quiet_solver = self._conic("mpc_qp_quiet", self.quiet_qp)
+        self.law = self._build_law()
+        self.step = self._build_step()
+        return (self.qp, self.model, self.solver, self.quiet_qp, self.quiet_model, self.quiet_solver, self.law,
+                self.step, self._blend_fn)
 
     def _conic(self, name: str, qp: CondensedQP) -> ca.Function:
         return ca.conic(name, self.cfg.plugin, {"h": ca.DM(qp.H).sparsity(), "a": ca.DM(qp.A).sparsity()},

@@ -62,7 +62,8 @@ class QPWorkspace:
         self._cold_sense = np.zeros(self.nz + self.na, dtype=np.int32)
         self.model = daqp.Model()
         self.model.settings = dict(SETTINGS)
-        flag, _ = self.model.setup(np.ascontiguousarray(qp.H), self._g0.copy(), np.ascontiguousarray(qp.A),
+        # copies: daqp keeps the arrays it is given, and one design's QP serves many controllers
+        flag, _ = self.model.setup(np.array(qp.H, order="C"), self._g0.copy(), np.array(qp.A, order="C"),
                                    self._bu.copy(), self._bl.copy(), self._cold_sense.copy())
         if flag < 0:
             raise ValueError(f"qp: daqp set-up failed (exit flag {flag}); is H positive definite?")
