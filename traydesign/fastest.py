@@ -737,8 +737,8 @@ def plan_fastest(system: TraySystem, distance: float, tray: str = "hanging", dir
                                        accel0, T0, max_iter)
     iters += it
     if ok and len(models) > 1:
-        # a robust grid plan: the free-time robust optimum without the jerk and speed bounds (the
-        # free-time problem with them is the hard one for IPOPT) tells where the grid search starts
+        # the robust free-time optimum; for a grid plan without the jerk and speed bounds (the
+        # free-time problem with them is the hard one for IPOPT): it tells where the grid search starts
         bounds = (j_max, v_max) if period is None else (None, None)
         res = _robust_free(models, tray, distance, d, n_free, a_max, bounds, margin, (accel, T), (accel0, T0),
                            max_iter)
