@@ -32,7 +32,7 @@ from traydesign.conventions import Conventions
 from traydesign.params import preset
 from traydesign.sim import simulate
 
-#: settling threshold of the issue: tray CoM speed relative to the pivot (m/s)
+#: settling threshold of the studies: tray CoM speed relative to the pivot (m/s)
 SETTLE_SPEED = 0.01
 
 #: time series a case can return, each (N,) unless said (world frame)

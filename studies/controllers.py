@@ -316,7 +316,7 @@ def run(config: dict, jobs: int | None = None, progress: bool | None = None) -> 
 
 
 def goal(summary: dict) -> dict:
-    """The issue's goal for the winner: nominal ratio <= 1.3, s_min >= 0 (in every scenario where
+    """The scoreboard's goal for the winner: nominal ratio <= 1.3, s_min >= 0 (in every scenario where
     some candidate achieves it) and final error < 1 cm everywhere."""
     res = summary["results"][summary["winner"]]
     nominal = [res[s]["ratio_to_bound"] for s in summary["scenarios"] if s.startswith("nominal")]

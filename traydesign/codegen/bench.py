@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-#: goals of the issue: a straight-line (SX) step like the LQR at most 1 us; a solver-based step
+#: the code generator's goals: a straight-line (SX) step like the LQR at most 1 us; a solver-based step
 #: (an MPC) at most 2 ms, 5 % of the 40 ms period
 GOAL_NS_C_SX = 1_000.0
 GOAL_NS_C_SOLVER = 2_000_000.0

@@ -159,7 +159,7 @@ REST_POSITION = 0.01  #: m, "at the target": pivot closer than this
 #: design for settling quickly within ``||u|| <= a_max`` (approaching the minimum-time damping
 #: bound) while removing an offset.  Tuning rule: :func:`tune_weights` (seed 0, 120 random
 #: samples in :data:`WEIGHT_BOX` + pattern search) minimizing :func:`damping_objective` with
-#: ``tilt_deg = 5``, ``offset_tilt = 0.09`` rad (the measured tray tilt of the issue's 5 cm CoM
+#: ``tilt_deg = 5``, ``offset_tilt = 0.09`` rad (the measured tray tilt of the scoreboard's 5 cm CoM
 #: offset on the paper tray: 0.0906 rad), no noise bound, ``slack_weight = 1e7``, for the paper's
 #: tray (model length 0.2988 m identified from the period, tray centre 0.3005 m below the pivot)
 #: and the hardware estimator holt(0.4, 0.35).  Result (rounded weights, re-measured): worst
