@@ -22,6 +22,12 @@ def add_system_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--config", type=path_arg("config"), default=None, metavar="FILE", help="TOML configuration file")
 
 
+def add_tray_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--tray", choices=("hanging", "static"), default="hanging",
+                   help="hanging tray (the pendulum) or a static tray held rigidly (Table I friction "
+                        "of the tray type for the hardware presets); default hanging")
+
+
 def load_system(args: argparse.Namespace, tray: str = "hanging") -> params.TraySystem:
     """The system named by ``--preset``/``--config`` (``ValueError`` on bad input)."""
     if getattr(args, "config", None) is not None:

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 
-from .common import add_system_args, float_arg, load_system, out_file, positive_float, print_json
+from .common import add_system_args, add_tray_arg, float_arg, load_system, out_file, positive_float, print_json
 
 
 def register(sub) -> None:
@@ -20,9 +20,7 @@ def register(sub) -> None:
     f = psub.add_parser("fastest", help="minimum-time non-sliding rest-to-rest move",
                         description=__doc__.split("\n\n")[1].replace("\n", " ").replace("``", ""))
     add_system_args(f)
-    f.add_argument("--tray", choices=("hanging", "static"), default="hanging",
-                   help="hanging tray (the pendulum) or a rigidly held static tray (Table I friction of the tray "
-                        "type for the hardware presets); default hanging")
+    add_tray_arg(f)
     f.add_argument("--distance", type=positive_float("distance"), default=1.0, metavar="D",
                    help="move length, m (default 1; at most 20)")
     f.add_argument("--direction", type=float_arg("direction"), default=0.0, metavar="DEG",

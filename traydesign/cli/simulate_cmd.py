@@ -15,7 +15,7 @@ import sys
 import numpy as np
 
 from .. import limits
-from .common import add_system_args, float_arg, load_system, out_file, path_arg, positive_float, print_json
+from .common import add_system_args, add_tray_arg, float_arg, load_system, out_file, path_arg, positive_float, print_json
 
 STABILIZE_HELP = "none, lqr (integral LQR, default for a hanging tray) or lqr-noint; a static tray defaults to none"
 CONVENTIONS_HELP = ("how the inputs are sampled in time: exact (default) or paper-code (the authors' simulation "
@@ -28,9 +28,7 @@ def register(sub) -> None:
     p = sub.add_parser("simulate", help="simulate the tray, solving the friction-margin problem at every step",
                        description=__doc__.split("\n\n")[1].replace("\n", " ").replace("``", ""))
     add_system_args(p)
-    p.add_argument("--tray", choices=("hanging", "static"), default="hanging",
-                   help="hanging tray (the pendulum) or a static tray held rigidly (Table I friction "
-                        "of the tray type for the hardware presets); default hanging")
+    add_tray_arg(p)
     p.add_argument("--point-mass", action="store_true",
                    help="the paper's limiting case: tray and object as point masses at the tray's top centre")
     p.add_argument("--accel", type=float_arg("accel", 0.0, inclusive=True, maximum=limits.ACCEL), default=None,
