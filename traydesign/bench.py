@@ -446,6 +446,74 @@ def bench_executors(cfg: BenchConfig) -> dict[str, Any]:
             "executors_overhead_ms_per_task_dask": 1e3 * noop_dask_s / EXEC_NOOPS,
             "executors_overhead_ms_per_task_local_2": 1e3 * noop_local_s / EXEC_NOOPS,
             "executors_identical": ref == two == dask}
+#: the ocp section: distances (m) of the minimum-time transports, passes of each
+OCP_DISTANCES, OCP_PASSES = (1.0, 3.0), 3
+
+
+@section("ocp")
+def bench_ocp(cfg: BenchConfig) -> dict[str, Any]:
+    """The scoreboard's minimum-time bound (n = 120, v = a = 1) with IPOPT's exact Hessian and
+    with L-BFGS, side by side: solve time (s, median of :data:`OCP_PASSES` passes, and the worst),
+    iterations and the largest difference of ``T`` (s)."""
+    from .ocp import equivalent_length, min_time_transport
+    from .params import preset
+
+    length = equivalent_length(preset(cfg.preset))
+    out: dict[str, Any] = {}
+    for hessian, key in (("exact", "exact"), ("limited-memory", "lbfgs")):
+        times, its, Ts = [], [], []
+        for d in OCP_DISTANCES:
+            for _ in range(OCP_PASSES):
+                t0 = time.perf_counter()
+                res = min_time_transport(length, d, 1.0, 1.0, n=120, hessian=hessian)
+                times.append((d, time.perf_counter() - t0))
+            its.append(res.info["iterations"])
+            Ts.append(res.T)
+        for d in OCP_DISTANCES:
+            tt = [t for dd, t in times if dd == d]
+            out[f"ocp_{key}_{d:g}m_s"] = float(np.median(tt))
+            out[f"ocp_{key}_{d:g}m_worst_s"] = max(tt)
+        out[f"ocp_{key}_iterations"] = its
+        out[f"ocp_{key}_T_s"] = Ts
+    out["ocp_T_max_difference_s"] = max(abs(a - b) for a, b in zip(out["ocp_exact_T_s"], out["ocp_lbfgs_T_s"]))
+    out["ocp_speedup"] = {f"{d:g}m": out[f"ocp_exact_{d:g}m_s"] / out[f"ocp_lbfgs_{d:g}m_s"] for d in OCP_DISTANCES}
+    return out
+
+
+def _qp_build_ms(threads: int) -> float:
+    """Median time (ms) of building the scoreboard MPC's condensed QP with BLAS on ``threads``."""
+    from threadpoolctl import threadpool_limits
+
+    from .codegen.mpc_law import scoreboard_mpc
+    from .controllers.mpc.qp import build_qp
+    from .params import preset
+
+    cfg = scoreboard_mpc(preset("paper")).cfg
+    with threadpool_limits(threads, user_api="blas"):
+        tt = []
+        for _ in range(BLAS_BUILDS):
+            t0 = time.perf_counter()
+            build_qp(cfg)
+            tt.append(time.perf_counter() - t0)
+    return 1e3 * float(np.median(tt))
+
+
+#: the blas section: condensed-QP builds per worker
+BLAS_BUILDS = 20
+
+
+@section("blas")
+def bench_blas(cfg: BenchConfig) -> dict[str, Any]:
+    """The scoreboard MPC's condensed-QP build in two map workers at once (as a study runs it),
+    with BLAS on one thread each (what the map's workers get) and on two: median ms per build."""
+    from .parallel import pmap
+
+    one = pmap(_qp_build_ms, [1, 1], jobs=2, progress=False)
+    two = pmap(_qp_build_ms, [2, 2], jobs=2, progress=False)
+    return {"blas_qp_build_ms_1_thread": float(np.median(one)), "blas_qp_build_ms_2_threads": float(np.median(two)),
+            "blas_ratio_2_over_1": float(np.median(two) / np.median(one))}
+
+
 @section("fastest")
 def bench_fastest(cfg: BenchConfig) -> dict[str, Any]:
     """Solve time of one nominal and one robust friction-constrained minimum-time plan (1 m,
@@ -563,8 +631,16 @@ def format_text(res: dict[str, Any]) -> str:
                      f"({res['fastest_nominal_status']}), robust to 5 cm with {res['fastest_robust_models']} models "
                      f"{res['fastest_robust_solve_s']:.1f} s ({res['fastest_robust_status']}): "
                      f"{res['fastest_ratio_robust_over_nominal_solve']:.1f}x")
+    if "ocp_speedup" in res:
+        lines.append("minimum-time bound, exact Hessian vs L-BFGS: " + ", ".join(
+            f"{d:g} m {res[f'ocp_exact_{d:g}m_s']:.2f} s vs {res[f'ocp_lbfgs_{d:g}m_s']:.2f} s "
+            f"({res['ocp_speedup'][f'{d:g}m']:.1f}x)" for d in OCP_DISTANCES)
+            + f"; T differs by {res['ocp_T_max_difference_s']:.1e} s at most")
+    if "blas_ratio_2_over_1" in res:
+        lines.append(f"MPC QP build in 2 workers: BLAS 1 thread {res['blas_qp_build_ms_1_thread']:.1f} ms, "
+                     f"2 threads {res['blas_qp_build_ms_2_threads']:.1f} ms: {res['blas_ratio_2_over_1']:.1f}x")
     known = {"step", "contact", "nominal", "engines", "environment", "codegen", "codegen-mpc", "waiter",
-             "executors", "fastest", "mpc", "studies"}
+             "executors", "fastest", "mpc", "studies", "ocp", "blas"}
     extra = [n for n in res.get("sections", []) if n not in known]
     if extra:
         lines.append(f"other sections: {', '.join(extra)} (see --json)")
