@@ -63,20 +63,31 @@ def compiled(folder):
 
 # --- the law is the scoreboard's MPC -----------------------------------------------------------
 def test_law_reproduces_linear_mpc_step(spec):
-    """A solve from scratch of the law equals LinearMPC.step (CasADi's daqp conic, what the
-    scoreboard ran before the persistent workspaces) bit for bit on random states."""
+    """A solve from scratch of the law, continued on the same state while its iteration budget
+    stops it, equals LinearMPC.step (CasADi's daqp conic, what the scoreboard ran before the
+    persistent workspaces) on random states: bit for bit (1e-12) in one call, to 1e-7 when
+    continued (another path to the same vertex, which daqp ends within its tolerances, 8e-9
+    seen); a stopped call commands -K x."""
     mpc = scoreboard_mpc(SYSTEM)
+    K = np.asarray(mpc.model["K"])
     rng = np.random.default_rng(5)
-    n_active = 0
+    n_active = n_continued = 0
     for _ in range(30):
         x = np.concatenate([rng.uniform(-1, 1, 2), rng.normal(0, 0.3, 2), rng.normal(0, 0.2, 2),
                             rng.normal(0, 0.5, 2), rng.normal(0, 1.0, 2)])
         u, _, status = spec.law.function(x, ca.DM(0, 1), FROM_SCRATCH)
+        assert int(float(status)) & STATUS_QP_REINIT  # asked to set up again: said so
+        calls = 1
+        while int(float(status)) & STATUS_QP_FAILED and calls < 50:
+            np.testing.assert_allclose(np.array(u).ravel(), -K @ x, rtol=0, atol=1e-12)
+            u, _, status = spec.law.function(x, ca.DM(0, 1), MODE_SOLVE)
+            calls += 1
+        assert int(float(status)) & STATUS_QP_FAILED == 0
+        n_continued += calls > 1
         u_ref = np.array(mpc.step(*step_inputs(x))[0]).ravel()
-        assert float(status) == STATUS_QP_REINIT  # asked to set up again: said so
-        np.testing.assert_allclose(np.array(u).ravel(), u_ref, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(np.array(u).ravel(), u_ref, rtol=0, atol=1e-12 if calls == 1 else 1e-7)
         n_active += np.linalg.norm(u_ref) > 0.9 * mpc.cfg.a_max  # constrained cases were exercised
-    assert n_active >= 5
+    assert n_active >= 5 and n_continued >= 3  # the budget stopped (and continued) some solves
     assert spec.law.parameters["qp_variables"] == mpc.qp.H.shape[0]
     assert spec.is_sx and spec.law.solver == "daqp"
 
@@ -93,10 +104,11 @@ def test_cli_json_files_and_bundled_daqp(folder):
         assert name in res["files"], name
     assert "MIT License" in (out / "LICENSE.daqp").read_text()
     # the recorded closed loop never needs the fallback; the random (synthetic, partly extreme)
-    # states rarely do -- measured 0-5 per 2000 with either estimator -- and then C and Python
-    # agree on it (status_mismatches == 0 is part of "verified")
+    # states are unrelated to each other, so each solve starts from a distant working set and
+    # many stop at the iteration budget (-K x commands) -- identically in C and Python
+    # (status_mismatches == 0 is part of "verified"); the others verify the QP's answers
     assert res["solver"]["qp_failed_log"] == 0
-    assert res["solver"]["qp_failed_random"] <= 0.01 * res["random_cases"]["n"]
+    assert 0 < res["solver"]["qp_failed_random"] < 0.9 * res["random_cases"]["n"]
     ar = res["solver"]["arena"]
     assert ar["heap_fallbacks"] == 0 and 0 < ar["peak_bytes"] <= ar["bytes"]
     man = json.loads((out / "controller.json").read_text())
@@ -120,6 +132,7 @@ def test_generated_c_is_unpatched_and_self_contained(folder):
     assert "int traydesign_qp0(const casadi_real** arg" in gen
     mod = (out / "traydesign_qp.c").read_text()
     assert "update_ldp(UPDATE_v | UPDATE_d" in mod and "setup_daqp" in mod
+    assert "#define BUDGETED0 1" in mod and "#define LIMIT0 40" in mod  # the scoreboard's iteration budget
     api = (out / "traydesign_ctrl.c").read_text()
     init = api[api.index("int traydesign_ctrl_init"):api.index("int traydesign_ctrl_step")]
     assert "traydesign_qp_setup_all()" in init  # set up once, at init
@@ -150,10 +163,13 @@ def test_copied_folder_builds_alone(folder, tmp_path):
 # --- compiled == Python ------------------------------------------------------------------------
 @needs_gcc
 def test_compiled_equals_python_on_random_valid_inputs(compiled, spec):
-    res = verify.compare(compiled, spec, verify.random_cases(spec, 2000, seed=11))
+    # each random case a few calls in a row, so that solves stopped by the iteration budget finish
+    assert verify.repeats_for(spec) > 1
+    res = verify.compare(compiled, spec, verify.random_cases(spec, 2000, seed=11, repeats=verify.repeats_for(spec)))
     assert res["max_abs_err"] <= 1e-12, res  # same daqp code on both paths: measured 0
     assert res["status_mismatches"] == 0
-    assert res["status_counts"].get(0, 0) > 1000 and res["status_counts"].get(STATUS_STARTUP, 0) > 300
+    # measured 736 answered, 484 stopped, 780 start-up steps
+    assert res["status_counts"].get(0, 0) > 600 and res["status_counts"].get(STATUS_STARTUP, 0) > 300
     raw = verify.compare(compiled, spec, verify.random_cases(spec, 200, seed=12), raw=True)
     assert raw["max_abs_err"] <= 1e-12 and raw["status_mismatches"] == 0
     ar = compiled.arena()
@@ -251,22 +267,27 @@ def test_corrupt_state_reinitialises_the_workspace_on_both_paths(spec, py_step, 
 
 
 def test_hot_started_law_equals_a_solve_from_scratch_along_the_closed_loop(spec):
-    """Along a recorded closed loop the hot-started workspace (mode solve) gives the command
-    of a solve from scratch (LinearMPC.step, CasADi's daqp conic) to 1e-9 (measured ~1e-13)."""
+    """Along a recorded closed loop (every other state: twice the jumps) the hot-started
+    workspace (mode solve) gives the command of a solve from scratch (LinearMPC.step, CasADi's
+    daqp conic) to 1e-9 (measured ~1e-13), but for the few steps whose solve the iteration
+    budget stopped, which command -K x."""
     from conftest import recorded_mpc_states
 
     mpc = scoreboard_mpc(SYSTEM)
     xs = recorded_mpc_states(mpc, SYSTEM)[::2]
     spec.law.qp_module.setup_all()
     law = spec.law.function
-    err, n_active = 0.0, 0
+    K = np.asarray(mpc.model["K"])
+    err, n_active, n_stopped = 0.0, 0, 0
     for x in xs:
         u, _, status = law(x, ca.DM(0, 1), MODE_SOLVE)
-        u_ref = np.array(mpc.step(*step_inputs(x))[0]).ravel()
-        assert float(status) == 0
+        stopped = float(status) == STATUS_QP_FAILED
+        assert stopped or float(status) == 0
+        u_ref = -K @ x if stopped else np.array(mpc.step(*step_inputs(x))[0]).ravel()
+        n_stopped += stopped
         err = max(err, float(np.max(np.abs(np.array(u).ravel() - u_ref))))
         n_active += np.linalg.norm(u_ref) > 0.9 * mpc.cfg.a_max
-    assert err <= 1e-9 and len(xs) >= 100 and n_active > 3
+    assert err <= 1e-9 and len(xs) >= 100 and n_active > 3 and n_stopped <= 0.05 * len(xs)
 
 
 _any = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.floats(min_value=-2.0, max_value=2.0))
@@ -302,7 +323,8 @@ def _toy_mpc():
     K = np.zeros((2, 10))
     K[0, 2], K[1, 3] = 0.5, 0.25
     return SimpleNamespace(qp=qp, solver=solver, model={"K": K}, cfg=SimpleNamespace(integral=True,
-                                                                                     input_weight_ref=0.0))
+                                                                                     input_weight_ref=0.0,
+                                                                                     iter_budget=None))
 
 
 @pytest.fixture(scope="module")
@@ -412,10 +434,12 @@ def test_bench_mpc_paths_times_both_steps_on_the_same_inputs():
     for pre in ("us", "setup_every_call_us", "cpu_us", "random_us", "random_setup_every_call_us"):
         assert 0 < b[f"{pre}_p50"] <= b[f"{pre}_p99"] <= b[f"{pre}_max"], pre
     assert b["speedup"] == b["setup_every_call_us_p50"] / b["us_p50"]
-    assert b["qp_variables"] == 38 and b["qp_constraints"] == 1088
+    assert b["qp_variables"] == 38 and b["qp_constraints"] == 576  # the scoreboard's rows at block ends
+    assert b["iter_budget"] == 40 and b["state_steps"] == "blocks"
+    assert 0 < b["worst_call_best_pass_us"] <= b["us_max"] and 0 <= b["fallback_steps"] < 25
 
 
-@pytest.mark.parametrize("flag,value", [("--horizon", "1.5"), ("--state-steps", "blocks")])
+@pytest.mark.parametrize("flag,value", [("--horizon", "1.5"), ("--state-steps", "blocks"), ("--iter-budget", "20")])
 def test_mpc_options_are_mpc_only(capsys, flag, value):
     assert main(["codegen", "--controller", "lqr", flag, value, "--out", "/nonexistent/x"]) == 2
     err = capsys.readouterr().err

@@ -302,19 +302,57 @@ def test_bad_scheduled_and_nonlinear_config():
 # --------------------------------------------------------------------------- persistent workspace
 def test_workspace_controller_equals_casadi_law_on_recorded_states():
     """The controller's hot-started daqp workspace (daqp package) gives the command of the
-    CasADi law (daqp set up from scratch per call) to 1e-9 on closed-loop states."""
+    CasADi law (daqp set up from scratch per call) to 1e-9 on closed-loop states: every step
+    without an iteration budget, and with the scoreboard's budget every step whose solve was
+    not stopped by it (a stopped one commands the unconstrained law -K x)."""
+    from dataclasses import replace
+
     from conftest import recorded_mpc_states
     from traydesign.codegen.mpc_law import scoreboard_mpc
 
-    mpc = scoreboard_mpc(SYSTEM)
-    xs = recorded_mpc_states(mpc, SYSTEM)
-    mpc.reset()
-    err = max(float(np.max(np.abs(mpc.control(x) - mpc.control_reference(x)))) for x in xs)
-    ws = mpc.workspace
-    assert err <= 1e-9 and len(xs) >= 200
-    assert ws.hot >= 0.9 * len(xs) and ws.failed == 0  # hot starts did the work
-    saturated = [np.linalg.norm(mpc.control_reference(x)) > 0.9 * mpc.cfg.a_max for x in xs]
+    budgeted = scoreboard_mpc(SYSTEM)
+    assert budgeted.cfg.iter_budget is not None
+    xs = recorded_mpc_states(budgeted, SYSTEM)
+    for mpc in (LinearMPC(replace(budgeted.cfg, iter_budget=None)), budgeted):
+        mpc.reset()
+        errs = []
+        for x in xs:
+            u = mpc.control(x)
+            ref = -mpc.model["K"] @ x if mpc.workspace.stopped else mpc.control_reference(x)
+            errs.append(float(np.max(np.abs(u - ref))))
+        ws = mpc.workspace
+        assert max(errs) <= 1e-9 and len(xs) >= 200
+        assert ws.hot >= 0.9 * len(xs) and ws.failed == 0  # hot starts did the work
+    assert budgeted.workspace.truncated <= 0.05 * len(xs)
+    saturated = [np.linalg.norm(budgeted.control_reference(x)) > 0.9 * budgeted.cfg.a_max for x in xs]
     assert sum(saturated) > 3  # the input bound was active along the way
+
+
+def test_iteration_budget_continues_a_stopped_solve_to_the_same_optimum():
+    """A budget of a few iterations stops a cold solve that needs many; each further call on
+    the same state continues from the working set reached, and the last one ends at the
+    unbudgeted optimum (to 1e-9) after about as many iterations in total."""
+    from traydesign.controllers.mpc import QPWorkspace
+    from traydesign.codegen.mpc_law import scoreboard_mpc
+
+    mpc = scoreboard_mpc(SYSTEM)
+    x = np.zeros(10)
+    x[2:6] = (-1.2, 0.5, 0.2, -0.1)  # 1.3 m from the target, tilted: most input blocks saturate
+    z_ref, ok_ref = QPWorkspace(mpc.qp).solve(x)
+    ws = QPWorkspace(mpc.qp, iter_budget=8)
+    calls = 0
+    while True:
+        z, ok = ws.solve(x)
+        calls += 1
+        if ok or calls > 200:
+            break
+        assert ws.stopped
+    assert ok_ref and ok and calls > 3 and ws.truncated == calls - 1 and ws.failed == 0
+    np.testing.assert_allclose(z, z_ref, atol=1e-9)
+    with pytest.raises(ValueError, match="iter_budget"):
+        QPWorkspace(mpc.qp, iter_budget=0)
+    with pytest.raises(ValueError, match="iter_budget"):
+        MPCConfig(L, iter_budget=2.5)
 
 
 def test_workspace_cold_retry_and_non_finite_state():

@@ -275,14 +275,14 @@ def bench_codegen_mpc_section(cfg: BenchConfig) -> dict[str, Any]:
     out = {f"codegen_mpc_{k}": v for k, v in bench_mpc_paths(preset=cfg.preset).items()}
     res = bench_codegen("mpc", preset=cfg.preset)
     out |= {f"codegen_mpc_{k}": v for k, v in res.items()}
-    # the same MPC with its soft state constraints only at the input blocks' ends (fewer QP rows)
-    few = bench_codegen("mpc", preset=cfg.preset, state_steps="blocks")
-    out["codegen_mpc_blocks_ns_per_call_c"] = few["ns_per_call_c"]
-    out["codegen_mpc_blocks_ns_worst_input_c"] = few["ns_worst_input_c"]
-    out["codegen_mpc_blocks_ns_per_call_best_of_3_c"] = few["ns_per_call_best_of_3_c"]
-    # the ratio of the best-of-3 means: the two builds run one after the other, so a load spike
-    # during one plain mean would skew it
-    out["codegen_mpc_ratio_all_over_blocks"] = res["ns_per_call_best_of_3_c"] / few["ns_per_call_best_of_3_c"]
+    # the same MPC with its soft state rows at every prediction step and no iteration budget
+    # (the QP twice as tall, every solve to its end), on the same closed loops
+    full = bench_mpc_paths(preset=cfg.preset, state_steps="all", iter_budget=None)
+    for k in ("qp_constraints", "us_p50", "us_p99", "us_max", "cpu_us_max", "worst_call_best_pass_us",
+              "fallback_steps"):
+        out[f"codegen_mpc_all_rows_{k}"] = full[k]
+    out["codegen_mpc_ratio_all_rows_over_blocks_p50"] = full["us_p50"] / out["codegen_mpc_us_p50"]
+    out["codegen_mpc_ratio_all_rows_over_blocks_max"] = full["us_max"] / out["codegen_mpc_us_max"]
     return out
 
 
@@ -356,7 +356,7 @@ def bench_mpc_section(cfg: BenchConfig, passes: int = 3) -> dict[str, Any]:
             "mpc_python_us_max": float(np.max(new)), "mpc_python_setup_every_call_us_p50": med(old),
             "mpc_python_setup_every_call_us_max": float(np.max(old)), "mpc_python_speedup": med(old) / med(new),
             "mpc_python_calls": n, "mpc_python_hot_solves": ws.hot, "mpc_python_cold_solves": ws.cold,
-            "mpc_python_failed_solves": ws.failed}
+            "mpc_python_failed_solves": ws.failed, "mpc_python_stopped_solves": ws.truncated}
 
 
 @section("studies")
@@ -586,13 +586,17 @@ def format_text(res: dict[str, Any]) -> str:
                          f"{res[pre + 'ns_per_call_python_casadi'] / 1e3:.1f} us "
                          f"({res[pre + 'ratio_casadi_over_c']:.1f}x); goal <= "
                          f"{res[pre + 'goal_ns_per_call_c'] / 1e3:g} us: {'met' if res[pre + 'meets_goal'] else 'NOT met'}")
-    if "codegen_mpc_blocks_ns_per_call_c" in res:
-        lines.append(f"  mpc, best of 3 passes per input: every-step state constraints "
-                     f"{res['codegen_mpc_ns_per_call_best_of_3_c'] / 1e3:.1f} us, at block ends only (--state-steps "
-                     f"blocks) {res['codegen_mpc_blocks_ns_per_call_best_of_3_c'] / 1e3:.1f} us: "
-                     f"{res['codegen_mpc_ratio_all_over_blocks']:.2f}x; slowest input (its best pass) "
-                     f"{res['codegen_mpc_ns_worst_input_c'] / 1e3:.1f} vs "
-                     f"{res['codegen_mpc_blocks_ns_worst_input_c'] / 1e3:.1f} us")
+    if "codegen_mpc_all_rows_us_p50" in res:
+        lines.append(f"  mpc in aggressive closed loops ({res['codegen_mpc_qp_constraints']} rows, "
+                     f"{res['codegen_mpc_iter_budget']} iterations a step) vs every-step rows, no budget "
+                     f"({res['codegen_mpc_all_rows_qp_constraints']} rows): p50 {res['codegen_mpc_us_p50']:.1f} vs "
+                     f"{res['codegen_mpc_all_rows_us_p50']:.1f} us, p99 {res['codegen_mpc_us_p99']:.1f} vs "
+                     f"{res['codegen_mpc_all_rows_us_p99']:.1f} us, max {res['codegen_mpc_us_max']:.1f} vs "
+                     f"{res['codegen_mpc_all_rows_us_max']:.1f} us (each call's best pass "
+                     f"{res['codegen_mpc_worst_call_best_pass_us']:.1f} vs "
+                     f"{res['codegen_mpc_all_rows_worst_call_best_pass_us']:.1f}); LQR-fallback steps "
+                     f"{res['codegen_mpc_fallback_steps']} vs {res['codegen_mpc_all_rows_fallback_steps']} of "
+                     f"{res['codegen_mpc_calls']}")
     if "executors_samples_per_s_local_1" in res:
         lines.append(f"robustness samples ({res['executors_samples']} x {res['executors_candidate']}, "
                      f"{res['executors_duration_s']:g} s simulated each; median "

@@ -60,6 +60,9 @@ CONTACTS = Limit(64, "contacts", "each contact is three variables of the frictio
 #: MPC prediction steps (horizon / period): the condensed QP grows with their square
 MPC_STEPS = Limit(150, "prediction steps", "6 s at 25 Hz, generated in ~7 s with a 2 MB solver arena; the "
                   "condensed QP grows with the square of the steps, 1,000 s would need ~93 GiB")
+#: daqp iterations of one QP solve (an MPC's per-step budget is at most this)
+QP_ITERATIONS = Limit(1000, "iterations", "daqp's own limit per solve (its default settings); a solve of the MPC's "
+                      "QP needs at most a few hundred")
 #: random inputs of the codegen verification
 VERIFY = Limit(200_000, "inputs", "each input is one Python and one C evaluation, about 1 ms for the MPC, and all are kept for "
                "the comparison")

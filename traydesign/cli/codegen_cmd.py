@@ -53,8 +53,12 @@ def register(sub) -> None:
                    help=f"MPC prediction horizon, s (mpc only; default that of the controllers study, 2 s; at most "
                         f"{limits.MPC_STEPS.text()})")
     p.add_argument("--state-steps", choices=("all", "blocks"), default=None,
-                   help="MPC only: soft speed/friction constraints at every prediction step (default, as the "
-                        "controllers study) or only at the input blocks' ends (about half the QP rows)")
+                   help="MPC only: soft speed/friction constraints at every prediction step or only at the input "
+                        "blocks' ends (default, as the controllers study: about half the QP rows)")
+    p.add_argument("--iter-budget", type=count_arg("iter_budget", limits.QP_ITERATIONS), default=None, metavar="N",
+                   help="MPC only: daqp iterations per step (default 40, as the controllers study; at most "
+                        f"{limits.QP_ITERATIONS.text()}, daqp's own limit): a solve that needs more continues at the "
+                        "next step, the LQR fallback commanding meanwhile")
     p.add_argument("--verify", type=count_arg("verify", limits.VERIFY), default=10_000, metavar="N",
                    help=f"random valid inputs on which compiled and Python must agree (default 10000, at most "
                         f"{limits.VERIFY.text()})")
@@ -80,7 +84,7 @@ def run(args) -> int:
     options = default_options(args.controller, system, period=args.period, a_max=args.a_max, v_max=args.v_max,
                               pivot_velocity=args.pivot_velocity, **extra)
     law_options = {}
-    for flag, key in (("horizon", "horizon"), ("state-steps", "state_steps")):  # options of the MPC law
+    for flag, key in (("horizon", "horizon"), ("state-steps", "state_steps"), ("iter-budget", "iter_budget")):
         if getattr(args, key) is not None:
             if PLANNED.get(args.controller, args.controller) != "mpc":
                 raise ValueError(f"{flag}: only for --controller mpc or mintime+mpc, not {args.controller!r}")
@@ -96,8 +100,11 @@ def run(args) -> int:
         rc, lg = res["random_cases"], res["log"]
         print(f"{res['controller']} controller for {system.name}: {len(res['files'])} files in {res['out']}")
         print(f"  library            {res['library']} (and libtraydesign_ctrl.a; API traydesign_ctrl.h)")
-        print(f"  verified           max |C - Python| = {res['verified_max_abs_err']:.3g} on {rc['n']} random "
-              f"inputs and a {lg['rows']}-step log ({'ok' if res['verified'] else 'FAILED'}, "
+        held = rc.get("calls_per_input", 1)
+        inputs = (f"{rc['n']} random inputs" if held == 1 else
+                  f"{rc['n']} random inputs ({-(-rc['n'] // held)} distinct, {held} calls each)")
+        print(f"  verified           max |C - Python| = {res['verified_max_abs_err']:.3g} on {inputs} "
+              f"and a {lg['rows']}-step log ({'ok' if res['verified'] else 'FAILED'}, "
               f"tolerance {res['tolerance']:g})")
         if res["ns_per_call_c"] is not None:
             # one unit for every time of the line; the slowest input is compared with the mean of the

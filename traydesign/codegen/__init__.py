@@ -99,7 +99,9 @@ def _build_and_verify(spec, system, work: Path, out: Path, controller, log, expe
     if compiled.nx != spec.nx:
         raise RuntimeError(f"compiled state size {compiled.nx} != {spec.nx}")
     say(f"verifying on {n_verify:,} random inputs")
-    cmp_random = verify.compare(compiled, spec, verify.random_cases(spec, n_verify))
+    repeats = verify.repeats_for(spec)
+    cmp_random = verify.compare(compiled, spec, verify.random_cases(spec, n_verify, repeats=repeats))
+    cmp_random["calls_per_input"] = repeats
     p = subprocess.run([str(work / emit.EXAMPLE), str(work / emit.INPUT_LOG)], capture_output=True, text=True)
     if p.returncode != 0:
         raise RuntimeError(f"example failed: {p.stderr.strip()}")

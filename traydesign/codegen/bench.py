@@ -212,7 +212,8 @@ def aggressive_episodes(spec, system, n_episodes: int = 40, duration: float = 10
     ``spec`` (compiled, in the simulator of ``system``): the pivot at rest at the origin, the target 0.3-1.5 m
     away in a random direction (the step drives there itself, at its limits), the tray tilted
     up to 20 degrees in a random direction and at rest, a random yaw.  Returns one dict per
-    episode: ``state0`` (nx,) and ``rows`` (K, 8) = r_tray, r_pivot, yaw, dt."""
+    episode: ``state0`` (nx,), ``rows`` (K, 8) = r_tray, r_pivot, yaw, dt, and ``status`` (K,)
+    the step's status codes in the loop."""
     from ..sim import simulate
     from . import emit
     from .binding import CompiledStep, StepController
@@ -230,7 +231,8 @@ def aggressive_episodes(spec, system, n_episodes: int = 40, duration: float = 10
             simulate(system, ctrl, duration=duration, dt=0.01, target_world=target,
                      initial_rotvec=np.array([tilt * math.cos(az), tilt * math.sin(az), 0.0]))
             rows = np.array([[*e["r_tray"], *e["r_pivot"], e["yaw"], e["dt"]] for e in ctrl.log])
-            out.append({"state0": compiled.init(target[:2], np.zeros(2)), "rows": rows})
+            out.append({"state0": compiled.init(target[:2], np.zeros(2)), "rows": rows,
+                        "status": np.array([int(e["status"]) for e in ctrl.log])})
     return out
 
 
@@ -255,10 +257,12 @@ def _run_harness(out: Path, spec, episodes: list[dict], passes: int) -> np.ndarr
     return np.fromfile(out / "times.bin").reshape(passes, 2, 2, len(episodes) * k)
 
 
-def bench_mpc_paths(preset: str = "paper", n: int = 10_000, passes: int = 3, seed: int = 0) -> dict[str, Any]:
+def bench_mpc_paths(preset: str = "paper", n: int = 10_000, passes: int = 3, seed: int = 0,
+                    **mpc_options) -> dict[str, Any]:
     """The generated MPC step with its persistent, hot-started workspace against today's
     set-up-every-call path (the same step, the same QP, solved by CasADi's daqp conic), in the
-    same run, each call timed in C (raw ``*_step`` functions).
+    same run, each call timed in C (raw ``*_step`` functions).  ``mpc_options`` override the
+    scoreboard MPC's settings (e.g. ``state_steps``, ``iter_budget``).
 
     Inputs: ``n`` steps of aggressive random closed loops (:func:`aggressive_episodes`, 250
     steps each: the step is in the loop, so consecutive inputs are what it sees in operation),
@@ -269,7 +273,10 @@ def bench_mpc_paths(preset: str = "paper", n: int = 10_000, passes: int = 3, see
     Keys in us: ``us_*`` (new step), ``setup_every_call_us_*``, ``random_us_*``,
     ``random_setup_every_call_us_*`` (wall clock), and ``cpu_us_*`` ... the same calls' thread CPU
     time (no preemption: what an idle machine's wall clock would show); ``speedup`` = ratio of
-    the wall-clock medians.
+    the wall-clock medians; ``worst_call_best_pass_us`` the slowest call taking each call's
+    fastest pass (the solve's own worst case, without the machine's spikes); ``fallback_steps``
+    the closed loops' steps whose QP gave no answer (status ``QP_FAILED``: the LQR fallback
+    commanded, e.g. while a cold solve continues over its iteration budget).
     """
     import casadi as ca
 
@@ -279,10 +286,12 @@ def bench_mpc_paths(preset: str = "paper", n: int = 10_000, passes: int = 3, see
     from .mpc_law import law_function, scoreboard_mpc
     from .step import build_step, default_options
 
+    from .law import STATUS_QP_FAILED
+
     system = get_preset(preset)
     options = default_options("mpc", system)
-    spec = build_step("mpc", system, options)
-    mpc = scoreboard_mpc(system, a_max=options.a_max, v_max=options.v_max, period=options.period)
+    spec = build_step("mpc", system, options, **mpc_options)
+    mpc = scoreboard_mpc(system, a_max=options.a_max, v_max=options.v_max, period=options.period, **mpc_options)
     old_law = LawSpec("mpc", law_function(mpc, conic=True), uses_integral=mpc.cfg.integral, solver="daqp",
                       parameters=spec.law.parameters)
     old = build_step("mpc", system, options, law=old_law, prefix="bench_old")
@@ -317,7 +326,11 @@ def bench_mpc_paths(preset: str = "paper", n: int = 10_000, passes: int = 3, see
     rnew, rref = _stats(t_rand[:, 0, 0]), _stats(t_rand[:, 1, 0])
     res = {"preset": preset, "calls": int(t_loop.shape[3]), "episodes": len(episodes), "random_calls":
            int(t_rand.shape[3]), "passes": passes, "qp_variables": int(mpc.qp.H.shape[0]),
-           "qp_constraints": int(mpc.qp.A.shape[0])}
+           "qp_constraints": int(mpc.qp.A.shape[0]), "iter_budget": mpc.cfg.iter_budget,
+           "state_steps": mpc.cfg.state_steps,
+           "fallback_steps": int(sum(int(np.sum(e["status"][:min(len(x["rows"]) for x in episodes)]
+                                                & STATUS_QP_FAILED > 0)) for e in episodes)),
+           "worst_call_best_pass_us": float(np.max(np.min(t_loop[:, 0, 0], axis=0))) / 1e3}
     res |= {f"us_{k}": v for k, v in new.items()} | {f"setup_every_call_us_{k}": v for k, v in ref.items()}
     # thread CPU time of the same calls: the cost without preemption (an idle machine's wall time)
     res |= {f"cpu_us_{k}": v for k, v in _stats(t_loop[:, 0, 1]).items()}

@@ -158,8 +158,9 @@ def _solver_values(spec: stepmod.StepSpec, libs: set[str]) -> dict[str, Any]:
     if law.has_status:
         status_doc.append(
             " *   TRAYDESIGN_CTRL_QP_FAILED        the QP solution failed its check (not finite, or a QP\n"
-            " *                                    constraint violated beyond the certificate tolerance):\n"
-            " *                                    this step uses the fallback law (see above)\n"
+            " *                                    constraint violated beyond the certificate tolerance),\n"
+            " *                                    or the solve reached its iteration budget (it continues\n"
+            " *                                    at the next step): this step uses the fallback law\n"
             " *   TRAYDESIGN_CTRL_QP_REINIT        the QP workspace was set up again this step (a corrupt\n"
             " *                                    state was passed in, or the previous solve failed)\n")
     plan = spec.plan
@@ -394,7 +395,8 @@ def emit(spec: stepmod.StepSpec, system: TraySystem, out_dir: str | Path, log: n
                   "arena_bytes": vals["arena_bytes"], "module": QP_SOURCE,
                   "workspace": "persistent: set up in traydesign_ctrl_init, per step update_ldp(UPDATE_v | UPDATE_d) "
                                "and a hot start from the previous active set, cold retry, re-set-up after a failure "
-                               "or a corrupt state (status TRAYDESIGN_CTRL_QP_REINIT)"}
+                               "or a corrupt state (status TRAYDESIGN_CTRL_QP_REINIT); at most iter_budget daqp "
+                               "iterations a step, a longer solve continued at the next step"}
     hand = {
         "traydesign_ctrl.h": templates.API_HEADER.substitute(vals),
         "traydesign_ctrl.c": templates.API_SOURCE.substitute(vals),

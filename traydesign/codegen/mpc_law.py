@@ -44,7 +44,7 @@ import casadi as ca
 import numpy as np
 
 from ..params import TraySystem
-from .qp_module import INFO_REINIT, MODE_REINIT, MODE_SOLVE, QPModule
+from .qp_module import INFO_REINIT, INFO_STOPPED, MODE_REINIT, MODE_SOLVE, QPModule
 from .law import STATUS_QP_FAILED, STATUS_QP_REINIT, LawSpec
 
 #: absolute primal-feasibility tolerance of the certificate, per unit row norm.  daqp's
@@ -141,7 +141,9 @@ def certified_first_move(qp, solve, K: np.ndarray, p: ca.MX, mode, cert_tol: flo
            + ca.sum1(1 - ((ca.mtimes(ca.DM(qp.A), z) - uba) <= tol_a))
            + ca.sum1(1 - ((ca.DM(qp.lbx) - z) <= cert_tol))
            + ca.sum1(1 - ((z - ca.DM(qp.ubx)) <= cert_tol)))
-    ok = bad == 0
+    # a solve stopped at the iteration budget is no answer yet, whatever its point
+    stopped = ca.floor(ca.fmod(info, 2 * INFO_STOPPED) / INFO_STOPPED)
+    ok = ca.logic_and(bad == 0, stopped == 0)
     u_qp = z[0:2]
     u_fb = -ca.mtimes(ca.DM(np.asarray(K, float)), p)
     return ca.if_else(ok, u_qp, u_fb), ok, u_qp, info
@@ -150,7 +152,7 @@ def certified_first_move(qp, solve, K: np.ndarray, p: ca.MX, mode, cert_tol: flo
 def qp_module(mpc) -> QPModule:
     """The :class:`~.qp_module.QPModule` of ``mpc``'s QP(s) (primary, and quiet in scheduled mode)."""
     quiet = getattr(mpc, "quiet_qp", None)
-    return QPModule([mpc.qp] + ([quiet] if quiet is not None else []))
+    return QPModule([mpc.qp] + ([quiet] if quiet is not None else []), mpc.cfg.iter_budget)
 
 
 def qp_function(mpc, cert_tol: float = CERT_TOL, module: QPModule | None = None,
@@ -220,12 +222,25 @@ def check_against_step(mpc, law: ca.Function, n: int = 20, seed: int = 0) -> flo
     for _ in range(n):
         x = np.concatenate([rng.uniform(-0.5, 0.5, 2), rng.normal(0, 0.1, 2), rng.normal(0, 0.1, 2),
                             rng.normal(0, 0.3, 2), rng.normal(0, 0.5, 2)])
-        # a solve from scratch each time (set up again, then solve): what LinearMPC.step does
+        # a solve from scratch each time (set up again, then solve): what LinearMPC.step does;
+        # one stopped at the iteration budget is continued on the same state to its end
         u_law, _, st = law(x, ca.DM(0, 1), MODE_SOLVE + MODE_REINIT)
+        for _ in range(_continuations(mpc)):
+            if int(float(st)) & STATUS_QP_FAILED == 0:
+                break
+            u_law, _, st = law(x, ca.DM(0, 1), MODE_SOLVE)
         u_ref = np.array(mpc.step(*step_inputs(x))[0]).ravel()
         if int(float(st)) & STATUS_QP_FAILED == 0:
             err = max(err, float(np.max(np.abs(np.array(u_law).ravel() - u_ref))))
     return err
+
+
+def _continuations(mpc) -> int:
+    """Calls that continue a solve stopped at ``mpc``'s iteration budget to daqp's own limit."""
+    from ..controllers.mpc.qp import DAQP_ITER_LIMIT
+
+    b = mpc.cfg.iter_budget
+    return 0 if b is None else int(math.ceil(DAQP_ITER_LIMIT / b))
 
 
 def _weights(mpc, state_weights) -> dict[str, Any]:
@@ -299,9 +314,11 @@ def mpc_law(system: TraySystem, a_max: float = 1.0, v_max: float = 1.0, period: 
         "friction_surrogate": fm is not None, "scheduled": quiet is not None, "mpc_config": simple,
         "qp_count": len(qps), "qp_variables": max(int(q.H.shape[0]) for q in qps),
         "qp_constraints": max(int(q.A.shape[0]) for q in qps),
+        "iter_budget": cfg.iter_budget, "state_steps": cfg.state_steps,
         "certificate_tol": cert_tol, "law_vs_LinearMPC_step_max_abs_err": err,
         "qp_workspace": "persistent (set up in traydesign_ctrl_init; per step update_ldp(UPDATE_v | UPDATE_d), "
-                        "hot start, cold retry)", "qp_arena_region_bytes": module.arena_bytes,
+                        "hot start, cold retry; at most iter_budget iterations a step)",
+        "qp_arena_region_bytes": module.arena_bytes,
     }
     gains = {"K_fallback": np.asarray(mpc.model["K"]).tolist(), "K_fallback_note":
              "discrete LQR gain of the MPC model (the unconstrained MPC); used when the QP fails"}
@@ -319,9 +336,12 @@ def mpc_law(system: TraySystem, a_max: float = 1.0, v_max: float = 1.0, period: 
                " (speed at the input blocks' ends, friction at their first steps)")
             + "; solved by daqp (dual active set) on a persistent workspace set up in traydesign_ctrl_init: "
             "each step updates the gradient and the bounds and starts from the previous active set (a cold "
-            "retry from the empty set if that is not optimal)." + sched + "  If a QP solution fails its certificate "
-            "(finite, primal feasible within the tolerance) the step uses the MPC's discrete LQR gain "
-            "u = -K x and sets TRAYDESIGN_CTRL_QP_FAILED.")
+            "retry from the empty set if that is not optimal)"
+            + (f", at most {cfg.iter_budget} daqp iterations a step (a longer solve continues at the next step)"
+               if cfg.iter_budget is not None else "")
+            + "." + sched + "  If a QP solution fails its certificate "
+            "(finite, primal feasible within the tolerance) or its solve was stopped by the budget, the step uses the "
+            "MPC's discrete LQR gain u = -K x and sets TRAYDESIGN_CTRL_QP_FAILED.")
     return LawSpec("mpc", fn, np.zeros(0), cfg.integral, parameters=params, gains=gains, heap="none",
                    reentrant=False, solver="daqp", description=desc, qp_module=module,
                    notes="daqp QP solve inside the step (traydesign_qp.c) on workspaces set up once in "

@@ -17,6 +17,12 @@ renamed to it, see :mod:`.emit`).  Per solve:
 3. if that fails too the point is returned (the law's certificate decides on the fallback)
    and the workspace is set up again before the next solve.
 
+With an iteration budget (the MPC's ``iter_budget``) the hot solve and the cold retry share at
+most that many daqp iterations per call; a solve that reaches it stops (``info`` bit
+:data:`INFO_STOPPED`, the law uses its fallback) and keeps its working set, so the next call
+continues from there: the real-time bound of the step, as :class:`traydesign.controllers.mpc.QPWorkspace`
+does in Python.
+
 Non-finite data never reach daqp: the call returns NaN (the certificate fails) and the
 workspace is set up again (``info`` bit :data:`INFO_REINIT`).  ``traydesign_qp_setup_all``
 sets every workspace up (``traydesign_ctrl_init`` calls it; a first solve without it sets up
@@ -45,6 +51,7 @@ MODE_REINIT = 2  #: mode bit: set the workspace up again before anything else
 INFO_COLD = 1  #: info bit: the hot start was not optimal, the cold retry ran
 INFO_FAILED = 2  #: info bit: the cold retry was not optimal either
 INFO_REINIT = 4  #: info bit: the workspace was set up again in this call
+INFO_STOPPED = 8  #: info bit: the solve stopped at the iteration budget (the next call continues it)
 #: compiler flags of both the emitted folder and the Python-side library (bit-for-bit equal)
 CFLAGS = ("-O2", "-std=c99", "-fPIC", "-fno-fast-math", "-ffp-contract=off")
 
@@ -82,7 +89,9 @@ _HEAD = r"""/* traydesign_qp.c -- the MPC's condensed QP(s) on persistent, hot-s
  * active set; if that fails too, the point is returned (the step's certificate then selects
  * its fallback) and the workspace is set up again before the next solve.  mode: 1 solve,
  * 2 set up again first (the step was given a corrupt state).  info: 1 cold retry ran, 2 the
- * retry failed, 4 the workspace was set up again in this call.  Non-finite data never reach
+ * retry failed, 4 the workspace was set up again in this call, 8 the solve stopped at the
+ * iteration budget (BUDGETED: LIMIT daqp iterations per call; the working set is kept and the
+ * next call continues from it).  Non-finite data never reach
  * daqp.  The constant data (H, A, bounds) are below; daqp's allocations (made at set-up only)
  * come from one static region per QP (traydesign_daqp_alloc.c).  No heap, no lock: one thread
  * at a time.
@@ -108,6 +117,8 @@ _QP = r"""
 /* ---- QP %(k)d: %(nz)d variables, %(na)d general rows ------------------------------------ */
 #define NZ%(k)d %(nz)d
 #define NA%(k)d %(na)d
+#define BUDGETED%(k)d %(budgeted)d /* 1: at most LIMIT daqp iterations per call (hot and cold together) */
+#define LIMIT%(k)d %(limit)d
 static const double qp%(k)d_H[NZ%(k)d * NZ%(k)d] = %(H)s;
 static const double qp%(k)d_A[NA%(k)d * NZ%(k)d] = %(A)s; /* row major */
 static const double qp%(k)d_lbx[NZ%(k)d] = %(lbx)s;
@@ -181,25 +192,38 @@ int traydesign_qp%(k)d(const double **arg, double **res, casadi_int *iw, double 
       info |= 2;
     }
   } else {
+    int left = LIMIT%(k)d; /* this call's iterations: the budget, or daqp's own limit per solve */
     memcpy(qp%(k)d_f, f, sizeof qp%(k)d_f);
     memcpy(qp%(k)d_bu + NZ%(k)d, bu, sizeof(double) * NA%(k)d);
     if (again) { /* a solve from scratch: set up with this step's data, cold */
       if (qp%(k)d_setup(0) == 0) {
+        qp%(k)d_work.settings->iter_limit = left;
         daqp_solve(&qp%(k)d_res, &qp%(k)d_work);
-        if (qp%(k)d_res.exitflag != EXIT_OPTIMAL) info |= 1 | 2;
+        if (BUDGETED%(k)d && qp%(k)d_res.exitflag == EXIT_ITERLIMIT) info |= 8; /* continued next call */
+        else if (qp%(k)d_res.exitflag != EXIT_OPTIMAL) info |= 1 | 2;
       } else {
         for (i = 0; i < NZ%(k)d; i++) qp%(k)d_x[i] = NAN;
         info |= 2;
       }
     } else {
+      qp%(k)d_work.settings->iter_limit = left;
       update_ldp(UPDATE_v | UPDATE_d, &qp%(k)d_work);
       daqp_solve(&qp%(k)d_res, &qp%(k)d_work); /* hot: from the previous active set */
-      if (qp%(k)d_res.exitflag != EXIT_OPTIMAL) { /* cold retry from the empty active set */
+      if (BUDGETED%(k)d && qp%(k)d_res.exitflag == EXIT_ITERLIMIT) {
+        info |= 8; /* the working set is kept: the next call continues from it */
+      } else if (qp%(k)d_res.exitflag != EXIT_OPTIMAL) { /* cold retry from the empty active set */
         info |= 1;
-        deactivate_constraints(&qp%(k)d_work);
-        reset_daqp_workspace(&qp%(k)d_work);
-        daqp_solve(&qp%(k)d_res, &qp%(k)d_work);
-        if (qp%(k)d_res.exitflag != EXIT_OPTIMAL) info |= 2;
+        if (BUDGETED%(k)d) left -= qp%(k)d_res.iter;
+        if (left < 1) {
+          info |= 2;
+        } else {
+          deactivate_constraints(&qp%(k)d_work);
+          reset_daqp_workspace(&qp%(k)d_work);
+          qp%(k)d_work.settings->iter_limit = left;
+          daqp_solve(&qp%(k)d_res, &qp%(k)d_work);
+          if (BUDGETED%(k)d && qp%(k)d_res.exitflag == EXIT_ITERLIMIT) info |= 8;
+          else if (qp%(k)d_res.exitflag != EXIT_OPTIMAL) info |= 2;
+        }
       }
     }
     if (info & 2) qp%(k)d_ready = 0; /* set up again before the next solve */
@@ -230,14 +254,20 @@ def _rows(n: int) -> str:
     return ", ".join(str(i) for i in range(n))
 
 
-def qp_source(qps) -> str:
-    """C source of the module for the condensed QPs ``qps`` (primary first)."""
+def qp_source(qps, iter_budget: int | None = None) -> str:
+    """C source of the module for the condensed QPs ``qps`` (primary first); ``iter_budget``
+    the daqp iterations per call of each QP (``None``: daqp's own limit per solve)."""
+    from ..controllers.mpc.qp import DAQP_ITER_LIMIT, iter_budget_check
+
+    iter_budget = iter_budget_check(iter_budget)
     arena = max(arena_bytes(q.H.shape[0], q.A.shape[0]) for q in qps)
     parts = [_HEAD % {"arena": arena}]
     for k, q in enumerate(qps):
         parts.append(_QP % {"k": k, "nz": q.H.shape[0], "na": q.A.shape[0], "H": _arr(q.H), "A": _arr(q.A),
                             "lbx": _arr(q.lbx), "ubx": _arr(q.ubx), "b0": _arr(q.b0), "g0": _arr(q.g0),
-                            "rows_nz": _rows(q.H.shape[0]), "rows_na": _rows(q.A.shape[0])})
+                            "rows_nz": _rows(q.H.shape[0]), "rows_na": _rows(q.A.shape[0]),
+                            "budgeted": int(iter_budget is not None),
+                            "limit": DAQP_ITER_LIMIT if iter_budget is None else iter_budget})
     calls = "".join(f"  rc |= qp{k}_setup(1);\n" for k in range(len(qps)))
     parts.append("\n/* every workspace set up from the constant data (traydesign_ctrl_init) */\n"
                  "int traydesign_qp_setup_all(void) {\n  int rc = 0;\n" + calls + "  return rc;\n}\n\n"
@@ -310,9 +340,10 @@ class QPModule:
     """The QP module of a law's condensed QPs: its C ``source``, the shared library built from
     it, one CasADi ``external`` per QP (:attr:`functions`) and :meth:`setup_all`."""
 
-    def __init__(self, qps):
+    def __init__(self, qps, iter_budget: int | None = None):
         self.qps = list(qps)
-        self.source = qp_source(self.qps)
+        self.iter_budget = iter_budget
+        self.source = qp_source(self.qps, iter_budget)
         self.arena_bytes = arena_bytes_from(self.source)
         self.library = qp_library(self.source)
         self.functions = [ca.external(f"traydesign_qp{k}", str(self.library)) for k in range(len(self.qps))]
@@ -325,5 +356,5 @@ class QPModule:
             raise RuntimeError("traydesign_qp_setup_all failed")
 
 
-__all__ = ["INFO_COLD", "INFO_FAILED", "INFO_REINIT", "MODE_REINIT", "MODE_SOLVE", "QPModule", "arena_bytes",
+__all__ = ["INFO_COLD", "INFO_FAILED", "INFO_REINIT", "INFO_STOPPED", "MODE_REINIT", "MODE_SOLVE", "QPModule", "arena_bytes",
            "qp_library", "qp_source"]

@@ -548,6 +548,11 @@ gcc and libm.
   start); if that is not optimal, a cold retry from the empty active set; after a failed
   retry, or when the step is given a corrupt state, the workspace is set up again (status bit
   `TRAYDESIGN_CTRL_QP_REINIT`).  Non-finite data never reach daqp.
+* The solve of one step is bounded: at most `iter_budget` daqp iterations (`controller.json`,
+  `parameters`; hot start and cold retry together).  A solve that needs more stops there and
+  keeps its working set; that step uses the fallback gain (status bit
+  `TRAYDESIGN_CTRL_QP_FAILED`) and the next step continues the solve on its own data.  Along a
+  closed loop only a cold first solve from an aggressive state needs that (2-4 steps).
 * No heap: daqp allocates only in its set-up.  At generation its references to
   `malloc`/`free` were renamed (`objcopy --redefine-sym`) to
   `traydesign_daqp_malloc`/`traydesign_daqp_free` in `$alloc`: static regions of

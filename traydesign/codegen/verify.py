@@ -21,9 +21,25 @@ from . import step as stepmod
 from .binding import PythonStep, StepController
 
 
-def random_cases(spec: stepmod.StepSpec, n: int, seed: int = 0) -> dict[str, np.ndarray]:
+#: daqp iterations a random case may need (the extreme ones need 160-400 from an unrelated
+#: working set): a law with an iteration budget sees each random case this many iterations'
+#: worth of calls in a row (:func:`repeats_for`)
+CASE_ITERATIONS = 400
+
+
+def repeats_for(spec: stepmod.StepSpec) -> int:
+    """Consecutive calls per random case for ``spec``: 1, or for a law whose QP solve has an
+    iteration budget enough calls for a solve from an unrelated working set to finish (the
+    budget stops it, the next call on the same input continues it), so the cases verify the
+    QP's answers and not only the fallback."""
+    budget = (spec.law.parameters or {}).get("iter_budget") if spec.law.solver else None
+    return 1 if not budget else int(math.ceil(CASE_ITERATIONS / budget))
+
+
+def random_cases(spec: stepmod.StepSpec, n: int, seed: int = 0, repeats: int = 1) -> dict[str, np.ndarray]:
     """``n`` random valid inputs and states: arrays ``r_tray`` (n, 3), ``r_pivot`` (n, 3),
-    ``yaw`` (n,), ``dt`` (n,), ``state`` (n, nx).
+    ``yaw`` (n,), ``dt`` (n,), ``state`` (n, nx); with ``repeats`` > 1 each distinct case
+    ``repeats`` times in a row (``ceil(n / repeats)`` distinct cases, ``n`` rows).
 
     Pivots within 5 m of the origin, trays 0.1-0.6 m below them tilted up to 0.5 rad, dt in
     [0.005, 0.2] s, yaw in [-pi, pi]; states with random phase 0/1/2, set or unset target,
@@ -31,6 +47,11 @@ def random_cases(spec: stepmod.StepSpec, n: int, seed: int = 0) -> dict[str, np.
     it), commands up to 1.2 v_max (clamped on entry), small gaps; a planned controller's
     plan not started, anywhere in it, or over (some skipped).
     """
+    if int(repeats) != repeats or repeats < 1:
+        raise ValueError(f"repeats must be a positive integer, got {repeats}")
+    if repeats > 1:
+        cases = random_cases(spec, -(-n // int(repeats)), seed)
+        return {k: np.repeat(v, int(repeats), axis=0)[:n] for k, v in cases.items()}
     rng = np.random.default_rng(seed)
     o = spec.options
     rp = rng.uniform(-5, 5, (n, 3))

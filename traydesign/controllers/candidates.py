@@ -62,6 +62,14 @@ FASTEST_ROBUST_OFFSET = 0.05
 CANDIDATES = tuple(c for c, (move, _) in PARTS.items() if move != "fastest")
 FASTEST_CANDIDATES = tuple(c for c, (move, _) in PARTS.items() if move == "fastest")
 MPC_CANDIDATES = ("mpc", "mpc-nl")
+#: the linear MPC's real-time shape (``traydesign bench --sections codegen-mpc`` measures it): the
+#: soft speed and friction rows only at the input blocks' ends (576 QP rows instead of 1,088,
+#: so a daqp iteration, which scans every row, costs about half; the scoreboard's results are
+#: the same to 1e-6), and at most 40 daqp iterations per step.  A cold first solve needs 100-200
+#: iterations on an aggressive start (then 1-20 a step at 25 Hz), so it is spread over 2-4 steps,
+#: the LQR fallback commanding meanwhile, and no step's solve runs away
+MPC_STATE_STEPS = "blocks"
+MPC_ITER_BUDGET = 40
 LOOPS = ("ideal", "hardware")
 NOISE_STD = 1e-3  #: m, tray-position noise of the hardware-like loop (each axis)
 
@@ -151,6 +159,8 @@ def mpc_config(name: str, task: Task, model: ControllerModel, mpc_options: dict 
         raise ValueError(f"candidate: {name!r} is not an MPC candidate (choose from {', '.join(MPC_CANDIDATES)})")
     opts = {"horizon": 2.0, "friction": name != "mpc-nl", "s_min": 0.0, "q_diag": FAST_WEIGHTS, "r": 0.1,
             "slack_weight": TUNED_SLACK_WEIGHT}
+    if name == "mpc":
+        opts |= {"iter_budget": MPC_ITER_BUDGET, "state_steps": MPC_STATE_STEPS}
     opts.update(mpc_options or {})
     friction = shear_model(model.system) if opts.pop("friction") else None
     n_steps = int(round(opts["horizon"] / task.control_period))

@@ -94,8 +94,9 @@ class LinearMPC:
         (self.qp, self.model, self.solver, self.quiet_qp, self.quiet_model, self.quiet_solver, self.law,
          self.step, self._blend_fn) = design
         daqp_ = cfg.plugin == "daqp"  # other plugins: the CasADi law at every call
-        self.workspace = QPWorkspace(self.qp) if daqp_ else None
-        self.quiet_workspace = QPWorkspace(self.quiet_qp) if daqp_ and self.quiet_qp is not None else None
+        budget = cfg.iter_budget
+        self.workspace = QPWorkspace(self.qp, budget) if daqp_ else None
+        self.quiet_workspace = QPWorkspace(self.quiet_qp, budget) if daqp_ and self.quiet_qp is not None else None
         self._fixed_target = None if target_world is None else np.asarray(target_world, float)[:2]
         self.u_ref = u_ref
         self.reset()
@@ -189,11 +190,17 @@ class LinearMPC:
         if self.workspace is None:
             return self.control_reference(x0, u_ref)
         p = np.concatenate([x0, np.asarray(u_ref, float)[:2]]) if self.cfg.input_weight_ref > 0 else x0
-        u = self.workspace.solve(p)[0][:2]
+        u = self._first_move(self.workspace, self.model, p, x0)
         if self.quiet_workspace is not None:
             w = self._blend_weight_np(x0)
-            u = w * u + (1 - w) * self.quiet_workspace.solve(p)[0][:2]
+            u = w * u + (1 - w) * self._first_move(self.quiet_workspace, self.quiet_model, p, x0)
         return u if np.all(np.isfinite(u)) else -self.model["K"] @ x0
+
+    def _first_move(self, ws: QPWorkspace, model: dict, p: np.ndarray, x0: np.ndarray) -> np.ndarray:
+        z, _ = ws.solve(p)
+        # a solve stopped at the iteration budget is no answer yet: the unconstrained law for this
+        # step, as the generated step does (a failed solve's point is kept: the caller checks it)
+        return -model["K"] @ x0 if ws.stopped else z[:2]
 
     def control_reference(self, x0: np.ndarray, u_ref=(0.0, 0.0)) -> np.ndarray:
         """:meth:`control` through the CasADi :attr:`law` (daqp set up from scratch at every call):

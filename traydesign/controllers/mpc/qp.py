@@ -37,6 +37,17 @@ from ..lqr import GAMMA_MAX_DEFAULT, NOINT_INDEX
 
 #: CasADi conic plugins that generate C code (CasADi 3.8.2); see the module docstring.
 CODEGEN_PLUGINS = ("daqp", "osqp", "highs", "qrqp")
+#: daqp's own iteration limit per solve (its default settings): the largest iteration budget
+DAQP_ITER_LIMIT = int(_limits.QP_ITERATIONS.value)
+
+
+def iter_budget_check(n):
+    """``n`` if it is ``None`` or an integer in 1..1000 (daqp's own limit), else ``ValueError``."""
+    if n is None:
+        return None
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or not 1 <= n <= DAQP_ITER_LIMIT:
+        raise ValueError(f"iter_budget must be an integer from 1 to {DAQP_ITER_LIMIT} or None, got {n!r}")
+    return int(n)
 
 
 # --------------------------------------------------------------------------- friction surrogate
@@ -92,7 +103,10 @@ class MPCConfig:
     (friction) of every input block -- about half the QP rows of the default horizon, for a
     cheaper solve.  The speed bound loses nothing (within a block the input is constant, so
     the velocity is linear in the step and the polygon's worst case is at an end); the
-    friction surrogate is not checked inside a block."""
+    friction surrogate is not checked inside a block.  ``iter_budget`` daqp iterations per step
+    (a real-time bound on the solve; ``None``: every solve runs to its end): a solve that needs
+    more stops there, the step uses the unconstrained law ``-K x`` and the next step continues
+    from the working set reached (:class:`~.workspace.QPWorkspace`)."""
 
     length: float
     dt: float = 0.04
@@ -116,6 +130,7 @@ class MPCConfig:
     quiet_q_diag: tuple[float, ...] | None = None  # scheduled mode: weights of the near-rest QP
     blend: tuple[float, float] | None = None  # scheduled mode: swing amplitudes (a0, a1), rad
     swing_omega: float | None = None  # rad/s of the blend's amplitude; None: sqrt(g / length)
+    iter_budget: int | None = None  # daqp iterations per step; None: unbounded (daqp's limit)
 
     def __post_init__(self):
         for name in ("length", "dt", "horizon", "a_max", "v_max", "r", "gamma_max", "slack_weight"):
@@ -142,6 +157,7 @@ class MPCConfig:
         _limits.steps("horizon", self.horizon, self.dt, _limits.MPC_STEPS)  # before any QP is built
         if int(self.state_sides) != self.state_sides or self.state_sides < 4:
             raise ValueError(f"state_sides must be an integer >= 4, got {self.state_sides}")
+        iter_budget_check(self.iter_budget)
         if self.state_steps not in ("all", "blocks"):
             raise ValueError(f"state_steps must be 'all' or 'blocks', got {self.state_steps!r}")
         if self.blocks is not None and (sum(self.blocks) != self.n_steps or min(self.blocks) < 1):
