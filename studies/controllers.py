@@ -26,6 +26,7 @@ import math
 from typing import Any
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from traydesign.controllers.candidates import (CANDIDATES, FASTEST_CANDIDATES, FASTEST_ROBUST_OFFSET, PARTS,
                                                ControllerModel, Task, believed_system, build, hardware_estimator,
@@ -34,7 +35,7 @@ from traydesign.controllers.measurement import ESTIMATOR_RULE, Estimator, choose
 from traydesign.controllers.mpc import REST_POSITION, REST_SPEED
 from traydesign.controllers.shaping import (MotionLimits, plan_key, remember_plan, solve_planned_move,
                                             swing_period)
-from traydesign.fastest import move_key, remember_move, solve_grid_move
+from traydesign.fastest import hanging_rotation, move_key, remember_move, solve_grid_move
 from traydesign.ocp import equivalent_length, min_time_transport
 from traydesign.params import preset
 from traydesign.parallel import pmap
@@ -55,10 +56,10 @@ KINDS: dict[str, dict[str, Any]] = {
     "hardware": {"loop": "hardware"},
 }
 
-#: put the robust non-sliding plan + MPC (``fastest+mpc``) on the full scoreboard.  Off: its plans
-#: start from the tray's hanging equilibrium, but the offset scenarios start with the tray level, and
-#: the 5 cm object then slides at t = 0.39 s even with the pivot held still (s_min = -0.0067 N), so
-#: it cannot lift the waiver there, and its 8 plans (one per belief and distance) cost minutes
+#: put the robust non-sliding plan + MPC (``fastest+mpc``) on the full scoreboard.  Off: its 8 plans
+#: (one per belief and distance, each a contact-force OCP over 3 object positions) took 11 min on
+#: 2 cores, against 17 s for the rest of the study.  Run with it, it kept s_min >= 0 in the 5 cm
+#: offset scenarios (0.0050 N, ratios 1.30 at 1 m and 1.13 at 3 m)
 WITH_FASTEST = False
 
 SETTLE_SPEED = REST_SPEED  #: m/s (0.01), tray CoM speed relative to the pivot
@@ -130,10 +131,24 @@ def _scenario(cfg: dict, kind: str, distance: float) -> dict:
     true = base.with_(**spec.get("changes", {}))
     believed = true if spec.get("modelled", True) else base
     tilt = math.radians(spec.get("tilt_deg", 0.0))
+    rotvec, rest_xy = calibrated_start(true, None if tilt == 0 else np.array([0.0, tilt, 0.0]))
     return {"name": scenario_name(kind, distance), "kind": kind, "distance": distance, "system": true,
-            "model": ControllerModel(believed, spec.get("length_scale", 1.0)),
-            "rotvec": None if tilt == 0 else np.array([0.0, tilt, 0.0]), "loop": spec.get("loop", "ideal"),
-            "duration": cfg["duration"][f"{distance:g}"]}
+            "model": ControllerModel(believed, spec.get("length_scale", 1.0), rest_xy),
+            "rotvec": rotvec, "loop": spec.get("loop", "ideal"), "duration": cfg["duration"][f"{distance:g}"]}
+
+
+def calibrated_start(system, tilt_rotvec=None) -> tuple[np.ndarray | None, tuple[float, float]]:
+    """Where a run on the true ``system`` starts and what a calibration at rest measured first:
+    the initial tray rotation vector (rad; ``None`` if level) -- the hanging equilibrium (an
+    object off the centre tilts the tray at rest), tilted further by ``tilt_rotvec`` (a
+    disturbance, world frame) -- and the tray centre's horizontal offset from the pivot at that
+    rest (m, world frame: the candidates' ``ControllerModel.tray_rest_xy``)."""
+    rest = Rotation.from_matrix(hanging_rotation(system))
+    start = rest if tilt_rotvec is None else Rotation.from_rotvec(np.asarray(tilt_rotvec, float)) * rest
+    rotvec = start.as_rotvec()
+    rest_xy = (rest.as_matrix() @ np.asarray(system.tray_body.c, float))[:2]
+    clean = tuple(float(v) if abs(v) > 1e-12 else 0.0 for v in rest_xy)  # a centred object: exactly level
+    return (rotvec if np.any(np.abs(rotvec) > 1e-15) else None), clean
 
 
 def _bound_key(sc: dict) -> tuple:

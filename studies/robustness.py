@@ -43,16 +43,16 @@ from traydesign.parallel import current_executor, pmap
 from traydesign.sim import simulate
 from traydesign.study import StudyOutput
 
-from .controllers import estimator_of, qualifies, transport_metrics
+from .controllers import calibrated_start, estimator_of, qualifies, transport_metrics
 
 NAME = "robustness"
 TITLE = "Monte Carlo robustness of the controllers under uncertainty (P(slide), P(unsettled), task time)"
 #: options of ``traydesign study robustness`` passed to :func:`config`
 OPTIONS = ("samples", "seed", "candidates", "distance", "duration", "uncertainty")
 
-#: the scoreboard's winner, the paper's LQR, the best ruckig move by the scoreboard's rule
-#: (ruckig-zv+lqr: 2 failed scenarios of 14, the fewest of the ruckig moves) and the plain MPC
-DEFAULT_CANDIDATES = ("mintime+mpc", "lqr", "ruckig-zv+lqr", "mpc")
+#: the scoreboard's winner (ruckig-zv+mpc), its fastest nominal candidate (mintime+mpc, which lets
+#: the 5 cm offset object slide), the paper's LQR and the plain MPC
+DEFAULT_CANDIDATES = ("ruckig-zv+mpc", "mintime+mpc", "lqr", "mpc")
 QUICK_CANDIDATES = ("lqr", "ruckig-zv+lqr")
 REPORT_SAMPLES = 100  #: samples the report runs (the CLI's default too; --samples for more)
 QUICK_SAMPLES = 20
@@ -120,13 +120,17 @@ def run_candidate(cfg: dict, cand: str, sseed: int, values: dict) -> dict:
     sit = model.apply(values)
     lim = MotionLimits(**cfg["limits"])
     task = Task(cfg["distance"], lim, cfg["control_period"])
-    ctrl, info = build(cand, task, ControllerModel(model.nominal()), {"horizon": cfg["mpc_horizon"]})
+    # the run starts at the sampled tray's hanging equilibrium (tilted by the sampled
+    # disturbance), whose tray offset a calibration at rest measured (as in the scoreboard)
+    rotvec, rest_xy = calibrated_start(sit["system"], sit["rotvec"])
+    ctrl, info = build(cand, task, ControllerModel(model.nominal(), tray_rest_xy=rest_xy),
+                       {"horizon": cfg["mpc_horizon"]})
     # the base's true acceleration limit clamps the loop; the controllers plan with the nominal one
     base_task = Task(cfg["distance"], MotionLimits(lim.v_max, sit["a_max"], lim.j_max), cfg["control_period"])
     outer, timed = wrap_loop(ctrl, cfg["loop"], base_task, seed=sseed, noise_std=sit["noise_std"],
                              estimator=estimator_of(cfg), latency=sit["latency"])
     res = simulate(sit["system"], outer, duration=cfg["duration"], dt=cfg["dt"], mode=cfg["mode"],
-                   initial_rotvec=sit["rotvec"], target_world=task.target_world)
+                   initial_rotvec=rotvec, target_world=task.target_world)
     m = transport_metrics(res, task, timed, info)
     s = m["s_min"]
     m["s_min"] = None if s is None or math.isnan(s) else s

@@ -156,6 +156,25 @@ def test_law_is_the_lqr_controller_law():
             np.testing.assert_allclose([*u_sat, 0.0], ctrl(1.0, obs), rtol=0, atol=1e-12)
 
 
+def test_calibrated_tray_rest_is_the_step_on_the_shifted_tray_position():
+    """A step generated with the tray's rest offset equals the plain step fed the tray position
+    minus that offset, call for call (outputs and states bit for bit), and refuses bad offsets."""
+    from dataclasses import replace
+
+    rest = (-0.027, 0.004)
+    plain = PythonStep(build_step("lqr", SYSTEM, OPTIONS))
+    tared = PythonStep(build_step("lqr", SYSTEM, replace(OPTIONS, tray_rest_xy=rest)))
+    cases = verify.random_cases(plain.spec, 300, seed=21)
+    shift = np.array([*rest, 0.0])
+    a = plain.step_many(cases["r_tray"] - shift, cases["r_pivot"], cases["yaw"], cases["dt"], cases["state"])
+    b = tared.step_many(cases["r_tray"], cases["r_pivot"], cases["yaw"], cases["dt"], cases["state"])
+    for x, y in zip(a, b):
+        np.testing.assert_array_equal(x, y)
+    for bad in ((0.6, 0.0), (math.nan, 0.0), (0.1,)):
+        with pytest.raises(ValueError, match="tray_rest_xy"):
+            StepOptions(tray_rest_xy=bad)
+
+
 # --- closed loop ------------------------------------------------------------------------------
 @needs_gcc
 def test_closed_loop_compiled_matches_python(compiled, spec):

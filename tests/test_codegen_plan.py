@@ -77,6 +77,25 @@ def test_the_step_plays_the_scoreboards_plan_exactly(spec, py_step):
     assert res.pivot_error_final < 1e-3 and res.tray_speed_final < 0.01 and res.s_min > 0
 
 
+@pytest.mark.parametrize("shape", ["zv", "zvd"])
+def test_a_shaped_ruckig_plan_is_played_as_the_scoreboards_feedforward(shape):
+    """``ruckig-zv+lqr`` / ``ruckig-zvd+lqr``: the generated step plays the shaped move on the same
+    pivot path as the scoreboard's feedforward (to 1e-9 m) until arrival, then the law."""
+    task = Task(1.0)
+    cand, info = build(f"ruckig-{shape}", task, ControllerModel(SYSTEM))
+    spec = build_step(f"ruckig-{shape}+lqr", SYSTEM, StepOptions(), distance=1.0)
+    assert abs(info["t_arrival"] - spec.plan.duration) < 1e-12 and spec.plan.velocity[-1] == 0.0
+    assert shape.upper() in spec.plan.parameters["kind"]
+    outer, _ = wrap_loop(cand, "ideal", task)
+    ref = simulate(SYSTEM, outer, duration=info["t_arrival"] + 0.5, target_world=task.target_world)
+    res, ctrl = verify.planned_closed_loop(SYSTEM, PythonStep(spec), 1.0, duration=6.0)
+    n = int(round(info["t_arrival"] / 0.01))
+    assert np.max(np.abs(res.r[:n + 1] - ref.r[:n + 1])) < 1e-9
+    status = _status(ctrl)
+    assert np.all(status[:spec.plan.n] & STATUS_PLAN) and not np.any(status[spec.plan.n:] & STATUS_PLAN)
+    assert res.pivot_error_final < 1e-3 and res.tray_speed_final < 0.01 and res.s_min > 0
+
+
 def test_plan_continues_through_a_dropout_and_the_integral_waits(spec):
     states = []
 
@@ -211,8 +230,9 @@ def test_distance_is_only_for_planned_controllers(capsys, spec):
     assert math.isclose(spec.plan.duration, spec.plan.n * P)
 
 
-def test_generated_winner_in_the_loop_matches_the_scoreboards_candidate():
-    """Two independent paths to the same controller: the scoreboard's ``mintime+mpc`` (Python
+@pytest.mark.parametrize("name", ["ruckig-zv+mpc", "mintime+mpc"])
+def test_generated_winner_in_the_loop_matches_the_scoreboards_candidate(name):
+    """Two independent paths to the same controller: the scoreboard's ``name`` (Python
     objects in the hardware-like loop) and the generated step (one CasADi Function, its own
     estimator and command integration) with the same 1 mm tray noise: same task time to within
     one control period, both at the target."""
@@ -227,10 +247,10 @@ def test_generated_winner_in_the_loop_matches_the_scoreboards_candidate():
         err = np.linalg.norm(res.r[:, :2] - tgt[:2], axis=1)
         return settle_time(res.t, res.relative_tray_speed(), err)
 
-    cand, _ = build("mintime+mpc", task, ControllerModel(SYSTEM))
+    cand, _ = build(name, task, ControllerModel(SYSTEM))
     outer, _ = wrap_loop(cand, "hardware", task, seed=0)
     ref = simulate(SYSTEM, outer, duration=5.0, target_world=tgt)
-    spec = build_step("mintime+mpc", SYSTEM, default_options("mintime+mpc", SYSTEM), distance=1.0)
+    spec = build_step(name, SYSTEM, default_options(name, SYSTEM), distance=1.0)
     rng = np.random.default_rng(1)
 
     def noisy(t, obs):

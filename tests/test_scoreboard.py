@@ -187,3 +187,31 @@ def test_estimator_choice_beats_the_previous_smoothing():
         Estimator("holt", 0.4)
     with pytest.raises(ValueError, match="kind"):
         Estimator("kalman", 0.4)
+
+
+def test_offset_scenario_starts_at_rest_and_the_stabilizers_take_that_rest():
+    """The 5 cm offset scenario starts at the true tray's hanging equilibrium: with the pivot
+    held still the tray stays at rest and the object does not slide.  The candidates' model
+    carries the tray centre's measured rest offset; an LQR stabilizer with it commands nothing
+    there, without it it pushes against the tilt it reads as a swing."""
+    from traydesign.controllers import make_stabilizer
+    from traydesign.controllers.base import Hold
+    from traydesign.controllers.measurement import RestOffset
+    from traydesign.sim import simulate
+
+    cfg = study.config()
+    sc = study._scenario(cfg, "offset-5cm", 1.0)
+    assert sc["rotvec"] is not None and math.degrees(np.linalg.norm(sc["rotvec"])) == pytest.approx(5.19, abs=0.01)
+    res = simulate(sc["system"], Hold(), duration=2.0, dt=0.01, initial_rotvec=sc["rotvec"])
+    assert res.s_min > 0 and np.max(res.relative_tray_speed()) < 1e-3
+    rest = np.array(sc["model"].tray_rest_xy)
+    assert rest[0] == pytest.approx(-0.0272, abs=1e-4) and rest[1] == 0.0
+    assert study._scenario(cfg, "nominal", 1.0)["model"].tray_rest_xy == (0.0, 0.0)
+    # at the rest: the pivot at the target, the tray centre beside it, nothing moving
+    obs = Observation(0.0, res.r[0], np.zeros(3), res.r_tray[0], np.zeros(3))
+    lqr = make_stabilizer("lqr", sc["system"], a_max=1.0, target_world=res.r[0])
+    assert np.linalg.norm(lqr(0.0, obs)) > 0.05
+    lqr.reset()
+    assert np.linalg.norm(RestOffset(lqr, rest)(0.0, obs)) < 1e-9
+    with pytest.raises(ValueError, match="offset_xy"):
+        RestOffset(lqr, (0.1,))

@@ -15,10 +15,10 @@ def register(sub) -> None:
                     "verify the compiled step against the Python evaluation.")
     p.add_argument("--controller", default="lqr",
                    help="controller to generate: lqr, lqr-noint, mpc (the controllers study's MPC, solved "
-                        "by daqp, which is bundled and linked statically), mintime+lqr, mintime+mpc (the "
-                        "minimum-time move planned for --distance, then the law; mintime+mpc is the "
-                        "controllers study's winner), fastest+mpc (the robust non-sliding plan of traydesign.fastest, "
-                        "then the MPC), or a module "
+                        "by daqp, which is bundled and linked statically), a scoreboard candidate with a move "
+                        "and a stabilizer, its move planned for --distance: ruckig-zv+mpc (the controllers "
+                        "study's winner), ruckig-zv+lqr, ruckig-zvd+lqr, mintime+lqr, mintime+mpc, fastest+mpc "
+                        "(the robust non-sliding plan of traydesign.fastest, then the MPC), or a module "
                         "traydesign.controllers.NAME with codegen_law (default lqr)")
     p.add_argument("--distance", type=positive_float("distance", maximum=1e4), default=None, metavar="M",
                    help="planned controllers only: the move the plan is made for, m (default 1)")
@@ -59,12 +59,33 @@ def register(sub) -> None:
                    help="MPC only: daqp iterations per step (default 40, as the controllers study; at most "
                         f"{limits.QP_ITERATIONS.text()}, daqp's own limit): a solve that needs more continues at the "
                         "next step, the LQR fallback commanding meanwhile")
+    p.add_argument("--tray-rest", type=_offset_pair, default=None, metavar="DX,DY",
+                   help="the tray centre's horizontal offset from the pivot when it hangs at rest, m, world x,y "
+                        "(calibrated; an object off the centre tilts the tray): the step takes it as the rest "
+                        "(default 0,0; write --tray-rest=-0.03,0 for a negative first value)")
     p.add_argument("--verify", type=count_arg("verify", limits.VERIFY), default=10_000, metavar="N",
                    help=f"random valid inputs on which compiled and Python must agree (default 10000, at most "
                         f"{limits.VERIFY.text()})")
     p.add_argument("--no-bench", action="store_true", help="skip the timing")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=run)
+
+
+def _offset_pair(text: str) -> tuple[float, float]:
+    """argparse type: ``DX,DY`` (m), two finite numbers within the step's rest-offset bound."""
+    import argparse
+    import math
+
+    from ..codegen.step import REST_OFFSET_MAX
+
+    parts = text.split(",")
+    try:
+        vals = tuple(float(v) for v in parts)
+    except ValueError:
+        vals = ()
+    if len(vals) != 2 or not all(math.isfinite(v) for v in vals) or math.hypot(*vals) > REST_OFFSET_MAX:
+        raise argparse.ArgumentTypeError(f"tray_rest must be DX,DY in m within {REST_OFFSET_MAX:g} m, got {text!r}")
+    return vals
 
 
 def run(args) -> int:
@@ -77,6 +98,8 @@ def run(args) -> int:
     if args.estimator != "holt" and (args.alpha is not None or args.beta is not None):
         raise ValueError("alpha: --alpha/--beta need --estimator holt")
     extra = {"tau": args.tau} if args.tau is not None else {}
+    if args.tray_rest is not None:
+        extra["tray_rest_xy"] = args.tray_rest
     if args.estimator is not None:
         extra.update(estimator=args.estimator, estimator_source="--estimator (command line)")
     if args.estimator == "holt":
@@ -87,7 +110,8 @@ def run(args) -> int:
     for flag, key in (("horizon", "horizon"), ("state-steps", "state_steps"), ("iter-budget", "iter_budget")):
         if getattr(args, key) is not None:
             if PLANNED.get(args.controller, args.controller) != "mpc":
-                raise ValueError(f"{flag}: only for --controller mpc or mintime+mpc, not {args.controller!r}")
+                raise ValueError(f"{flag}: only for an MPC controller (mpc, or a candidate +mpc), not "
+                                 f"{args.controller!r}")
             law_options[key] = getattr(args, key)
     if args.distance is not None:
         law_options["distance"] = args.distance

@@ -238,6 +238,10 @@ def _estimator_text(o: stepmod.StepOptions) -> str:
                 f"Source: {o.estimator_source}.")
     else:
         tray = "Tray: the same exponential smoothing of its finite difference; the raw position is used."
+    if any(o.tray_rest_xy):
+        tray += (f"  The tray position is taken relative to its calibrated rest: ({o.tray_rest_xy[0]:g}, "
+                 f"{o.tray_rest_xy[1]:g}) m (world xy) is subtracted from r_tray, the tray centre's offset from "
+                 "the pivot hanging at rest (an object off the centre tilts the tray).")
     return _comment(common + tray)
 
 
@@ -273,7 +277,8 @@ def manifest(spec: stepmod.StepSpec, system: TraySystem, sources: dict[str, str]
         "system": to_dict(system),
         "parameters": {"period_s": o.period, "rate_hz": 1.0 / o.period, "a_max_mps2": o.a_max,
                        "v_max_mps": o.v_max, "gamma_max_ms": o.gamma_max, "tau_s": o.tau,
-                       "pivot_velocity": o.pivot_velocity, "estimator": o.estimator_dict(), **law.parameters},
+                       "pivot_velocity": o.pivot_velocity, "estimator": o.estimator_dict(),
+                       "tray_rest_xy_m": list(o.tray_rest_xy), **law.parameters},
         "gains": law.gains,
         "dt_s": o.period,
         "limits": {"a_max_mps2": o.a_max, "v_max_mps": o.v_max, "gamma_max_ms": o.gamma_max,

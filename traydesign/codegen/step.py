@@ -33,9 +33,9 @@ What it does, in order (all world frame, z up, except ``v_base``):
    velocity command, which is clamped to ``||v|| <= v_max`` (the same as
    :class:`traydesign.controllers.base.VelocityCommandLoop`).
 
-A planned controller (:data:`PLANNED`: ``mintime+lqr``, ``mintime+mpc``, the controllers study's
-winner) first plays its :class:`PlanSpec` -- the minimum-time move of the scoreboard, as a
-table of velocity commands, one per period, interpolated at the time into the move, along the
+A planned controller (:data:`PLANNED`: ``mintime+lqr``, ``mintime+mpc``, ``ruckig-zv+mpc``, ...,
+the scoreboard's candidates with a move and a stabilizer) first plays its :class:`PlanSpec` --
+the candidate's move in the scoreboard, as a table of velocity commands, one per period, interpolated at the time into the move, along the
 direction from the first valid pivot position to the target -- open loop from the first valid
 step (status :data:`STATUS_PLAN`), if the target is the plan's distance away (within
 :data:`PLAN_DISTANCE_TOL`; else :data:`STATUS_PLAN_SKIPPED` and the law alone).  The command
@@ -48,7 +48,7 @@ A new controller plugs in by giving a :class:`LawSpec` (its law as a CasADi Func
 ``(x[10], z[nz]) -> (u[2], z_next[nz])``, ``z`` being the law's own memory, e.g. an MPC warm
 start; an optional third output ``status`` holds the law's own status bits, e.g.
 :data:`STATUS_QP_FAILED`, added to the step's status when the law's result is used).  The
-built-in ``mpc`` is the controllers study's MPC, the law of its winner ``mintime+mpc`` (:mod:`traydesign.codegen.mpc_law`).
+built-in ``mpc`` is the controllers study's MPC, the law of its winner ``ruckig-zv+mpc`` (:mod:`traydesign.codegen.mpc_law`).
 Controllers other than the built-in ones (:data:`BUILTIN`) are looked up as
 ``traydesign.controllers.<name>.codegen_law(system, a_max=..., period=..., **options)``
 returning a :class:`LawSpec` or a dict of its fields without ``name`` (so the controller
@@ -70,7 +70,7 @@ from .. import limits as _limits
 from ..controllers.candidates import PARTS, ControllerModel
 from ..controllers.lqr import GAMMA_MAX_DEFAULT, design_lqr
 from ..controllers.measurement import Estimator
-from ..controllers.shaping import MotionLimits, planned_move
+from ..controllers.shaping import Feedforward, MotionLimits, make_move, planned_move
 from ..models import STATE_NAMES, model_length
 from ..params import TraySystem
 from .law import (LAW_STATUS_CODES, STATUS_BAD_DT, STATUS_BAD_MEASUREMENT, STATUS_BAD_STATE, STATUS_CODES,
@@ -78,9 +78,10 @@ from .law import (LAW_STATUS_CODES, STATUS_BAD_DT, STATUS_BAD_MEASUREMENT, STATU
                   LawSpec)
 from .mpc_law import mpc_law
 
-#: planned controllers (the scoreboard's ``mintime+*`` candidates): the minimum-time move on the
-#: control grid, then the law of their stabilizer
-PLANNED = {name: stab for name, (move, stab) in PARTS.items() if move in ("mintime", "fastest") and stab is not None}
+#: planned controllers (the scoreboard's candidates with a planned or shaped move and a
+#: stabilizer: ``mintime+*``, ``fastest+mpc``, ``ruckig-zv+*``, ...): the move on the control grid,
+#: then the law of their stabilizer
+PLANNED = {name: stab for name, (move, stab) in PARTS.items() if move != "plain" and stab is not None}
 #: Built-in controllers (others are looked up as ``traydesign.controllers.<name>.codegen_law``).
 BUILTIN = ("lqr", "lqr-noint", "mpc", *PLANNED)
 DEFAULT_PLAN_DISTANCE = 1.0  #: m, the move a planned controller is generated for unless told
@@ -92,6 +93,7 @@ POS_MAX = 1.0e4  #: m, largest accepted |component| of a measured position
 YAW_MAX = 1.0e4  #: rad, largest accepted |yaw| (odometry yaw may be unwrapped)
 DT_MAX = 1.0  #: s, longest accepted time since the last step (and longest finite-difference gap)
 L_MIN = 1.0e-3  #: m, smallest accepted pivot-to-tray distance (the unit vector needs it)
+REST_OFFSET_MAX = 0.5  #: m, largest calibrated rest offset of the tray centre (``StepOptions.tray_rest_xy``)
 V_EST_MAX = 50.0  #: m/s, clamp of each component of a finite-difference velocity
 STATE_BOUND = 1.0e6  #: largest |value| accepted in the integral / command / law-memory entries
 
@@ -158,11 +160,12 @@ class PlanSpec:
 
 def plan_for(controller: str, system: TraySystem, options: "StepOptions", distance: float = DEFAULT_PLAN_DISTANCE,
              j_max: float | None = None) -> PlanSpec:
-    """The plan of a :data:`PLANNED` controller: the scoreboard's minimum-time move
-    (:func:`traydesign.controllers.shaping.planned_move`) for the nominal belief
-    ``ControllerModel(system)`` over ``distance`` m, under the step's ``a_max``/``v_max`` and the
-    jerk bound ``j_max`` (default that of :class:`~traydesign.controllers.shaping.MotionLimits`),
-    on the step's period."""
+    """The plan of a :data:`PLANNED` controller: the scoreboard's move of its candidate -- the
+    minimum-time move (:func:`traydesign.controllers.shaping.planned_move`), the robust
+    non-sliding one, or the shaped ruckig move as its :class:`~traydesign.controllers.shaping.Feedforward`
+    plays it -- for the nominal belief ``ControllerModel(system)`` over ``distance`` m, under the
+    step's ``a_max``/``v_max`` and the jerk bound ``j_max`` (default that of
+    :class:`~traydesign.controllers.shaping.MotionLimits`), on the step's period."""
     if controller not in PLANNED:
         raise ValueError(f"controller: {controller!r} has no planned move (planned: {', '.join(PLANNED)})")
     if not (isinstance(distance, (int, float)) and math.isfinite(distance) and distance > 2 * PLAN_DISTANCE_TOL):
@@ -181,11 +184,17 @@ def plan_for(controller: str, system: TraySystem, options: "StepOptions", distan
         from ..fastest import grid_move
 
         move = grid_move(system, float(distance), limits, options.period, FASTEST_ROBUST_OFFSET)
-        kind = (f"minimum-time non-sliding move robust to a {FASTEST_ROBUST_OFFSET:g} m CoM offset "
+        reach = getattr(move, "robust_offset_m", FASTEST_ROBUST_OFFSET)
+        kind = (f"minimum-time non-sliding move robust to a {reach:.4g} m CoM offset along the move "
                 "(traydesign.fastest.grid_move, IPOPT on the tray + object model with contact forces)")
-    else:
+    elif PARTS[controller][0] == "mintime":
         move = planned_move(float(distance), limits, period, options.period)
         kind = "minimum-time move (traydesign.ocp.planned_transport, IPOPT on the spherical pendulum)"
+    else:  # a shaped ruckig move, played period by period as the scoreboard's Feedforward plays it
+        shape = PARTS[controller][0]
+        move = Feedforward(make_move(shape, float(distance), limits, period, options.period), options.period)
+        kind = (f"time-optimal ruckig move shaped by {shape.upper()} for the {period:.4g} s swing period "
+                "(traydesign.controllers.shaping.make_move), its velocity at the end of each period")
     v = move.velocity_at_ticks()
     v[-1] = 0.0  # rest-to-rest: the solver leaves ~1e-10 here
     return PlanSpec(v, float(distance), options.period, {
@@ -209,6 +218,10 @@ class StepOptions:
     alpha, beta, 'smoothed')``: weights per sample ``alpha`` of the level, ``beta`` of the trend,
     both in (0, 1]; the level is the tray position); ``alpha``/``beta`` only with ``'holt'``.
     ``estimator_source``: where the estimator came from (for the manifest; free text).
+    ``tray_rest_xy``: the tray centre's horizontal offset from the pivot (m, world frame)
+    measured with the tray hanging at rest, subtracted from every measured tray position, so the
+    law's rest is the tray's own (an object off the centre tilts the tray at rest; see
+    :class:`traydesign.controllers.measurement.RestOffset`); at most :data:`REST_OFFSET_MAX`.
     """
 
     period: float = 0.04
@@ -221,6 +234,7 @@ class StepOptions:
     alpha: float | None = None
     beta: float | None = None
     estimator_source: str = "given"
+    tray_rest_xy: tuple[float, float] = (0.0, 0.0)
 
     def __post_init__(self):
         for name in ("period", "a_max", "v_max", "gamma_max"):
@@ -234,6 +248,10 @@ class StepOptions:
                              f"got {self.period:g}")
         if not (math.isfinite(self.tau) and self.tau >= 0):
             raise ValueError(f"tau must be a non-negative number, got {self.tau}")
+        rest = self.tray_rest_xy
+        if (len(rest) != 2 or not all(isinstance(v, (int, float)) and math.isfinite(v) for v in rest)
+                or math.hypot(*rest) > REST_OFFSET_MAX):
+            raise ValueError(f"tray_rest_xy must be two finite offsets (m) within {REST_OFFSET_MAX:g} m, got {rest!r}")
         if self.pivot_velocity not in PIVOT_VELOCITY:
             raise ValueError(f"pivot_velocity: unknown source {self.pivot_velocity!r} "
                              f"(choose from {', '.join(PIVOT_VELOCITY)})")
@@ -511,11 +529,14 @@ def _build(sym, law: LawSpec, opt: StepOptions, prefix: str, plan: PlanSpec | No
     yaw_prev = _sel(state_ok, f["yaw_prev"], 0.0)
     z_in = _sel(state_ok, f["z"], z0) if nz else f["z"]
 
-    pos_ok = ca.logic_and(_within(r_t, POS_MAX), _within(r_p, POS_MAX))
+    r_tm = r_t  # the measured tray position relative to its calibrated rest (the law's rest is its own hang)
+    if any(opt.tray_rest_xy):
+        r_tm = r_t - ca.DM([float(opt.tray_rest_xy[0]), float(opt.tray_rest_xy[1]), 0.0])
+    pos_ok = ca.logic_and(_within(r_tm, POS_MAX), _within(r_p, POS_MAX))
     yaw_ok = ca.fabs(yaw) <= YAW_MAX
     dt_ok = ca.logic_and(dt > 0, dt <= DT_MAX)
     # replace invalid inputs before any arithmetic: no NaN/inf beyond this point
-    r_ts = _sel(pos_ok, r_t, rt_prev)
+    r_ts = _sel(pos_ok, r_tm, rt_prev)
     r_ps = _sel(pos_ok, r_p, rp_prev)
     d_len = ca.sqrt(ca.sumsqr(r_ts - r_ps))
     geom_ok = d_len >= L_MIN

@@ -12,7 +12,8 @@ rest there -- and runs on the base's control grid (25 Hz):
   with this project's tuned weights (:data:`~.mpc.FAST_WEIGHTS`, friction surrogate on), and
   the same MPC on the nonlinear spherical model (:class:`~.mpc.NonlinearMPC`, SQP, no
   friction surrogate);
-* ``ruckig-zv+lqr``, ``ruckig-zvd+lqr``  the shaped move, then the integral LQR at arrival;
+* ``ruckig-zv+lqr``, ``ruckig-zvd+lqr``, ``ruckig-zv+mpc``  the shaped move, then the integral
+  LQR / the MPC at arrival;
 * ``fastest+mpc``                the fastest move that keeps the friction margin on the believed tray
   and on the object displaced by :data:`FASTEST_ROBUST_OFFSET` ahead and behind
   (:func:`traydesign.fastest.grid_move`, contact forces in the OCP, on the control grid, same
@@ -24,7 +25,9 @@ rest there -- and runs on the base's control grid (25 Hz):
   move (about 2-3 s of IPOPT) and assumes the tray starts at rest.
 
 A candidate only sees a :class:`ControllerModel` -- what the designer believes about the tray
-(possibly wrong) -- never the simulated system.  :func:`wrap_loop` adds the loop: an ideal
+(possibly wrong), and the tray's rest as a calibration at rest measured it (an object off the
+centre tilts the hanging tray; the stabilizers take that hang as their rest) -- never the
+simulated system.  :func:`wrap_loop` adds the loop: an ideal
 25 Hz zero-order hold, or the hardware-like loop (noisy differentiated tray measurement and a
 velocity-controlled base).  :class:`Timed` records the compute time of every controller call.
 """
@@ -41,7 +44,7 @@ import numpy as np
 from ..params import GRAVITY, TraySystem
 from . import make_stabilizer
 from .base import Controller, Observation, Sampled, Schedule, VelocityCommandLoop
-from .measurement import Delayed, Estimator, Measured, choose_estimator
+from .measurement import Delayed, Estimator, Measured, RestOffset, choose_estimator
 from .mpc import (FAST_WEIGHTS, REST_SPEED, TUNED_SLACK_WEIGHT, LinearMPC, MPCConfig, NonlinearMPC,
                   default_blocks, shear_model)
 from .shaping import Feedforward, MotionLimits, make_move, swing_period
@@ -52,6 +55,7 @@ PARTS: dict[str, tuple[str, str | None]] = {
     "mpc-nl": ("plain", "mpc-nl"),
     "ruckig": ("plain", None), "ruckig-zv": ("zv", None), "ruckig-zvd": ("zvd", None),
     "ruckig-scurve": ("scurve", None), "ruckig-zv+lqr": ("zv", "lqr"), "ruckig-zvd+lqr": ("zvd", "lqr"),
+    "ruckig-zv+mpc": ("zv", "mpc"),
     "mintime": ("mintime", None), "mintime+lqr": ("mintime", "lqr"), "mintime+mpc": ("mintime", "mpc"),
     "fastest+mpc": ("fastest", "mpc"),
 }
@@ -96,15 +100,21 @@ class Task:
 
 @dataclass(frozen=True)
 class ControllerModel:
-    """What a candidate believes: the tray ``system`` (its period is identified from it) and a
-    ``length_scale`` applied to every model length (1.2 = the model is 20 % too long)."""
+    """What a candidate believes: the tray ``system`` (its period is identified from it), a
+    ``length_scale`` applied to every model length (1.2 = the model is 20 % too long), and
+    ``tray_rest_xy`` (m, world frame): the tray centre's horizontal offset from the pivot
+    measured with the tray hanging at rest before the task, which the stabilizers take as their
+    rest (:class:`~.measurement.RestOffset`; nonzero when the object sits off the centre)."""
 
     system: TraySystem
     length_scale: float = 1.0
+    tray_rest_xy: tuple[float, float] = (0.0, 0.0)
 
     def __post_init__(self):
         if not (math.isfinite(self.length_scale) and self.length_scale > 0):
             raise ValueError(f"length_scale must be positive, got {self.length_scale}")
+        if len(self.tray_rest_xy) != 2 or not all(math.isfinite(v) for v in self.tray_rest_xy):
+            raise ValueError(f"tray_rest_xy must be two finite numbers (m), got {self.tray_rest_xy!r}")
 
     @property
     def period(self) -> float:
@@ -201,7 +211,10 @@ def build(name: str, task: Task, model: ControllerModel, mpc_options: dict | Non
             "length": model.length}
     if stab is None:
         return ff, info
-    ctrl = Schedule([(0.0, ff), (ff.duration, _stabilizer(stab, task, model, mpc_options))])
+    stabilizer = _stabilizer(stab, task, model, mpc_options)
+    if any(model.tray_rest_xy):
+        stabilizer = RestOffset(stabilizer, model.tray_rest_xy)
+    ctrl = Schedule([(0.0, ff), (ff.duration, stabilizer)])
     ctrl.name = name
     return ctrl, info
 

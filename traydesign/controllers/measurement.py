@@ -289,3 +289,29 @@ class Delayed:
             self._queue.pop(0)
         r_tray, v_tray = self._queue[0]
         return self.inner(t, Observation(obs.t, obs.r_pivot_world, obs.v_pivot_world, r_tray, v_tray))
+
+
+class RestOffset:
+    """Feeds ``inner`` the tray position relative to its calibrated rest: ``r_tray`` minus
+    ``offset_xy`` (m, world frame, horizontal).
+
+    An object off the tray's centre tilts the hanging tray at rest (its combined CoM hangs below
+    the pivot, the tray centre beside it), and a stabilizer that reads the tray centre would take
+    that tilt for a swing and push against it.  ``offset_xy`` is the tray centre's horizontal
+    offset from the pivot measured with the tray hanging at rest before the task (a calibration),
+    so the stabilizer's rest is the tray's own.  Velocities and the pivot pass unchanged.
+    """
+
+    def __init__(self, inner: Controller, offset_xy):
+        off = np.asarray(offset_xy, float).reshape(-1)
+        if off.shape != (2,) or not np.all(np.isfinite(off)):
+            raise ValueError(f"offset_xy must be two finite numbers (m), got {offset_xy!r}")
+        self.inner, self.offset = inner, np.array([off[0], off[1], 0.0])
+        self.name = getattr(inner, "name", "controller")
+
+    def reset(self) -> None:
+        self.inner.reset()
+
+    def __call__(self, t: float, obs: Observation) -> np.ndarray:
+        r_tray = np.asarray(obs.r_tray_world, float) - self.offset
+        return self.inner(t, Observation(obs.t, obs.r_pivot_world, obs.v_pivot_world, r_tray, obs.v_tray_world))

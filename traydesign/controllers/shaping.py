@@ -351,6 +351,13 @@ class Feedforward:
     def reset(self) -> None:
         pass
 
+    def velocity_at_ticks(self) -> np.ndarray:
+        """The pivot velocity (N,) m/s along the move at the end of each period of
+        :attr:`duration`: what a velocity-controlled base is commanded, period by period, to
+        play it as this controller does (its mean acceleration per period)."""
+        n = int(round(self.duration / self.period))
+        return np.array([self.move.velocity((k + 1) * self.period) for k in range(n)])
+
     def __call__(self, t: float, obs: Observation | None = None) -> np.ndarray:
         a = (self.move.velocity(t + self.period) - self.move.velocity(t)) / self.period
         return a * self.direction

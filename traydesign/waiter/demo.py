@@ -36,8 +36,8 @@ from .camera import Detector, Frame, SyntheticDetector, camera_pose, render
 from .fsm import FOLLOW, HOME, RETREAT, SERVE, STATES, WaiterFSM
 from .scene import Scene
 
-#: the stabilizer by default: the law of the controllers study's winner (mintime+mpc), without
-#: its planned move (the waiter stops by servoing, not by a planned transport)
+#: the stabilizer by default: the law of the controllers study's winner (ruckig-zv+mpc), without
+#: its move (the waiter stops by servoing, not by a planned transport)
 DEFAULT_CONTROLLER = "mpc"
 LAWS = ("compiled", "python")
 DT_SIM = 0.01  #: s, simulator step (the base period must be a whole number of steps)
