@@ -58,8 +58,9 @@ KINDS: dict[str, dict[str, Any]] = {
 
 #: put the robust non-sliding plan + MPC (``fastest+mpc``) on the full scoreboard.  Off: its 8 plans
 #: (one per belief and distance, each a contact-force OCP over 3 object positions) took 11 min on
-#: 2 cores, against 17 s for the rest of the study.  Run with it, it kept s_min >= 0 in the 5 cm
-#: offset scenarios (0.0050 N, ratios 1.30 at 1 m and 1.13 at 3 m)
+#: 2 cores, against 17 s for the rest of the study.  Run with it, it passed all 14 scenarios (s_min
+#: 0.0050 N in the 5 cm offset ones; worst ratio 1.83, the disturbed start at 1 m) and the rule
+#: picked it over ruckig-zv+mpc (worst 2.10)
 WITH_FASTEST = False
 
 SETTLE_SPEED = REST_SPEED  #: m/s (0.01), tray CoM speed relative to the pivot
