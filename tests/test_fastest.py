@@ -219,3 +219,18 @@ def test_robust_solve_falls_back_to_the_initial_move(monkeypatch):
     succeed_first = True
     res = F._robust_free(*args, (np.ones(10), 2.0), (np.ones(10), 3.0), 50)
     assert calls == [2.0] and res[1] == 2.0 and res[4] == 7
+
+
+def test_robust_reach_is_the_offset_the_object_survives_at_rest():
+    """A grid plan is robust to the requested offset where the object keeps the margin at rest
+    there; under a belief where it would not (a 20 % shorter rope tilts the tray more), to
+    REACH_FRACTION of the largest offset that does, which itself keeps the margin."""
+    paper = preset("paper")
+    assert F.robust_reach(paper, 0.05) == 0.05
+    short = paper.with_(length=0.8 * paper.length)
+    reach = F.robust_reach(short, 0.05)
+    assert 0.0 < reach < 0.05
+    edge = reach / F.REACH_FRACTION
+    assert F.rest_margin(F.displaced(short, edge, 0.0)) >= F.DEFAULT_MARGIN
+    assert F.rest_margin(F.displaced(short, edge + 2e-4, 0.0)) < F.DEFAULT_MARGIN
+    assert F.robust_reach(paper.with_(mu=0.001), 0.05) == 0.0  # not even the nominal object keeps it

@@ -356,5 +356,5 @@ class QPModule:
             raise RuntimeError("traydesign_qp_setup_all failed")
 
 
-__all__ = ["INFO_COLD", "INFO_FAILED", "INFO_REINIT", "INFO_STOPPED", "MODE_REINIT", "MODE_SOLVE", "QPModule", "arena_bytes",
-           "qp_library", "qp_source"]
+__all__ = ["INFO_COLD", "INFO_FAILED", "INFO_REINIT", "INFO_STOPPED", "MODE_REINIT", "MODE_SOLVE", "QPModule",
+           "arena_bytes", "qp_library", "qp_source"]

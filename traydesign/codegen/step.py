@@ -35,8 +35,9 @@ What it does, in order (all world frame, z up, except ``v_base``):
 
 A planned controller (:data:`PLANNED`: ``mintime+lqr``, ``mintime+mpc``, ``ruckig-zv+mpc``, ...,
 the scoreboard's candidates with a move and a stabilizer) first plays its :class:`PlanSpec` --
-the candidate's move in the scoreboard, as a table of velocity commands, one per period, interpolated at the time into the move, along the
-direction from the first valid pivot position to the target -- open loop from the first valid
+the candidate's move in the scoreboard, as a table of velocity commands, one per period,
+interpolated at the time into the move, along the direction from the first valid pivot
+position to the target -- open loop from the first valid
 step (status :data:`STATUS_PLAN`), if the target is the plan's distance away (within
 :data:`PLAN_DISTANCE_TOL`; else :data:`STATUS_PLAN_SKIPPED` and the law alone).  The command
 stays within ``a_max dt`` of the previous one; measurement dropouts do not stop the plan and
@@ -48,7 +49,8 @@ A new controller plugs in by giving a :class:`LawSpec` (its law as a CasADi Func
 ``(x[10], z[nz]) -> (u[2], z_next[nz])``, ``z`` being the law's own memory, e.g. an MPC warm
 start; an optional third output ``status`` holds the law's own status bits, e.g.
 :data:`STATUS_QP_FAILED`, added to the step's status when the law's result is used).  The
-built-in ``mpc`` is the controllers study's MPC, the law of its winner ``ruckig-zv+mpc`` (:mod:`traydesign.codegen.mpc_law`).
+built-in ``mpc`` is the controllers study's MPC, the law of its winner ``ruckig-zv+mpc``
+(:mod:`traydesign.codegen.mpc_law`).
 Controllers other than the built-in ones (:data:`BUILTIN`) are looked up as
 ``traydesign.controllers.<name>.codegen_law(system, a_max=..., period=..., **options)``
 returning a :class:`LawSpec` or a dict of its fields without ``name`` (so the controller
@@ -249,8 +251,9 @@ class StepOptions:
         if not (math.isfinite(self.tau) and self.tau >= 0):
             raise ValueError(f"tau must be a non-negative number, got {self.tau}")
         rest = self.tray_rest_xy
-        if (len(rest) != 2 or not all(isinstance(v, (int, float)) and math.isfinite(v) for v in rest)
-                or math.hypot(*rest) > REST_OFFSET_MAX):
+        if not (isinstance(rest, (tuple, list)) and len(rest) == 2
+                and all(isinstance(v, (int, float)) and math.isfinite(v) for v in rest)
+                and math.hypot(*rest) <= REST_OFFSET_MAX):
             raise ValueError(f"tray_rest_xy must be two finite offsets (m) within {REST_OFFSET_MAX:g} m, got {rest!r}")
         if self.pivot_velocity not in PIVOT_VELOCITY:
             raise ValueError(f"pivot_velocity: unknown source {self.pivot_velocity!r} "

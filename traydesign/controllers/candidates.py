@@ -113,8 +113,10 @@ class ControllerModel:
     def __post_init__(self):
         if not (math.isfinite(self.length_scale) and self.length_scale > 0):
             raise ValueError(f"length_scale must be positive, got {self.length_scale}")
-        if len(self.tray_rest_xy) != 2 or not all(math.isfinite(v) for v in self.tray_rest_xy):
-            raise ValueError(f"tray_rest_xy must be two finite numbers (m), got {self.tray_rest_xy!r}")
+        rest = self.tray_rest_xy
+        if not (isinstance(rest, (tuple, list)) and len(rest) == 2
+                and all(isinstance(v, (int, float)) and math.isfinite(v) for v in rest)):
+            raise ValueError(f"tray_rest_xy must be two finite numbers (m), got {rest!r}")
 
     @property
     def period(self) -> float:
