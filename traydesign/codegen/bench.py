@@ -282,11 +282,9 @@ def bench_mpc_paths(preset: str = "paper", n: int = 10_000, passes: int = 3, see
 
     from ..params import preset as get_preset
     from . import emit, verify
-    from .law import LawSpec
+    from .law import STATUS_QP_FAILED, LawSpec
     from .mpc_law import law_function, scoreboard_mpc
     from .step import build_step, default_options
-
-    from .law import STATUS_QP_FAILED
 
     system = get_preset(preset)
     options = default_options("mpc", system)
@@ -322,14 +320,14 @@ def bench_mpc_paths(preset: str = "paper", n: int = 10_000, passes: int = 3, see
             raise RuntimeError(f"bench: building the MPC harness failed: {p.stderr.strip()[:2000]}")
         t_loop = _run_harness(out, spec, episodes, passes)
         t_rand = _run_harness(out, spec, [{"state0": s_, "rows": r[None, :]} for s_, r in zip(S, rand_rows)], passes)
+    k_timed = min(len(e["rows"]) for e in episodes)  # the steps of each episode the harness timed
     new, ref = _stats(t_loop[:, 0, 0]), _stats(t_loop[:, 1, 0])
     rnew, rref = _stats(t_rand[:, 0, 0]), _stats(t_rand[:, 1, 0])
     res = {"preset": preset, "calls": int(t_loop.shape[3]), "episodes": len(episodes), "random_calls":
            int(t_rand.shape[3]), "passes": passes, "qp_variables": int(mpc.qp.H.shape[0]),
            "qp_constraints": int(mpc.qp.A.shape[0]), "iter_budget": mpc.cfg.iter_budget,
            "state_steps": mpc.cfg.state_steps,
-           "fallback_steps": int(sum(int(np.sum(e["status"][:min(len(x["rows"]) for x in episodes)]
-                                                & STATUS_QP_FAILED > 0)) for e in episodes)),
+           "fallback_steps": int(sum(np.sum(e["status"][:k_timed] & STATUS_QP_FAILED > 0) for e in episodes)),
            "worst_call_best_pass_us": float(np.max(np.min(t_loop[:, 0, 0], axis=0))) / 1e3}
     res |= {f"us_{k}": v for k, v in new.items()} | {f"setup_every_call_us_{k}": v for k, v in ref.items()}
     # thread CPU time of the same calls: the cost without preemption (an idle machine's wall time)
