@@ -74,18 +74,15 @@ def register(sub) -> None:
 def _offset_pair(text: str) -> tuple[float, float]:
     """argparse type: ``DX,DY`` (m), two finite numbers within the step's rest-offset bound."""
     import argparse
-    import math
 
     from ..codegen.step import REST_OFFSET_MAX
+    from ..controllers.measurement import rest_offset
 
-    parts = text.split(",")
     try:
-        vals = tuple(float(v) for v in parts)
+        return rest_offset("tray_rest", [float(v) for v in text.split(",")], REST_OFFSET_MAX)
     except ValueError:
-        vals = ()
-    if len(vals) != 2 or not all(math.isfinite(v) for v in vals) or math.hypot(*vals) > REST_OFFSET_MAX:
-        raise argparse.ArgumentTypeError(f"tray_rest must be DX,DY in m within {REST_OFFSET_MAX:g} m, got {text!r}")
-    return vals
+        raise argparse.ArgumentTypeError(f"tray_rest must be DX,DY in m within {REST_OFFSET_MAX:g} m, "
+                                         f"got {text!r}") from None
 
 
 def run(args) -> int:

@@ -123,6 +123,11 @@ def conic_solve(qp, solver: ca.Function):
     return solve
 
 
+def info_bit(info, bit: int):
+    """1 if the QP module's ``info`` (a sum of distinct power-of-two bits) has ``bit``, else 0 (symbolic)."""
+    return ca.floor(ca.fmod(info, 2 * bit) / bit)
+
+
 def certified_first_move(qp, solve, K: np.ndarray, p: ca.MX, mode, cert_tol: float = CERT_TOL):
     """First move of the condensed QP ``qp`` solved by ``solve`` (its
     :class:`~.qp_module.QPModule` external, or :func:`conic_solve`) at the MPC state ``p`` (MX), checked:
@@ -142,8 +147,7 @@ def certified_first_move(qp, solve, K: np.ndarray, p: ca.MX, mode, cert_tol: flo
            + ca.sum1(1 - ((ca.DM(qp.lbx) - z) <= cert_tol))
            + ca.sum1(1 - ((z - ca.DM(qp.ubx)) <= cert_tol)))
     # a solve stopped at the iteration budget is no answer yet, whatever its point
-    stopped = ca.floor(ca.fmod(info, 2 * INFO_STOPPED) / INFO_STOPPED)
-    ok = ca.logic_and(bad == 0, stopped == 0)
+    ok = ca.logic_and(bad == 0, info_bit(info, INFO_STOPPED) == 0)
     u_qp = z[0:2]
     u_fb = -ca.mtimes(ca.DM(np.asarray(K, float)), p)
     return ca.if_else(ok, u_qp, u_fb), ok, u_qp, info
@@ -177,7 +181,7 @@ def qp_function(mpc, cert_tol: float = CERT_TOL, module: QPModule | None = None,
     x, mode = ca.MX.sym("x", 10), ca.MX.sym("mode")
     p = x if cfg.integral else x[2:]
     u, ok, u_qp, info = certified_first_move(mpc.qp, solves[0], mpc.model["K"], p, mode, cert_tol)
-    reinit = ca.floor(ca.fmod(info, 2 * INFO_REINIT) / INFO_REINIT)
+    reinit = info_bit(info, INFO_REINIT)
     if getattr(mpc, "quiet_qp", None) is not None:  # scheduled mode: blend in the quiet QP
         blend = getattr(mpc, "_blend_fn", None)
         if not isinstance(blend, ca.Function):
@@ -187,7 +191,7 @@ def qp_function(mpc, cert_tol: float = CERT_TOL, module: QPModule | None = None,
                                                      cert_tol)
         u, u_qp = w * u + (1 - w) * uq, w * u_qp + (1 - w) * uq_qp
         ok = ca.logic_and(ok, okq)
-        reinit = ca.fmax(reinit, ca.floor(ca.fmod(infoq, 2 * INFO_REINIT) / INFO_REINIT))
+        reinit = ca.fmax(reinit, info_bit(infoq, INFO_REINIT))
     # never_inline: the SX step calls this MX Function (constant matrices stay arrays) instead of
     # expanding every product into scalar instructions
     return ca.Function("mpc_qp_law", [x, mode], [u, ok, u_qp, reinit], ["x", "mode"], ["u", "ok", "u_qp", "reinit"],

@@ -71,7 +71,7 @@ import numpy as np
 from .. import limits as _limits
 from ..controllers.candidates import PARTS, ControllerModel
 from ..controllers.lqr import GAMMA_MAX_DEFAULT, design_lqr
-from ..controllers.measurement import Estimator
+from ..controllers.measurement import Estimator, rest_offset
 from ..controllers.shaping import Feedforward, MotionLimits, make_move, planned_move
 from ..models import STATE_NAMES, model_length
 from ..params import TraySystem
@@ -250,11 +250,7 @@ class StepOptions:
                              f"got {self.period:g}")
         if not (math.isfinite(self.tau) and self.tau >= 0):
             raise ValueError(f"tau must be a non-negative number, got {self.tau}")
-        rest = self.tray_rest_xy
-        if not (isinstance(rest, (tuple, list)) and len(rest) == 2
-                and all(isinstance(v, (int, float)) and math.isfinite(v) for v in rest)
-                and math.hypot(*rest) <= REST_OFFSET_MAX):
-            raise ValueError(f"tray_rest_xy must be two finite offsets (m) within {REST_OFFSET_MAX:g} m, got {rest!r}")
+        object.__setattr__(self, "tray_rest_xy", rest_offset("tray_rest_xy", self.tray_rest_xy, REST_OFFSET_MAX))
         if self.pivot_velocity not in PIVOT_VELOCITY:
             raise ValueError(f"pivot_velocity: unknown source {self.pivot_velocity!r} "
                              f"(choose from {', '.join(PIVOT_VELOCITY)})")

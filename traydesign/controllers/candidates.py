@@ -44,7 +44,7 @@ import numpy as np
 from ..params import GRAVITY, TraySystem
 from . import make_stabilizer
 from .base import Controller, Observation, Sampled, Schedule, VelocityCommandLoop
-from .measurement import Delayed, Estimator, Measured, RestOffset, choose_estimator
+from .measurement import Delayed, Estimator, Measured, RestOffset, choose_estimator, rest_offset
 from .mpc import (FAST_WEIGHTS, REST_SPEED, TUNED_SLACK_WEIGHT, LinearMPC, MPCConfig, NonlinearMPC,
                   default_blocks, shear_model)
 from .shaping import Feedforward, MotionLimits, make_move, swing_period
@@ -113,10 +113,7 @@ class ControllerModel:
     def __post_init__(self):
         if not (math.isfinite(self.length_scale) and self.length_scale > 0):
             raise ValueError(f"length_scale must be positive, got {self.length_scale}")
-        rest = self.tray_rest_xy
-        if not (isinstance(rest, (tuple, list)) and len(rest) == 2
-                and all(isinstance(v, (int, float)) and math.isfinite(v) for v in rest)):
-            raise ValueError(f"tray_rest_xy must be two finite numbers (m), got {rest!r}")
+        object.__setattr__(self, "tray_rest_xy", rest_offset("tray_rest_xy", self.tray_rest_xy))
 
     @property
     def period(self) -> float:

@@ -291,6 +291,20 @@ class Delayed:
         return self.inner(t, Observation(obs.t, obs.r_pivot_world, obs.v_pivot_world, r_tray, v_tray))
 
 
+def rest_offset(name: str, value, max_norm: float | None = None) -> tuple[float, float]:
+    """``value`` as a horizontal offset ``(dx, dy)`` (m): two finite numbers, of norm at most
+    ``max_norm`` if given; else ``ValueError`` naming ``name``."""
+    try:
+        vals = tuple(float(v) for v in np.asarray(value, float).reshape(-1))
+    except (TypeError, ValueError):
+        vals = ()
+    if (len(vals) != 2 or not all(math.isfinite(v) for v in vals)
+            or (max_norm is not None and math.hypot(*vals) > max_norm)):
+        within = "" if max_norm is None else f" within {max_norm:g} m"
+        raise ValueError(f"{name} must be two finite offsets (m){within}, got {value!r}")
+    return vals
+
+
 class RestOffset:
     """Feeds ``inner`` the tray position relative to its calibrated rest: ``r_tray`` minus
     ``offset_xy`` (m, world frame, horizontal).
@@ -303,10 +317,7 @@ class RestOffset:
     """
 
     def __init__(self, inner: Controller, offset_xy):
-        off = np.asarray(offset_xy, float).reshape(-1)
-        if off.shape != (2,) or not np.all(np.isfinite(off)):
-            raise ValueError(f"offset_xy must be two finite numbers (m), got {offset_xy!r}")
-        self.inner, self.offset = inner, np.array([off[0], off[1], 0.0])
+        self.inner, self.offset = inner, np.array([*rest_offset("offset_xy", offset_xy), 0.0])
         self.name = getattr(inner, "name", "controller")
 
     def reset(self) -> None:
