@@ -56,13 +56,6 @@ KINDS: dict[str, dict[str, Any]] = {
     "hardware": {"loop": "hardware"},
 }
 
-#: put the robust non-sliding plan + MPC (``fastest+mpc``) on the full scoreboard.  Off: its 8 plans
-#: (one per belief and distance, each a contact-force OCP over 3 object positions) took 11 min on
-#: 2 cores, against 17 s for the rest of the study.  Run with it, it passed all 14 scenarios (s_min
-#: 0.0050 N in the 5 cm offset ones; worst ratio 1.83, the disturbed start at 1 m) and the rule
-#: picked it over ruckig-zv+mpc (worst 2.10)
-WITH_FASTEST = False
-
 SETTLE_SPEED = REST_SPEED  #: m/s (0.01), tray CoM speed relative to the pivot
 SETTLE_POSITION = REST_POSITION  #: m (0.01), horizontal pivot distance from the target
 SETTLE_HOLD = 1.0  #: s, the settled condition must hold at least this long before the run ends
@@ -74,27 +67,34 @@ RULE = ("A scenario passes if the candidate settles (tray CoM speed relative to 
         "scenarios, then the lowest worst-case ratio over the scenarios it passes.")
 
 
-#: candidates the scoreboard runs only when asked (``config(opt_in=...)``): the nonlinear MPC ties
-#: the linear one in every scenario and took most of the study's time (a nonlinear program per
-#: control step)
-OPT_IN = ("mpc-nl",)
+#: candidates the scoreboard runs only when asked (``config(opt_in=...)``, ``traydesign study
+#: controllers --opt-in NAME``): the nonlinear MPC ties the linear one in every scenario and took
+#: most of the study's time (a nonlinear program per control step); the robust non-sliding plan +
+#: MPC needs 8 robust contact-force OCPs (one per belief and distance) of 0.5-3 min of IPOPT each,
+#: against about 17 s for the rest of the study
+OPT_IN = ("mpc-nl",) + FASTEST_CANDIDATES
+#: ``traydesign study controllers`` options (see :func:`config`)
+OPTIONS = ("opt_in",)
 
 
 def config(quick: bool = False, opt_in: tuple[str, ...] = ()) -> dict:
     """Everything that determines the scoreboard.  ``quick``: 4 candidates x 2 scenarios, short runs.
-    ``opt_in``: candidates of :data:`OPT_IN` to run too (e.g. ``("mpc-nl",)``)."""
+    ``opt_in``: candidates of :data:`OPT_IN` to run too (e.g. ``("fastest+mpc",)``)."""
+    if isinstance(opt_in, str) or not all(isinstance(c, str) for c in opt_in):
+        raise ValueError(f"opt_in: expected a list of candidate names, got {opt_in!r}")
     bad = sorted(set(opt_in) - set(OPT_IN))
     if bad:
         raise ValueError(f"opt_in: {bad[0]!r} is not an opt-in candidate (choose from {', '.join(OPT_IN)})")
+    extra = [c for c in OPT_IN if c in opt_in]
     limits = {"v_max": 1.0, "a_max": 1.0, "j_max": 5.0}
     if quick:
         return {"preset": "paper", "limits": limits, "control_period": 0.04, "dt": 0.01,
-                "candidates": ["lqr", "mpc", "ruckig-zv", "mintime+mpc"], "kinds": ["nominal", "length+20pct"],
+                "candidates": ["lqr", "mpc", "ruckig-zv", "mintime+mpc"] + extra,
+                "kinds": ["nominal", "length+20pct"],
                 "distances": [1.0], "duration": {"1": 8.0}, "ocp_n": 60, "mpc_horizon": 1.0, "seed": 0,
                 "noise_std": 1e-3, "estimator": "rule", "series": False}
     return {"preset": "paper", "limits": limits, "control_period": 0.04, "dt": 0.01,
-            "candidates": [c for c in CANDIDATES if c not in OPT_IN or c in opt_in]
-            + (list(FASTEST_CANDIDATES) if WITH_FASTEST else []),
+            "candidates": [c for c in CANDIDATES if c not in OPT_IN] + extra,
             "kinds": list(KINDS), "distances": [1.0, 3.0],
             "duration": {"1": 12.0, "3": 14.0}, "ocp_n": 120, "mpc_horizon": 2.0, "seed": 0,
             "noise_std": 1e-3, "estimator": "rule", "series": True}

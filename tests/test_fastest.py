@@ -221,6 +221,28 @@ def test_robust_solve_falls_back_to_the_initial_move(monkeypatch):
     assert calls == [2.0] and res[1] == 2.0 and res[4] == 7
 
 
+def test_grid_search_starts_at_the_larger_estimate_from_below(monkeypatch):
+    """A robust grid plan's first attempt is on ceil(max(robust free-time optimum without the
+    bounds, nominal optimum with them) / period) intervals, and each failed attempt adds
+    GRID_STEP intervals under at most GRID_MAX_ITER iterations."""
+    grid = []
+
+    def run(models, tray, distance, d, n, a_max, j_max, v_max, margin, period, accel0, T0, max_iter):
+        if period is None:  # nominal with the bounds 2.0 s, robust without them 1.8 s
+            T = 2.0 if len(models) == 1 else 1.8
+            return np.zeros(n), T, True, "Solve_Succeeded", 5, 0.0
+        grid.append((n, max_iter))
+        ok = len(grid) == 2
+        return np.zeros(n), n * period, ok, "Solve_Succeeded" if ok else "Maximum_Iterations_Exceeded", 9, 0.0
+
+    monkeypatch.setattr(F, "_run", run)
+    plan = F.plan_fastest(PAPER, 1.0, a_max=1.0, j_max=5.0, v_max=1.0, robust_offset=0.05, directions=2,
+                          period=0.04, accept=False)
+    assert grid == [(50, F.GRID_MAX_ITER), (50 + F.GRID_STEP, F.GRID_MAX_ITER)]
+    assert plan.status == "optimal" and len(plan.accel) == 50 + F.GRID_STEP and plan.iterations == 5 + 5 + 9 + 9
+    assert F._ipopt(10)["ipopt.acceptable_iter"] == F.ACCEPTABLE_ITER < 15
+
+
 def test_robust_reach_is_the_offset_the_object_survives_at_rest():
     """A grid plan is robust to the requested offset where the object keeps the margin at rest
     there; under a belief where it would not (a 20 % shorter rope tilts the tray more), to

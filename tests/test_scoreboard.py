@@ -215,3 +215,21 @@ def test_offset_scenario_starts_at_rest_and_the_stabilizers_take_that_rest():
     assert np.linalg.norm(RestOffset(lqr, rest)(0.0, obs)) < 1e-9
     with pytest.raises(ValueError, match="offset_xy"):
         RestOffset(lqr, (0.1,))
+
+
+def test_opt_in_candidates_join_the_field_only_when_asked():
+    """The default field has no opt-in candidate; asking adds exactly the named ones (also to the
+    quick field) and an unknown name is a one-line error before anything runs."""
+    from clirun import assert_one_line_error, run_cli
+
+    assert not set(study.OPT_IN) & set(study.config()["candidates"])
+    assert "fastest+mpc" in study.OPT_IN and "mpc-nl" in study.OPT_IN
+    full = study.config(opt_in=("fastest+mpc",))["candidates"]
+    assert full == study.config()["candidates"] + ["fastest+mpc"]
+    assert study.config(True, opt_in=["mpc-nl"])["candidates"] == study.config(True)["candidates"] + ["mpc-nl"]
+    with pytest.raises(ValueError, match="opt_in: 'lqr' is not an opt-in candidate"):
+        study.config(opt_in=("lqr",))
+    with pytest.raises(ValueError, match="opt_in: expected a list"):
+        study.config(opt_in="mpc-nl")
+    assert_one_line_error(run_cli(["study", "controllers", "--opt-in", "mpc,bogus", "--quick"]), "opt_in", "bogus")
+    assert_one_line_error(run_cli(["study", "robustness", "--opt-in", "mpc-nl"]), "--opt-in", "robustness")

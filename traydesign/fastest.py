@@ -71,7 +71,7 @@ ROBUST_DIRECTIONS = (2, 4, 8)  #: offset models around the nominal one (2: along
 FACETS = 8  #: sides of the inscribed friction pyramid the OCP imposes the cone margin through
 GRID_DIRECTIONS = 2  #: the scoreboard's plans: the object displaced along the move (where its offset is)
 GRID_STEP = 3  #: intervals added per retry of a robust grid plan
-GRID_MAX_ITER = 400  #: IPOPT iterations per grid attempt
+GRID_MAX_ITER = 120  #: IPOPT iterations per grid attempt (feasible ones took 17-83; proving infeasibility up to 400)
 FORCE_WEIGHT = 1e-6  #: s/N^2 (or (m/s^2)^2/N^2 on a fixed grid), weight of the mean squared force
 STATUSES = ("optimal", "infeasible", "solver_failed", "rejected")
 
@@ -443,10 +443,19 @@ def feasibility(system: TraySystem, tray: str, margin: float, models: list[TrayS
     return None
 
 
+#: consecutive iterates within IPOPT's acceptable tolerances (1e-6) that end a solve (IPOPT: 15).
+#: Robust problems can reach the optimal time early and then stall on the dual (dual infeasibility
+#: stuck at 1e-2..1e2, the Hessian regularized by 1e7-1e9 at several factorizations an iteration),
+#: the mark of degenerate active constraints -- likely contacts unloaded to the margin, at the
+#: pyramid's apex where all its facets are active.  One robust 3 m plan: 42 iterations, 88 s;
+#: stopped after 3 acceptable iterates: 28 iterations, 24 s, the same minimum time (4.036 s)
+ACCEPTABLE_ITER = 3
+
+
 def _ipopt(max_iter: int) -> dict:
     return {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.max_iter": max_iter,
             "ipopt.tol": 1e-8, "ipopt.constr_viol_tol": 1e-8, "ipopt.mu_init": 1e-3,
-            "ipopt.bound_push": 1e-6, "ipopt.bound_frac": 1e-6}
+            "ipopt.bound_push": 1e-6, "ipopt.bound_frac": 1e-6, "ipopt.acceptable_iter": ACCEPTABLE_ITER}
 
 
 class _Problem:
@@ -735,7 +744,7 @@ def plan_fastest(system: TraySystem, distance: float, tray: str = "hanging", dir
     # the nominal problem first: it seeds the robust one (and the grid one)
     accel, T, ok, status, it, _ = _run(models[:1], tray, distance, d, n_free, a_max, j_max, v_max, margin, None,
                                        accel0, T0, max_iter)
-    iters += it
+    iters, T_nominal = iters + it, T
     if ok and len(models) > 1:
         # the robust free-time optimum; for a grid plan without the jerk and speed bounds (the
         # free-time problem with them is the hard one for IPOPT): it tells where the grid search starts
@@ -749,12 +758,14 @@ def plan_fastest(system: TraySystem, distance: float, tray: str = "hanging", dir
             accel, T = res[0], res[1]
     h = T / n_free
     if ok and period is not None:
-        # on the grid: the smoothest feasible input on N intervals of exactly `period`, N from the
-        # free-time optimum up (a robust grid plan starts from the nominal optimum: fixed-grid
-        # problems without the final time are the easier ones for IPOPT)
-        N = max(1, math.ceil(T / period - 1e-6))
+        # on the grid: the smoothest feasible input on N intervals of exactly `period`, N up from
+        # the larger of two estimates from below: the free-time optimum (for a robust plan without
+        # the jerk and speed bounds; it seeds every attempt) and the nominal one with them (each
+        # attempt below the answer is a costly failure; at 3 m the speed bound is what binds)
+        T_low = max(T, T_nominal)
+        N = max(1, math.ceil(T_low / period - 1e-6))
         if N > MAX_NODES:
-            raise ValueError(f"period: {period:g} s puts the {T:.3f} s move on {N} intervals, more than {MAX_NODES}")
+            raise ValueError(f"period: {period:g} s puts the {T_low:.3f} s move on {N} intervals, more than {MAX_NODES}")
         for extra in range(0, 5 * GRID_STEP, GRID_STEP if len(models) > 1 else 1):
             if N + extra > MAX_NODES:
                 break

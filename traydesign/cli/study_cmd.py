@@ -40,6 +40,11 @@ def register(sub) -> None:
                    help="simulated time per run, s (default 11 + distance: the scoreboard's; at most 120)")
     g.add_argument("--uncertainty", type=path_arg("uncertainty"), default=None, metavar="FILE",
                    help="uncertainty model, TOML (default: the built-in model; see traydesign.uncertainty)")
+    g = p.add_argument_group("controllers study options")
+    g.add_argument("--opt-in", dest="opt_in", default=None, metavar="A,B",
+                   help="comma-separated candidates the scoreboard runs only when asked: mpc-nl (the nonlinear "
+                        "MPC, a nonlinear program per step), fastest+mpc (8 robust contact-force plans, several "
+                        "minutes of IPOPT)")
     p.set_defaults(func=run)
 
 
@@ -55,8 +60,9 @@ def add_executor_args(p) -> None:
 def _study_options(args) -> dict:
     opts = {k: getattr(args, k) for k in ("samples", "seed", "distance", "duration", "uncertainty")
             if getattr(args, k) is not None}
-    if args.candidates is not None:
-        opts["candidates"] = [c.strip() for c in args.candidates.split(",") if c.strip()]
+    for key in ("candidates", "opt_in"):
+        if getattr(args, key) is not None:
+            opts[key] = [c.strip() for c in getattr(args, key).split(",") if c.strip()]
     return opts
 
 
@@ -92,7 +98,8 @@ def run(args) -> int:
         mod = study.get(n)
         bad = [k for k in opts if k not in getattr(mod, "OPTIONS", ())]
         if bad:
-            raise ValueError(f"{bad[0]}: study {n!r} has no --{bad[0]} option")
+            flag = bad[0].replace("_", "-")
+            raise ValueError(f"{flag}: study {n!r} has no --{flag} option")
         configs[n] = study.configure(mod, args.quick, args.conventions)
         if opts:  # only studies without a conventions setting take options
             configs[n] = mod.config(args.quick, **opts)

@@ -61,8 +61,8 @@ PARTS: dict[str, tuple[str, str | None]] = {
 }
 #: CoM offset (m) the ``fastest*`` plans are robust to (the object ahead and behind its place)
 FASTEST_ROBUST_OFFSET = 0.05
-#: the scoreboard's default field; the ``fastest*`` family is opt-in (``config['candidates']`` of the
-#: controllers study): each of its plans is a robust contact-force OCP of a minute or more
+#: the scoreboard's default field; the ``fastest*`` family is opt-in (``traydesign study controllers
+#: --opt-in fastest+mpc``): each of its plans is a robust contact-force OCP of 0.5-3 min
 CANDIDATES = tuple(c for c, (move, _) in PARTS.items() if move != "fastest")
 FASTEST_CANDIDATES = tuple(c for c, (move, _) in PARTS.items() if move == "fastest")
 MPC_CANDIDATES = ("mpc", "mpc-nl")
