@@ -446,6 +446,8 @@ def bench_executors(cfg: BenchConfig) -> dict[str, Any]:
             "executors_overhead_ms_per_task_dask": 1e3 * noop_dask_s / EXEC_NOOPS,
             "executors_overhead_ms_per_task_local_2": 1e3 * noop_local_s / EXEC_NOOPS,
             "executors_identical": ref == two == dask}
+
+
 #: the ocp section: distances (m) of the minimum-time transports, passes of each
 OCP_DISTANCES, OCP_PASSES = (1.0, 3.0), 3
 

@@ -123,7 +123,7 @@ def run(args) -> int:
         print(f"  library            {res['library']} (and libtraydesign_ctrl.a; API traydesign_ctrl.h)")
         held = rc.get("calls_per_input", 1)
         inputs = (f"{rc['n']} random inputs" if held == 1 else
-                  f"{rc['n']} random inputs ({-(-rc['n'] // held)} distinct, {held} calls each)")
+                  f"{rc['n']} random inputs ({rc['distinct_inputs']} distinct, {held} calls each)")
         print(f"  verified           max |C - Python| = {res['verified_max_abs_err']:.3g} on {inputs} "
               f"and a {lg['rows']}-step log ({'ok' if res['verified'] else 'FAILED'}, "
               f"tolerance {res['tolerance']:g})")

@@ -102,6 +102,7 @@ def _build_and_verify(spec, system, work: Path, out: Path, controller, log, expe
     repeats = verify.repeats_for(spec)
     cmp_random = verify.compare(compiled, spec, verify.random_cases(spec, n_verify, repeats=repeats))
     cmp_random["calls_per_input"] = repeats
+    cmp_random["distinct_inputs"] = verify.distinct_cases(n_verify, repeats)
     p = subprocess.run([str(work / emit.EXAMPLE), str(work / emit.INPUT_LOG)], capture_output=True, text=True)
     if p.returncode != 0:
         raise RuntimeError(f"example failed: {p.stderr.strip()}")

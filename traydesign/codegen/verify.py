@@ -36,6 +36,11 @@ def repeats_for(spec: stepmod.StepSpec) -> int:
     return 1 if not budget else int(math.ceil(CASE_ITERATIONS / budget))
 
 
+def distinct_cases(n: int, repeats: int) -> int:
+    """Distinct random cases among ``n`` rows when each is held for ``repeats`` calls."""
+    return -(-int(n) // int(repeats))
+
+
 def random_cases(spec: stepmod.StepSpec, n: int, seed: int = 0, repeats: int = 1) -> dict[str, np.ndarray]:
     """``n`` random valid inputs and states: arrays ``r_tray`` (n, 3), ``r_pivot`` (n, 3),
     ``yaw`` (n,), ``dt`` (n,), ``state`` (n, nx); with ``repeats`` > 1 each distinct case
@@ -50,7 +55,7 @@ def random_cases(spec: stepmod.StepSpec, n: int, seed: int = 0, repeats: int = 1
     if int(repeats) != repeats or repeats < 1:
         raise ValueError(f"repeats must be a positive integer, got {repeats}")
     if repeats > 1:
-        cases = random_cases(spec, -(-n // int(repeats)), seed)
+        cases = random_cases(spec, distinct_cases(n, repeats), seed)
         return {k: np.repeat(v, int(repeats), axis=0)[:n] for k, v in cases.items()}
     rng = np.random.default_rng(seed)
     o = spec.options

@@ -450,7 +450,7 @@ def sec_codegen(doc: Doc, summary: Mapping[str, Any]) -> None:
             ["max |C − Python| over all outputs", fmt(summary.get("verified_max_abs_err"), 3)
              + f" (tolerance {fmt(summary.get('tolerance'), 3)})"],
             ["random valid inputs checked", fmt(rc.get("n"), 6) + (
-                f" ({fmt(-(-rc['n'] // rc['calls_per_input']), 6)} distinct, {rc['calls_per_input']} calls each: "
+                f" ({fmt(rc.get('distinct_inputs'), 6)} distinct, {rc['calls_per_input']} calls each: "
                 "the QP's iteration budget stops some solves, the next call continues them)"
                 if (rc.get("calls_per_input") or 1) > 1 and rc.get("n") else "")],
             ["recorded log replayed by the C example", f"{fmt(lg.get('rows'), 6)} steps, status codes "

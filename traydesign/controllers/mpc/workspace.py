@@ -147,4 +147,3 @@ class QPWorkspace:
         self.stopped = True
         self._start_cold = bool(np.any(self._bu[self.nz:] >= DAQP_INF))
         return z, False
-
