@@ -7,7 +7,7 @@ STAMP := $(VENV)/.installed
 LOCK := constraints.txt
 LOCKVENV := .venv-lock
 
-.PHONY: setup test bench report lock upgrade clean
+.PHONY: setup test bench report docs lock upgrade clean
 
 setup: $(STAMP)
 
@@ -27,6 +27,10 @@ bench: setup
 
 report: setup
 	$(BIN)/traydesign report --out reports
+
+# docs/commands.md from the argparse parsers (tests/test_docs.py fails when it is out of date)
+docs: setup
+	$(BIN)/python -m traydesign.cli.docs --out docs/commands.md
 
 # Rewrite the lock from a fresh venv: `make lock` keeps every pin that still fits pyproject.toml
 # and pins what is new (and drops what is no longer needed); `make upgrade` re-resolves

@@ -15,9 +15,12 @@ Scenarios (``-1m`` / ``-3m`` distances):
 * ``height-30cm``   a 0.30 m tall box (known to the controllers);
 * ``disturbed-10deg`` the tray starts swinging: tilted 10 degrees about y, at rest;
 * ``hardware``      velocity-controlled base at 25 Hz, tray position measured with 1 mm noise,
-  velocity by finite differences plus smoothing: the estimator chosen by
-  :data:`traydesign.controllers.measurement.ESTIMATOR_RULE` (noise and lag at the swing
-  frequency, no closed-loop number), the same for every candidate and reported in the summary.
+  tray position and velocity estimated by the estimator
+  :data:`traydesign.controllers.measurement.ESTIMATOR_RULE` picks among its families -- finite
+  differences with exponential or Holt smoothing, and the steady-state Kalman filter of the
+  linearized swing driven by the known pivot acceleration -- by the worst noise-plus-lag error
+  over the swing frequencies of rope lengths 0.8-1.2 times the model's (no closed-loop number);
+  the same for every candidate and reported in the summary.
 """
 
 from __future__ import annotations
@@ -31,7 +34,8 @@ from scipy.spatial.transform import Rotation
 from traydesign.controllers.candidates import (CANDIDATES, FASTEST_CANDIDATES, FASTEST_ROBUST_OFFSET, PARTS,
                                                ControllerModel, Task, believed_system, build, hardware_estimator,
                                                wrap_loop)
-from traydesign.controllers.measurement import ESTIMATOR_RULE, Estimator, choose_estimator
+from traydesign.controllers.measurement import (ESTIMATOR_RULE, Estimator, KalmanEstimator, choose_estimator,
+                                               estimator_from)
 from traydesign.controllers.mpc import REST_POSITION, REST_SPEED
 from traydesign.controllers.shaping import (MotionLimits, plan_key, remember_plan, solve_planned_move,
                                             swing_period)
@@ -100,16 +104,17 @@ def config(quick: bool = False, opt_in: tuple[str, ...] = ()) -> dict:
             "noise_std": 1e-3, "estimator": "rule", "series": True}
 
 
-def estimator_of(cfg: dict) -> Estimator:
+def estimator_of(cfg: dict) -> Estimator | KalmanEstimator:
     """The hardware loop's estimator: ``"rule"`` (chosen by ESTIMATOR_RULE for the preset, noise
-    and control period of ``cfg``) or a dict of :class:`Estimator` fields; an old config's
-    ``smoothing`` alone means the exponential smoothing of that weight."""
+    and control period of ``cfg``) or a dict of estimator fields (:func:`estimator_from`: an
+    :class:`Estimator`, or a :class:`KalmanEstimator` for ``kind`` ``'kalman'``); an old
+    config's ``smoothing`` alone means the exponential smoothing of that weight."""
     spec = cfg.get("estimator", "rule" if "smoothing" not in cfg else {"kind": "ema", "alpha": cfg["smoothing"]})
     if spec == "rule":
         return hardware_estimator(cfg["noise_std"], cfg["control_period"], cfg["preset"])
     if not isinstance(spec, dict):
-        raise ValueError(f"estimator must be 'rule' or a dict of Estimator fields, got {spec!r}")
-    return Estimator(**spec)
+        raise ValueError(f"estimator must be 'rule' or a dict of estimator fields, got {spec!r}")
+    return estimator_from(spec)
 
 
 def estimator_report(cfg: dict) -> dict:

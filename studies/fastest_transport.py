@@ -38,8 +38,8 @@ def config(quick: bool = False) -> dict:
             "sweep_a_max": 3.0, "sweep_distance": 1.0,
             "robust": {"preset": "paper", "distance": 1.0, "a_max": 1.0, "intervals": 30,
                        # (offset m, displaced models): 5 cm along the move (the scoreboard's offset), and
-                       # 2 cm in 4 directions (5 cm in 4 directions does not converge within the budget)
-                       "cases": [[0.05, 2], [0.02, 4]]}}
+                       # 5 cm in 4 and in 8 directions around the nominal place
+                       "cases": [[0.05, 2], [0.05, 4], [0.05, 8]]}}
 
 
 def _plan_task(args: tuple) -> dict:

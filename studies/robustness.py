@@ -98,10 +98,11 @@ def config(quick: bool = False, samples: int | None = None, seed: int | None = N
     dur = _duration(float(d), quick) if duration is None else duration
     if isinstance(dur, bool) or not isinstance(dur, (int, float)) or not (1.0 <= dur <= MAX_DURATION):
         raise ValueError(f"duration must be in [1, {MAX_DURATION:g}] s, got {dur!r}")
-    model = unc.parse(uncertainty) if isinstance(uncertainty, dict) else unc.load(uncertainty)
+    dt = 0.01  # the simulator step of every sample: the model must not draw a swing it cannot resolve
+    model = unc.parse(uncertainty, dt=dt) if isinstance(uncertainty, dict) else unc.load(uncertainty, dt=dt)
     return {"samples": n, "seed": seed, "candidates": cands, "distance": float(d),
             "duration": float(dur), "uncertainty": model.as_dict(),
-            "limits": {"v_max": 1.0, "a_max": 1.0, "j_max": 5.0}, "control_period": 0.04, "dt": 0.01,
+            "limits": {"v_max": 1.0, "a_max": 1.0, "j_max": 5.0}, "control_period": 0.04, "dt": dt,
             "mpc_horizon": 2.0, "mode": "hanging", "loop": "hardware", "estimator": "rule",
             "preset": model.preset, "noise_std": 1e-3}
 

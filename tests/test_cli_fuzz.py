@@ -5,11 +5,14 @@ added later is covered without touching this file.  Each run must exit 0 or 2, p
 traceback, print exactly one line on stderr when it exits 2, and stay within a memory limit.
 Every example carries one value that no option accepts (so that the expensive commands stop
 before their work), except on the cheap commands, which also run with values that all parse.
+The input files (configs, uncertainty models, scenes, COCO annotations, plans) are fuzzed the
+same way as files: mutations of a valid one, and whole files that are no such file.
 
 Budget: ``make test`` runs a few dozen examples in this process (``traydesign.cli.main``, with
 the address space limited around each call).  ``TRAYDESIGN_FUZZ_EXAMPLES=N`` runs N examples,
 each in its own subprocess under the memory limit and without file-access privileges (so an
-unreadable file is unreadable even when the tests run as root), e.g.::
+unreadable file is unreadable even when the tests run as root), and N / 5 mutated files of each
+kind in this process, e.g.::
 
     TRAYDESIGN_FUZZ_EXAMPLES=500 .venv/bin/python -m pytest -q tests/test_cli_fuzz.py
 """
@@ -18,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import resource
 import shutil
@@ -361,3 +365,205 @@ def test_unwritable_output_paths_give_one_line_and_leave_everything(tmp_path):
     after[str(root / "ro")] = before[str(root / "ro")]
     assert after == before
     assert not any((root / "cwd").glob("[!.]*")), list((root / "cwd").iterdir())
+
+
+# --------------------------------------------------------------------------- input files
+# Every kind of file the CLI reads, mutated from a valid one: a leaf replaced by a value of the
+# wrong type, a huge or non-finite number, a NaN string or a deep nesting; a key deleted or
+# added; then the text truncated, or binary bytes put into it; or the whole file replaced by
+# something that is no such file at all.  The property is the flags' one: exit 0 or 2, never a
+# traceback, and an exit-2 error is one line (naming the option the file came from, or the file,
+# when the whole file is wrong).
+
+INPUT_EXAMPLES = 12  #: examples per kind of file in make test (each a few hundredths of a second, a run ~1 s)
+DEEP = 600  #: nesting levels of the deep cases (beyond what a recursive parser's stack holds)
+LEAVES = [True, False, "", "nan", "NaN", "inf", "1e308", "x" * 300, "\x00", "é", 0, -1, 3.0, 1e308, -1e308, 1e-300,
+          -1e-300, 10 ** 30, -(10 ** 30), float("nan"), float("inf"), float("-inf"), [], {}, [1, 2], [[1, 2], [3]],
+          {"a": 1}, {"unknown": [1, {"b": "c"}]}]
+
+
+#: whole files that are no file of any kind
+NO_SUCH_FILE = [b"", bytes(range(256)), b"\xff\xfe" + b"\x00" * 64, b"[" * DEEP * 10,
+                b"a = " + b"[" * DEEP + b"]" * DEEP, b"1" * 5000, b"a = " + b"1" * 5000, b"{" * 100_000,
+                b"\n" * 10_000, b"nan", b"[]", b"{}", b"null", b"true"]
+
+
+def _deep(n: int, leaf=0):
+    for _ in range(n):
+        leaf = [leaf]
+    return leaf
+
+
+def _toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, float) and not math.isfinite(v):
+        return "nan" if math.isnan(v) else ("inf" if v > 0 else "-inf")
+    if isinstance(v, (int, float)):
+        return repr(v)
+    if isinstance(v, str):
+        return json.dumps(v)  # a TOML basic string accepts JSON's escapes
+    if isinstance(v, list):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{" + ", ".join(f"{json.dumps(k)} = {_toml_value(x)}" for k, x in v.items() if x is not None) + "}"
+    raise TypeError(v)
+
+
+def dumps_toml(doc: dict) -> str:
+    """TOML of ``doc``: top-level values, then one ``[table]`` per dict (arrays of tables inline)."""
+    lines = [f"{json.dumps(k)} = {_toml_value(v)}" for k, v in doc.items() if not isinstance(v, dict) and v is not None]
+    for k, v in doc.items():
+        if isinstance(v, dict):
+            lines += ["", f"[{json.dumps(k)}]"] + [f"{json.dumps(a)} = {_toml_value(b)}" for a, b in v.items()
+                                                  if b is not None]
+    return "\n".join(lines) + "\n"
+
+
+def _paths(doc, prefix=()):
+    """Every path (tuple of keys and indices) below ``doc``."""
+    items = doc.items() if isinstance(doc, dict) else enumerate(doc) if isinstance(doc, list) else ()
+    for k, v in items:
+        yield prefix + (k,)
+        if len(prefix) < 4:
+            yield from _paths(v, prefix + (k,))
+
+
+def _set(doc, path, value=None, delete=False):
+    import copy
+
+    doc = copy.deepcopy(doc)
+    node = doc
+    for k in path[:-1]:
+        node = node[k]
+    if delete:
+        del node[path[-1]]
+    else:
+        node[path[-1]] = value
+    return doc
+
+
+@st.composite
+def mutated_file(draw, doc: dict, fmt: str) -> tuple[bytes, bool]:
+    """Bytes of a file derived from the valid document ``doc`` (``fmt``: ``"toml"`` or ``"json"``),
+    and whether they replace the file as a whole (no field of it is left to name)."""
+    if draw(st.integers(0, 9)) == 0:  # something that is no such file at all
+        return draw(st.sampled_from(NO_SUCH_FILE)), True
+    paths = list(_paths(doc))
+    op = draw(st.sampled_from(["replace", "replace", "replace", "delete", "add", "deep"]))
+    path = draw(st.sampled_from(paths))
+    if op == "replace":
+        doc = _set(doc, path, draw(st.sampled_from(LEAVES)))
+    elif op == "delete":
+        doc = _set(doc, path, delete=True)
+    elif op == "deep":
+        doc = _set(doc, path, _deep(draw(st.sampled_from([3, 40, DEEP]))))
+    else:
+        parents = [p for p in [()] + paths if isinstance(_get(doc, p), dict)]
+        parent = draw(st.sampled_from(parents))
+        doc = _set(doc, parent + (draw(st.sampled_from(["colour", "x" * 100, ""])),), draw(st.sampled_from(LEAVES)))
+    try:
+        text = (dumps_toml(doc) if fmt == "toml" else json.dumps(doc)).encode()
+    except RecursionError:  # too deep for the test's own writer: the deep case as a whole file
+        text = b"[" * DEEP * 10
+    tail = draw(st.integers(0, 5))
+    if tail == 0 and text:  # truncated
+        text = text[:draw(st.integers(0, len(text) - 1))]
+    elif tail == 1:  # binary bytes put in
+        at = draw(st.integers(0, len(text)))
+        text = text[:at] + draw(st.binary(min_size=1, max_size=16)) + text[at:]
+    return text, False
+
+
+def _get(doc, path):
+    for k in path:
+        doc = doc[k]
+    return doc
+
+
+def _valid_coco() -> dict:
+    kp = [0.0] * 51
+    kp[0:3], kp[30:33] = [50, 40, 2], [70, 20, 2]  # nose, right wrist above it: hand up
+    return {"images": [{"id": 1, "file_name": "img1.jpg", "width": 200, "height": 100}],
+            "annotations": [{"image_id": 1, "iscrowd": 0, "segmentation": [[10, 10, 110, 10, 110, 60, 10, 60]],
+                             "keypoints": kp}]}
+
+
+@pytest.fixture(scope="module")
+def valid_plan(tmp_path_factory) -> dict:
+    """A short plan of the real ``plan fastest --save`` (10 cm on the static tray)."""
+    path = tmp_path_factory.mktemp("plan") / "plan.json"
+    r = run_cli(["plan", "fastest", "--tray", "static", "--distance", "0.1", "--save", str(path)])
+    assert r.rc == 0, r.err
+    return json.loads(path.read_text())
+
+
+def _input_kinds(plan: dict):
+    """kind -> (valid document, format, argv with {file} and {out})."""
+    import tomllib
+
+    from traydesign import uncertainty
+    from traydesign.waiter import scene
+
+    return {
+        "config": (tomllib.loads(FILES["valid.toml"].decode()), "toml",
+                   ["simulate", "--config", "{file}", "--duration", "0.5"]),
+        "uncertainty": (tomllib.loads(uncertainty.DEFAULT_TOML), "toml",
+                        ["study", "robustness", "--uncertainty", "{file}", "--samples", "1", "--candidates", "lqr",
+                         "--duration", "1", "--jobs", "1", "--no-progress", "--out", "{out}"]),
+        "scene": (tomllib.loads(scene.DEFAULT_SCENE_TOML), "toml",
+                  ["demo", "waiter", "--scene", "{file}", "--duration", "0.1", "--law", "python"]),
+        "annotations": (_valid_coco(), "json", ["waiter", "label-coco", "--annotations", "{file}", "--out", "{out}"]),
+        "plan": (plan, "json", ["simulate", "--plan", "{file}", "--duration", "1"]),
+    }
+
+
+INPUT_KINDS = ("config", "uncertainty", "scene", "annotations", "plan")
+
+
+@pytest.mark.parametrize("kind", INPUT_KINDS)
+@settings(max_examples=max(EXAMPLES // 5, INPUT_EXAMPLES), deadline=None, derandomize=EXAMPLES == 0, database=None,
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large,
+                                 HealthCheck.function_scoped_fixture])
+@given(data=st.data())
+def test_fuzz_input_files(valid_plan, tmp_path_factory, kind, data):
+    doc, fmt, argv = _input_kinds(valid_plan)[kind]
+    content, whole = data.draw(mutated_file(doc, fmt), label="file")
+    cwd = tmp_path_factory.mktemp("cwd")
+    f = cwd / f"input.{fmt}"
+    f.write_bytes(content)
+    argv = [a.format(file=f, out=cwd / "out") for a in argv]
+    with _AddressSpace(MEMORY_HEADROOM):
+        r = run_cli(argv, cwd=cwd)
+    _check(argv, r.rc, r.err)
+    if r.rc == 2 and whole:  # no field to name: the one line names the option the file came from, or the file
+        assert kind in r.err or "input." in r.err, (content[:300], r.err)
+
+
+@pytest.mark.parametrize("kind", INPUT_KINDS)
+def test_no_such_file_of_any_kind_is_one_line_naming_it(valid_plan, tmp_path, kind):
+    """Every whole-file replacement of :data:`NO_SUCH_FILE` on every kind, deterministically."""
+    _, fmt, argv = _input_kinds(valid_plan)[kind]
+    f = tmp_path / f"input.{fmt}"
+    for i, content in enumerate(NO_SUCH_FILE):
+        f.write_bytes(content)
+        args = [a.format(file=f, out=tmp_path / f"out{i}") for a in argv]
+        with _AddressSpace(MEMORY_HEADROOM):
+            r = run_cli(args, cwd=tmp_path)
+        _check(args, r.rc, r.err)
+        if r.rc == 2:  # (an empty TOML file is a valid one: every key has its default)
+            assert kind in r.err or "input." in r.err, (content[:60], r.err)
+            assert not (tmp_path / f"out{i}").exists()
+
+
+def test_input_file_mutations_reach_the_checks_and_the_work(valid_plan):
+    """The valid documents really are valid (so mutations start from files the commands accept),
+    and the TOML writer of the fuzz writes what ``tomllib`` reads back."""
+    import tomllib
+
+    for kind, (doc, fmt, _) in _input_kinds(valid_plan).items():
+        if fmt == "toml":
+            assert tomllib.loads(dumps_toml(doc)) == doc, kind
+    tree = {"a": [1.5, float("inf")], "t": {"k": [{"x": "y\x00"}], "b": True}}
+    back = tomllib.loads(dumps_toml(tree))
+    assert back["t"] == tree["t"] and back["a"][0] == 1.5 and math.isinf(back["a"][1])

@@ -8,6 +8,7 @@ import json
 import math
 import shutil
 import subprocess
+from dataclasses import replace
 from pathlib import Path
 
 import casadi as ca
@@ -21,6 +22,7 @@ from traydesign.cli import main
 from traydesign.codegen import StepOptions, build_step, emit, verify
 from traydesign.codegen.binding import CompiledStep, PythonStep
 from traydesign.codegen.step import (STATUS_BAD_DT, STATUS_BAD_MEASUREMENT, STATUS_BAD_STATE, STATUS_STARTUP,
+                                     default_options,
                                      LawSpec, reduced_state_function)
 from traydesign.controllers.base import Hold, Observation, Schedule, Trapezoid
 from traydesign.controllers.lqr import LQRController, design_lqr
@@ -334,18 +336,25 @@ def test_no_heap_allocation_per_step_under_valgrind(folder, tmp_path):
     assert counts[0] <= 5
 
 
-@needs_gcc
-def test_example_reproduces_python_on_the_recorded_log(folder, spec):
-    out, _ = folder
+def example_matches_python(out, spec):
+    """Run the emitted example on its recorded log: its commands equal the Python step's replay
+    to 1e-12 and its status codes exactly; returns the log and the Python states."""
     log = emit.read_csv(out / emit.INPUT_LOG)
-    assert np.isnan(log[:, 1]).sum() == 5  # the recorded dropout
     p = subprocess.run([str(out / emit.EXAMPLE), str(out / emit.INPUT_LOG)], capture_output=True, text=True)
     assert p.returncode == 0
     printed = emit.read_csv_text(p.stdout)
-    vw, vb, st, _ = verify.replay(PythonStep(spec), log)
+    vw, vb, st, states = verify.replay(PythonStep(spec), log)
     assert printed.shape == (len(log), 8)
     assert np.max(np.abs(printed[:, 1:4] - vw)) <= 1e-12 and np.max(np.abs(printed[:, 4:7] - vb)) <= 1e-12
     np.testing.assert_array_equal(printed[:, 7].astype(int), st)
+    return log, states
+
+
+@needs_gcc
+def test_example_reproduces_python_on_the_recorded_log(folder, spec):
+    out, _ = folder
+    log, _ = example_matches_python(out, spec)
+    assert np.isnan(log[:, 1]).sum() == 5  # the recorded dropout
     # make check passes on the emitted files, and fails on a tampered expectation
     assert subprocess.run(["make", "-s", "-C", str(out), "check"], capture_output=True).returncode == 0
     exp = (out / emit.EXPECTED).read_text().splitlines()
@@ -507,17 +516,26 @@ def test_holt_step_estimator_equals_measurement_estimator_update():
     assert np.abs(s[0] - p).max() > 1e-3
 
 
-def test_holt_restart_stores_zero_trend():
-    """After a bad dt the holt estimator restarts like Estimator.initial: l = p, b = 0."""
-    py = PythonStep(build_step("lqr", SYSTEM, HOLT))
-    spec = py.spec
+def run_then_bad_dt(options, p, steps):
+    """The LQR step with ``options``: ``steps`` valid steps of a tray moving 1 cm a step from
+    ``p`` below a pivot at the origin, then one bad dt; returns ``(py, state after the valid
+    steps, state after the bad dt)``."""
+    py = PythonStep(build_step("lqr", SYSTEM, options))
     state = py.init(None, None)
-    p = np.array([0.02, 0.0, -0.6])
-    for k in range(5):
+    for k in range(steps):
         _, _, state, _ = py.step(p + 0.01 * k, np.zeros(3), 0.0, 0.04, state)
-    assert np.abs(spec.field(state, "v_tray_hat")).max() > 0.05
+    moved = state
     _, _, state, status = py.step(p, np.zeros(3), 0.0, -1.0, state)
     assert status & STATUS_BAD_DT
+    return py, moved, state
+
+
+def test_holt_restart_stores_zero_trend():
+    """After a bad dt the holt estimator restarts like Estimator.initial: l = p, b = 0."""
+    p = np.array([0.02, 0.0, -0.6])
+    py, moved, state = run_then_bad_dt(HOLT, p, 5)
+    spec = py.spec
+    assert np.abs(spec.field(moved, "v_tray_hat")).max() > 0.05
     _, _, state, status = py.step(p + 0.3, np.zeros(3), 0.0, 0.04, state)
     assert status == STATUS_STARTUP
     np.testing.assert_array_equal(spec.field(state, "v_tray_hat"), np.zeros(3))
@@ -545,7 +563,13 @@ def test_estimator_options_are_validated():
     with pytest.raises(ValueError, match="alpha: only the holt estimator"):
         StepOptions(alpha=0.3)
     with pytest.raises(ValueError, match="estimator: unknown"):
+        StepOptions(estimator="particle")
+    with pytest.raises(ValueError, match="kalman: the kalman estimator needs"):
         StepOptions(estimator="kalman")
+    with pytest.raises(ValueError, match="kalman: designed for a period of 0.04 s"):
+        StepOptions(estimator="kalman", kalman=KALMAN.kalman, period=0.02)
+    with pytest.raises(ValueError, match="kalman: only the kalman estimator"):
+        StepOptions(kalman=KALMAN.kalman)
 
 
 def test_estimator_cli_errors_are_one_line(capsys):
@@ -565,8 +589,8 @@ def test_lqr_default_estimator_is_ema_and_mpc_default_is_the_scoreboards():
     assert lqr == StepOptions(estimator_source=lqr.estimator_source)  # every other field the CLI default
     est = hardware_estimator()
     mpc = default_options("mpc", SYSTEM)
-    assert (mpc.estimator, mpc.alpha, mpc.beta) == (est.kind, est.alpha, est.beta)
-    assert mpc.tray_estimator() == est  # holt with the level passed on
+    assert mpc.estimator == est.kind
+    assert mpc.tray_estimator() == est  # the estimator rule's choice (a holt level or the Kalman filter)
     assert default_options("mpc", SYSTEM, estimator="ema").estimator == "ema"
 
 
@@ -576,3 +600,125 @@ def test_manifest_records_the_ema_estimator(folder):
     man = json.loads((out / "controller.json").read_text())
     assert man["parameters"]["estimator"]["kind"] == "ema" and man["parameters"]["estimator"]["tau_s"] == 0.02
     assert res["estimator"]["kind"] == "ema"
+
+
+# --- the Kalman tray estimator -----------------------------------------------------------------
+KALMAN = default_options("lqr", SYSTEM, estimator="kalman")
+#: the same filter for a tray measurement two periods late
+KALMAN_LATE = StepOptions(estimator="kalman", kalman=replace(KALMAN.kalman, latency=2))
+
+
+def test_kalman_default_is_the_rules_kalman_filter_for_the_system():
+    from traydesign.controllers.measurement import KalmanEstimator
+
+    kf = KALMAN.kalman
+    assert isinstance(kf, KalmanEstimator) and kf.period == KALMAN.period
+    assert kf.omega == pytest.approx(2 * math.pi / SYSTEM.swing_period(), rel=0.02)
+    assert KALMAN.tray_estimator() is kf
+    rec = KALMAN.estimator_dict()
+    assert rec["kind"] == "kalman" and rec["gain"] == kf.gain.tolist()
+
+
+def _kalman_run(law, seed, options=KALMAN):
+    """The Kalman step with ``law`` on random tray and moving-pivot positions and random h, next
+    to KalmanEstimator.update fed the step's commanded acceleration (v_cmd - v_ref) / h: max
+    errors of the filter state and of the law's tray direction ((v - v_prev) / (1e-3 h) for the
+    delta law), the rate the law sees, and the accelerations fed."""
+    est = options.kalman
+    spec = build_step("delta", SYSTEM, options, law=law)
+    py = PythonStep(spec)
+    rng = np.random.default_rng(seed)
+    state, s = py.init(None, None), None
+    rp = np.array([0.1, -0.05, 0.0])
+    err = {"state": 0.0, "direction": 0.0, "rate": 0.0}
+    accels = []
+    for k in range(400):
+        rp = rp + rng.normal(0.0, 0.01, 3) * [1, 1, 0]
+        p = rp + np.array([0.03, -0.02, -0.3]) + rng.normal(0.0, 0.01, 3)
+        h = rng.uniform(0.005, 0.9)
+        v_in, v_ref = spec.field(state, "v_cmd").copy(), spec.field(state, "v_ref").copy()
+        vw, _, state, status = py.step(p, rp, 0.0, h, state)
+        if s is None:
+            s = est.initial(p[:2], rp[:2])
+            assert status == STATUS_STARTUP
+        else:
+            a = (v_in - v_ref) / h
+            accels.append(a)
+            s, p_hat, rate_hat = est.update(s, p[:2], h, rp[:2], 0.0, a)
+            assert status == 0
+            d = np.array([*(p_hat - rp[:2]), p[2] - rp[2]])
+            d /= np.linalg.norm(d)
+            err["direction"] = max(err["direction"], float(np.abs((vw[:2] - v_in) / (1e-3 * h) - d[:2]).max()))
+            rate = spec.field(state, "v_tray_hat")[:2] - spec.field(state, "v_pivot_hat")[:2]
+            err["rate"] = max(err["rate"], float(np.abs(rate - rate_hat).max()))
+        err["state"] = max(err["state"], float(np.abs(spec.field(state, "kalman") - s.ravel()).max()))
+    return err, np.array(accels), s
+
+
+@pytest.mark.parametrize("options", [KALMAN, KALMAN_LATE], ids=["latency0", "latency2"])
+def test_kalman_step_estimator_equals_kalman_estimator_update(options):
+    """The step's Kalman recursion (state field kalman = KalmanEstimator's state, input the
+    commanded acceleration) is KalmanEstimator.update to 1e-12, with the delta law (the law sees
+    r_pivot + e + b as the tray position, the pivot's velocity plus e_dot as the tray's) and
+    with a law damping the measured pivot velocity (the command moves: a known input of
+    m/s^2); without latency and for a measurement two periods late (pivot and acceleration
+    history in the state)."""
+    err, _, s = _kalman_run(_delta_law(), 22, options)
+    assert err["state"] <= 1e-12 and err["rate"] <= 1e-12
+    assert err["direction"] <= 1e-9  # (v - v_prev) / (c h) loses ~1e-13 / 1e-5 of precision
+    assert np.abs(s[2]).max() > 1e-3  # the rest offset was learned (the tray hangs off the pivot)
+    x, z = ca.SX.sym("x", 10), ca.SX.sym("z", 0)
+    damping = LawSpec("damping", ca.Function("damping_law", [x, z], [-0.8 * x[6:8], z], ["x", "z"], ["u", "z_next"]))
+    err, accels, _ = _kalman_run(damping, 23, options)
+    assert err["state"] <= 1e-12 and err["rate"] <= 1e-12
+    assert np.abs(accels).max() > 0.05  # the known input was exercised
+
+
+def test_kalman_restart_stores_the_measured_offset():
+    """After a bad dt the Kalman estimator restarts like KalmanEstimator.initial: e = r_tray -
+    r_pivot, e_dot = b = 0, and the command in effect as v_ref."""
+    p = np.array([0.02, 0.0, -0.3])
+    py, moved, state = run_then_bad_dt(KALMAN, p, 8)
+    spec = py.spec
+    assert np.abs(spec.field(moved, "kalman")[2:4]).max() > 0.01
+    _, _, state, status = py.step(p + 0.3, np.full(3, 0.1), 0.0, 0.04, state)
+    assert status == STATUS_STARTUP
+    np.testing.assert_allclose(spec.field(state, "kalman"), [*(p + 0.3 - 0.1)[:2], 0, 0, 0, 0], atol=1e-15)
+    np.testing.assert_array_equal(spec.field(state, "v_ref"), spec.field(state, "v_cmd"))
+
+
+@needs_gcc
+def test_kalman_compiled_equals_python_on_random_inputs_and_the_recorded_log(tmp_path):
+    """The whole pipeline with the Kalman estimator: C equals the Python step to 1e-12 on random
+    states and on the recorded closed-loop log (with its dropout), and the example replays it."""
+    from traydesign.codegen import codegen
+
+    out = tmp_path / "kalman"
+    res = codegen("lqr", SYSTEM, out, KALMAN, n_verify=2000, bench=False)
+    assert res["verified"] and res["random_cases"]["max_abs_err"] <= 1e-12
+    assert res["log"]["max_abs_err"] <= 1e-12 and res["log"]["status_match"]
+    assert res["estimator"]["kind"] == "kalman"
+    spec = build_step("lqr", SYSTEM, KALMAN)
+    log, states = example_matches_python(out, spec)
+    # the log exercised the filter: a swinging tray (rates of cm/s) and the dropout's restart
+    assert np.abs(spec.field(states, "kalman")[:, 2:4]).max() > 0.02
+    assert np.isnan(log[:, 1]).sum() == 5
+    man = json.loads((out / "controller.json").read_text())
+    assert man["parameters"]["estimator"]["gain"] == KALMAN.kalman.gain.tolist()
+    assert "kalman" in man["state"]["layout"] and "v_ref" in man["state"]["layout"]
+
+
+@needs_gcc
+def test_kalman_with_latency_compiled_equals_python(tmp_path):
+    spec = build_step("lqr", SYSTEM, KALMAN_LATE)
+    assert spec.layout["kalman"][1] == 6 + 4 * 2
+    emit.emit(spec, SYSTEM, tmp_path)
+    res = verify.compare(CompiledStep(emit.build(tmp_path)), spec, verify.random_cases(spec, 2000, seed=6))
+    assert res["max_abs_err"] <= 1e-12 and res["status_mismatches"] == 0
+    assert res["status_counts"].get(0, 0) > 100  # the filter ran (not only startups and holds)
+
+
+def test_kalman_cli_choice_takes_no_holt_weights(capsys):
+    assert main(["codegen", "--estimator", "kalman", "--alpha", "0.4", "--out", "/nonexistent/x"]) == 2
+    err = capsys.readouterr().err
+    assert "alpha" in err and len(err.strip().splitlines()) == 1

@@ -296,9 +296,11 @@ _any = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.floats(min_v
 @needs_gcc
 @settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(rt=st.lists(_any, min_size=3, max_size=3), rp=st.lists(_any, min_size=3, max_size=3), yaw=_any,
-       dt=st.one_of(_any, st.floats(min_value=1e-6, max_value=1.0)),
-       state=st.lists(st.one_of(_any, st.sampled_from([0.0, 1.0, 2.0])), min_size=22, max_size=22))
-def test_random_inputs_finite_within_limits_and_equal(compiled, py_step, spec, rt, rp, yaw, dt, state):
+       dt=st.one_of(_any, st.floats(min_value=1e-6, max_value=1.0)), data=st.data())
+def test_random_inputs_finite_within_limits_and_equal(compiled, py_step, spec, rt, rp, yaw, dt, data):
+    nx = sum(n for _, n in spec.layout.values())  # the state as the step lays it out (estimator fields included)
+    assert nx == spec.nx == compiled.nx
+    state = data.draw(st.lists(st.one_of(_any, st.sampled_from([0.0, 1.0, 2.0])), min_size=nx, max_size=nx))
     compiled.init(), py_step.init()  # the same (fresh) QP workspaces on both paths
     out_c = compiled.step(rt, rp, yaw, dt, state)
     out_p = py_step.step(rt, rp, yaw, dt, state)
@@ -485,16 +487,34 @@ def test_external_includes_are_checked():
 # --- estimator and weights in the manifest -----------------------------------------------------
 @needs_gcc
 def test_manifest_records_the_scoreboards_estimator(folder):
+    """The default MPC folder carries the estimator the rule picks for the scoreboard's hardware
+    loop (whichever family that is), in the manifest and the header, and its state fields."""
     from traydesign.controllers.candidates import hardware_estimator
+    from traydesign.controllers.measurement import estimator_from
 
     out, res = folder
-    est = hardware_estimator()
+    est = hardware_estimator()  # ESTIMATOR_RULE, as the scoreboard's hardware loop applies it
+    assert OPTIONS.tray_estimator() == est
     man = json.loads((out / "controller.json").read_text())
     rec = man["parameters"]["estimator"]
-    assert (rec["kind"], rec["alpha"], rec["beta"]) == (est.kind, est.alpha, est.beta)
-    assert "hardware_estimator" in rec["source"] and res["estimator"] == rec
-    header = (out / "traydesign_ctrl.h").read_text()
-    assert "Holt level + trend" in header and f"alpha = {est.alpha:g}, beta = {est.beta:g}" in header
+    assert rec["kind"] == est.kind and "hardware_estimator" in rec["source"] and res["estimator"] == rec
+    recorded = {k: rec[k] for k in est.as_dict() if k != "position"}  # the manifest spells the position out
+    assert estimator_from({**est.as_dict(), **recorded}) == est
+    text = (out / "traydesign_ctrl.h").read_text()
+    header = " ".join(ln.strip().lstrip("*").strip() for ln in text.splitlines())
+    layout, fields = man["state"]["layout"], man["state"]["fields"]
+    assert sum(f["size"] for f in layout.values()) == man["state"]["nx"] and set(fields) == set(layout) - {"z"}
+    if est.kind == "kalman":
+        expect = ["steady-state Kalman filter", f"omega = {est.omega:.6g} rad/s",
+                  "K = ({:.6g}, {:.6g}, {:.6g})".format(*est.gain)]
+        assert rec["gain"] == est.gain.tolist() and "Kalman state" in fields["kalman"]
+        assert layout["kalman"]["size"] == 6 + 4 * est.latency and layout["v_ref"]["size"] == 2
+    elif est.kind == "holt":
+        expect = ["Holt level + trend", f"alpha = {est.alpha:g}, beta = {est.beta:g}"]
+        assert "kalman" not in layout
+    else:
+        pytest.fail(f"the codegen MPC cannot carry the rule's {est.label()}")
+    assert all(e in header for e in expect) and "the same exponential smoothing" not in header, expect
 
 
 def test_manifest_weights_are_the_ones_the_qp_was_built_with(spec):

@@ -196,6 +196,7 @@ def test_too_fine_a_period_is_refused_before_solving(monkeypatch):
         raise AssertionError("solved")
 
     monkeypatch.setattr(F, "_run", no_solve)
+    monkeypatch.setattr(F, "solve_blocks", no_solve)
     with pytest.raises(ValueError, match="bang-bang move .* more than 400 intervals"):
         F.plan_fastest(PAPER, 1.0, period=1e-9)
 
@@ -237,7 +238,7 @@ def test_grid_search_starts_at_the_larger_estimate_from_below(monkeypatch):
 
     monkeypatch.setattr(F, "_run", run)
     plan = F.plan_fastest(PAPER, 1.0, a_max=1.0, j_max=5.0, v_max=1.0, robust_offset=0.05, directions=2,
-                          period=0.04, accept=False)
+                          period=0.04, accept=False, solver=F.Solver.FACETS)
     assert grid == [(50, F.GRID_MAX_ITER), (50 + F.GRID_STEP, F.GRID_MAX_ITER)]
     assert plan.status == "optimal" and len(plan.accel) == 50 + F.GRID_STEP and plan.iterations == 5 + 5 + 9 + 9
     assert F._ipopt(10)["ipopt.acceptable_iter"] == F.ACCEPTABLE_ITER < 15
@@ -256,3 +257,66 @@ def test_robust_reach_is_the_offset_the_object_survives_at_rest():
     assert F.rest_margin(F.displaced(short, edge, 0.0)) >= F.DEFAULT_MARGIN
     assert F.rest_margin(F.displaced(short, edge + 2e-4, 0.0)) < F.DEFAULT_MARGIN
     assert F.robust_reach(paper.with_(mu=0.001), 0.05) == 0.0  # not even the nominal object keeps it
+
+
+def _no_solve(monkeypatch):
+    def no_solve(*a, **k):
+        raise AssertionError("solved")
+
+    monkeypatch.setattr(F, "_run", no_solve)
+    monkeypatch.setattr(F, "solve_blocks", no_solve)
+
+
+def test_a_move_beyond_the_interval_limit_is_refused_before_solving(monkeypatch, capsys):
+    # bang-bang at a_max is a lower bound on the duration: 2 sqrt(D / a_max) (or the trapezoid at v_max)
+    assert F.bang_bang_time(1.0, 1e-4) == pytest.approx(200.0)
+    assert F.bang_bang_time(1.0, 1.0, v_max=0.1) == pytest.approx(10.1)
+    assert F.bang_bang_time(1.0, 1.0, v_max=5.0) == pytest.approx(2.0)
+    _no_solve(monkeypatch)
+    for a_max in ("1e-6", "1e-4"):
+        err = _one_line(capsys, ["plan", "fastest", "--a-max", a_max])
+        assert err.startswith("traydesign plan fastest: error: a-max: ") and "at least" in err
+    err = _one_line(capsys, ["plan", "fastest", "--v-max", "1e-3"])
+    assert err.startswith("traydesign plan fastest: error: v-max: ")
+    with pytest.raises(ValueError, match="a_max: .* more than 10 intervals"):
+        F.plan_fastest(PAPER, 1.0, a_max=0.5, n=10)  # 2.83 s on 10 intervals of at most 0.22 s
+    with pytest.raises(ValueError, match="the longest plan"):
+        F.plan_fastest(STATIC, 1.0, "static", a_max=1e-5)
+
+
+def test_the_nominal_plan_is_no_faster_than_bang_bang(nominal_plan):
+    assert nominal_plan.T >= F.bang_bang_time(1.0, 3.0)
+
+
+def _one_line(capsys, argv) -> str:
+    assert _rc(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1
+    return err[0]
+
+
+def test_period_and_intervals_together_are_refused(monkeypatch, capsys):
+    _no_solve(monkeypatch)
+    err = _one_line(capsys, ["plan", "fastest", "--period", "0.04", "--intervals", "40"])
+    assert err.startswith("traydesign plan fastest: error: intervals: not with --period")
+
+
+def test_save_is_checked_before_solving(monkeypatch, tmp_path, capsys):
+    _no_solve(monkeypatch)
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    for target in (blocker / "plan.json", tmp_path):
+        err = _one_line(capsys, ["plan", "fastest", "--tray", "static", "--save", str(target)])
+        assert err.startswith("traydesign plan fastest: error: save: ")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["file"]
+
+
+def test_every_error_of_the_command_names_the_option_one_way(monkeypatch, capsys):
+    # argparse's own errors and the planner's ValueErrors read alike: the command, then the option
+    _no_solve(monkeypatch)
+    for argv, option in ((["--a-max", "0"], "a-max"), (["--a-max", "1e-6"], "a-max"),
+                         (["--a-max", "500"], "a-max"), (["--intervals", "3"], "intervals"),
+                         (["--robust-offset", "1"], "robust-offset"), (["--period", "2"], "period")):
+        err = _one_line(capsys, ["plan", "fastest", *argv])
+        assert err.startswith(f"traydesign plan fastest: error: {option}"), err
+        assert "_" not in err.split("error: ")[1].split()[0], err

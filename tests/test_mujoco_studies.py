@@ -37,21 +37,58 @@ def test_validate_mujoco_json(monkeypatch):
     pts = {p["variant"]: p for p in out["points"]}
     assert set(pts) == {"static", "hanging"}
     for p in out["points"]:
-        assert {"case", "s_min", "slip_max_m", "agree"} <= set(p)
-    # a = 1 > mu g on the static tray: negative margin, and the box slides in MuJoCo (tens of mm)
-    assert pts["static"]["s_min"] < 0 and pts["static"]["slip_max_m"] > 0.01 and pts["static"]["agree"] is True
-    # the hanging tray keeps it: positive margin, MuJoCo creep far below 1 mm; same swing in both engines
-    assert pts["hanging"]["s_min"] > 0 and pts["hanging"]["slip_max_m"] < 1e-4 and pts["hanging"]["agree"] is True
-    assert pts["hanging"]["swing_deg_max_mujoco"] == pytest.approx(pts["hanging"]["swing_deg_max_traydesign"],
-                                                                   abs=0.05)
-    assert out["agreement"] == 1.0
+        assert {"case", "s_min", "regime", "slip_max_m", "slip_coulomb_m", "creep_bound_m"} <= set(p)
+        assert "agree" not in p
+    # a = 1 > mu g on the static tray: negative margin; the box slides tens of mm in MuJoCo, and the Coulomb
+    # block driven by the rigid model's forces (exact for a static tray) slides as far within 25 %
+    st = pts["static"]
+    assert st["s_min"] < 0 and st["regime"] == "slides" and st["slip_max_m"] > 0.01
+    assert st["slip_max_m"] == pytest.approx(st["slip_coulomb_m"], rel=0.25)
+    # the hanging tray keeps it: positive margin, MuJoCo creep within the contact's elastic bound, no Coulomb slip
+    hg = pts["hanging"]
+    assert hg["s_min"] > 0 and hg["regime"] == "holds" and hg["slip_coulomb_m"] == 0.0
+    assert hg["slip_max_m"] < hg["creep_bound_m"] < 1e-4
+    assert hg["swing_deg_max_mujoco"] == pytest.approx(hg["swing_deg_max_traydesign"], abs=0.05)
+    # the sliding point ran again at half the step: converged
+    conv = out["convergence"]
+    assert [r["case"] for r in conv["points"]] == [st["case"]]
+    assert conv["half_timestep_s"] == conv["timestep_s"] / 2 and conv["converged"] is True
+    assert conv["points"][0]["slip_m"] == st["slip_max_m"]
+    assert [c["holds"] for c in out["claims"]] == [True, True, True]
 
 
-def test_verdict_bands():
-    v = mujoco_crosscheck.verdict
-    assert v(0.05, 0.1, 1e-5) is True and v(0.05, 0.1, 0.01) is False
-    assert v(-0.05, 0.1, 0.01) is True and v(-0.05, 0.1, 1e-5) is False
-    assert v(1e-4, 0.1, 0.5) is None  # inside the band: marginal
+def test_validate_mujoco_fails_when_the_slip_is_not_converged(monkeypatch, capsys):
+    # the same tiny run with a tolerance no two step sizes meet: the check must fail the validation
+    cfg = tiny_crosscheck()
+    cfg["variants"] = ["static"]
+    cfg["convergence"] = {"rel": 0.0, "abs_m": 0.0}
+    monkeypatch.setattr(mujoco_crosscheck, "config", lambda quick=False: cfg)
+    rc, text = run_cli(["validate", "mujoco", "--jobs", "1", "--no-progress"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 1 and "NOT CONVERGED" in text
+    assert len(err) == 1 and "not converged" in err[0] and "static a=1" in err[0]
+
+
+def test_coulomb_block_slides_as_the_closed_form():
+    # a block of 0.2 kg held by friction 0.1 N pushed with 0.3 N for 0.5 s (then released): it slides with
+    # (0.3 - 0.1) / 0.2 = 1 m/s^2 to 0.5 m/s, then friction stops it within v^2 / (2 * 0.5 m/s^2)
+    m, f_push, f_fric, T, dt = 0.2, 0.3, 0.1, 0.5, 1e-3
+    t = np.arange(0.0, 2.0, dt)
+    f = np.zeros((len(t), 2, 3))
+    f[:, :, 2] = m * 9.81 / 2  # two contacts share the weight
+    f[t < T, 0, 0] = f_push  # along +x on one contact: the block slides toward -x
+    mu = f_fric / (m * 9.81)
+    x = mujoco_crosscheck.coulomb_slip(t, f, mu, m)
+    a, v = (f_push - f_fric) / m, (f_push - f_fric) / m * T
+    assert x == pytest.approx(a * T**2 / 2 + v**2 / (2 * f_fric / m), rel=5e-3)
+    f[:, 0, 0] = 0.9 * f_fric  # below the friction limit: it never moves
+    assert mujoco_crosscheck.coulomb_slip(t, f, mu, m) == 0.0
+
+
+def test_margin_regimes():
+    r = mujoco_crosscheck.regime
+    assert r(0.05, 0.1) == "holds" and r(-0.05, 0.1) == "slides"
+    assert r(1e-4, 0.1) == "marginal" and r(-1e-4, 0.1) == "marginal"  # inside the band
 
 
 def test_hardware_slip_tiny():
@@ -127,5 +164,5 @@ def test_simulate_engine_mujoco_json():
     assert rc == 0 and json.loads(text)["swing_deg_max"] > 5
     assert run_cli(["simulate", "--engine", "mujoco", "--point-mass"])[0] == 2
     assert run_cli(["simulate", "--engine", "mujoco", "--solver", "cvxpy"])[0] == 2
-    assert run_cli(["simulate", "--engine", "mujoco", "--dt", "0.0025"])[0] == 2  # not a multiple of 1 ms
+    assert run_cli(["simulate", "--engine", "mujoco", "--dt", "0.0011"])[0] == 2  # not a multiple of the step
     assert run_cli(["validate", "mujoco", "--jobs", "0"])[0] == 2

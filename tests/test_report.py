@@ -4,9 +4,7 @@ from __future__ import annotations
 
 import base64
 import json
-import os
 import re
-import subprocess
 from html.parser import HTMLParser
 from pathlib import Path
 
@@ -43,11 +41,12 @@ class CountingRunStudy:
 
 
 @pytest.fixture(scope="module")
-def built(tmp_path_factory):
-    """One quick build shared by the tests (the expensive part: every study on reduced grids)."""
-    out = tmp_path_factory.mktemp("report") / "reports"
-    res = build_report(out, quick=True, progress=False, log=_quiet)
-    return out, res
+def built():
+    """One quick build shared by the tests (the expensive part: every study on reduced grids), the
+    same one the browser tests read (:mod:`quickreport`)."""
+    from quickreport import quick_report
+
+    return quick_report()
 
 
 def _snapshot(folder: Path) -> dict[str, bytes]:
@@ -137,8 +136,9 @@ def test_html_is_self_contained_with_figures_and_claims(built):
         assert base64.b64decode(src.split(",", 1)[1]).startswith(b"\x89PNG")
     assert res.claims and len(p.claim_rows) == len(res.claims)
     for row in p.claim_rows:
-        claim, paper, measured, holds, _study = row
-        assert re.search(r"\d", measured), f"no measured number for claim {claim!r}: {measured!r}"
+        claim, paper, measured, holds, section = row
+        assert re.search(r"\d|none", measured), f"no measured value for claim {claim!r}: {measured!r}"
+        assert re.fullmatch(r"Sec\.\sVII?-[ABC]", section), section
         assert holds in ("yes ✓", "NO ✗", "n/a")
 
 
@@ -441,87 +441,6 @@ def test_claims_come_from_the_studies_in_paper_order():
     assert got[-1] == {"study": "pump-failure", **own[0]}
 
 
-# --------------------------------------------------------------------------- in a real browser
-def _chromium() -> str | None:
-    """A Chromium (or Chrome) on this machine, else None (the browser tests skip; CI needs none)."""
-    import shutil
-
-    for name in ("chromium", "chromium-browser", "google-chrome", "google-chrome-stable", "chrome"):
-        path = shutil.which(name)
-        if path:
-            return path
-    return None
-
-
-CHROMIUM = _chromium()
-needs_chromium = pytest.mark.skipif(CHROMIUM is None, reason="no Chromium on this machine")
-#: the narrowest desktop width the page is designed for
-VIEWPORT_PX = 1280
-
-#: run in the page after load; writes what the tests check into an attribute of <html>
-PROBE = """<script>window.addEventListener("load", function () {
-  var d = document.documentElement, img = document.querySelector("#fig-scoreboard img");
-  d.setAttribute("data-probe", JSON.stringify({
-    scrollWidth: d.scrollWidth, clientWidth: d.clientWidth,
-    bodyFontPx: parseFloat(getComputedStyle(document.body).fontSize),
-    scoreboard: img ? [img.getBoundingClientRect().width, img.naturalWidth] : null}));
-});</script>"""
-
-
-def _chromium_run(tmp_path: Path, *args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
-                           "--no-first-run", f"--user-data-dir={tmp_path / 'profile'}", *args],
-                          check=True, capture_output=True, text=True, timeout=120)
-
-
-def _probe(page: Path, tmp_path: Path) -> dict:
-    """Layout facts of ``page`` rendered at VIEWPORT_PX by Chromium (its DOM after the probe ran)."""
-    probed = tmp_path / "probed.html"
-    probed.write_text(page.read_text(encoding="utf-8").replace("</body>", PROBE + "</body>"), encoding="utf-8")
-    dom = _chromium_run(tmp_path, f"--window-size={VIEWPORT_PX},900", "--virtual-time-budget=5000", "--dump-dom",
-                        probed.as_uri()).stdout
-    m = re.search(r'data-probe="([^"]*)"', dom)
-    assert m, "the probe script did not run"
-    import html as html_mod
-
-    return json.loads(html_mod.unescape(m.group(1)))
-
-
-def _assert_page_fits(info: dict) -> None:
-    # the page never scrolls sideways: wide tables scroll inside their own box
-    assert info["scrollWidth"] <= info["clientWidth"], info
-    if info["scoreboard"]:
-        shown, natural = info["scoreboard"]
-        label_px = F.SCOREBOARD_FONT_PT / 72 * F.PNG_DPI * min(1.0, shown / natural)
-        assert label_px >= info["bodyFontPx"], f"heat-map labels {label_px:.1f} px < body text {info}"
-
-
-@needs_chromium
-def test_headless_screenshot_is_not_blank_and_fits_the_page(built, tmp_path):
-    out, _ = built
-    png = tmp_path / "shot.png"
-    _chromium_run(tmp_path, f"--screenshot={png}", f"--window-size={VIEWPORT_PX},2400", (out / "index.html").as_uri())
-    import matplotlib.image as mpimg
-
-    img = mpimg.imread(png)
-    assert img.ndim == 3 and img.shape[0] > 100 and img.shape[1] == VIEWPORT_PX
-    assert float(np.std(img[..., :3])) > 0.02  # text, tables and figures, not a blank page
-    _assert_page_fits(_probe(out / "index.html", tmp_path))
-
-
-@needs_chromium
-def test_full_size_scoreboard_fits_the_page_and_reads_at_body_size(monkeypatch, tmp_path):
-    """13 candidates x 14 scenarios, as the full build has: no sideways scroll of the page, and
-    the heat map's labels at least as large as the body text."""
-    mod = _scoreboard_module(n_candidates=13, n_scenarios=14)
-    monkeypatch.setattr(study, "available", lambda: {"controllers": mod})
-    monkeypatch.setattr(B, "codegen_summary", lambda *a, **k: (None, None))
-    build_report(tmp_path / "r", quick=True, progress=False, log=_quiet, cache_dir=tmp_path / "cache")
-    info = _probe(tmp_path / "r" / "index.html", tmp_path)
-    assert info["scoreboard"] is not None
-    _assert_page_fits(info)
-
-
 # --------------------------------------------------------------------------- scoreboard rendering
 def _scoreboard_module(n_candidates: int = 4, n_scenarios: int = 3, compute_us: float = 10.0):
     """A study module shaped like the ``controllers`` study (its JSON layout, made-up numbers), to
@@ -702,3 +621,244 @@ def test_no_work_tracker_references_in_report_or_sources(built):
                *sorted((root / "studies").glob("*.py"))]
     hits = [f"{p.relative_to(root)}: {m.group(0)}" for p in sources for m in [pattern.search(p.read_text())] if m]
     assert hits == []
+
+
+# --------------------------------------------------------------------------- the first screen
+def _section_text(html: str, anchor: str) -> str:
+    """The visible text of one h2 section of ``html`` (from its heading to the next h2)."""
+    import html as html_mod
+
+    part = html.split(f'<h2 id="{anchor}">', 1)[1].split("<h2 ", 1)[0]
+    return html_mod.unescape(re.sub(r"<[^>]+>", "", part))
+
+
+def test_summary_comes_first_and_its_numbers_are_the_sections_json(built):
+    """Every number of the summary is listed in data/summary.json with the data file and keys it
+    comes from; each equals that file's value and appears, as printed, in the summary."""
+    from traydesign.report.claims import PAPER_CLAIM_STUDIES
+    from traydesign.report.numbers import fmt
+    from traydesign.report.summary import lookup
+
+    out, res = built
+    html = (out / "index.html").read_text(encoding="utf-8")
+    headings = re.findall(r'<h2 id="([^"]+)"', html)
+    assert headings[:2] == ["summary", "claims"]
+    text = _section_text(html, "summary")
+    facts = json.loads((out / "data" / "summary.json").read_text())["facts"]
+    assert facts
+    data = {p.stem: json.loads(p.read_text()) for p in (out / "data").glob("*.json")}
+    keys = {f["key"] for f in facts}
+    board = res.runs.get("controllers")
+    if board is not None and board.result is not None:
+        assert {"winner", "rule", "worst_ratio"} <= keys
+        assert f"Deploy {board.result.summary['winner']}" in text
+    for f in facts:
+        if f["key"].startswith("claims_"):
+            continue
+        assert lookup(data[f["source"]], f["path"]) == f["value"], f
+        v = f["value"]
+        shown = ([fmt(x, 3) for x in v] if isinstance(v, list) else
+                 [fmt(1e-3 * v, 3)] if f["key"] == "step_ns" else [str(v)] if isinstance(v, str) else [fmt(v, 3)])
+        for s in shown:
+            assert s in text, (f["key"], s)
+    paper = [c for c in data["build"]["claims"] if c["study"] in PAPER_CLAIM_STUDIES]
+    held = sum(c["holds"] is True for c in paper)
+    assert f"{held} of {len(paper)} checked claims hold" in text
+    assert {c["study"] for c in paper} >= {"param-variation", "hardware-profiles"} & set(res.runs)
+
+
+def test_every_claim_that_does_not_hold_says_why(built):
+    out, res = built
+    html = (out / "index.html").read_text(encoding="utf-8")
+    failing = [c for c in res.claims if c["holds"] is False]
+    items = re.findall(r'<ul class="why">(.*?)</ul>', html, flags=re.S)
+    n_items = len(re.findall(r"<li>", items[0])) if items else 0
+    assert n_items == len(failing)
+
+
+def test_sec_vii_a_is_one_section_with_its_three_parts(built):
+    out, res = built
+    html = (out / "index.html").read_text(encoding="utf-8")
+    part = html.split('<h2 id="hardware">', 1)[1].split("<h2 ", 1)[0]
+    for name in ("hardware-profiles", "hardware-slip", "liquid-handling"):
+        if name in res.runs:
+            assert f'<h3 id="{name}">' in part, name
+            if res.runs[name].result is not None:
+                assert f"data/{name}.json" in part, name
+    assert 'href="#hardware"' in html.split("</nav>", 1)[0]  # in the table of contents
+
+
+#: what a reader of the report must never see: (what, pattern)
+INTERNAL_WORDS = (
+    ("a variant's code name", r"\bhanging_lqr\b|\bpoint_mass\b"),
+    ("the build speaking of itself", r"\bthis build\b"),
+    ("cache keys", r"\bcache keys?\b"),
+    ("a placeholder scheduler address", r"tcp://"),
+    ("object files", r"\b\w+\.o\b"),
+    ("a cache-variant name outside a data file name", r"\b[a-z-]+\.paper-code\b(?!\.json)"),
+    ("a Python list repr", r"\['"),
+    ("a LaTeX label as a figure reference", r"Fig\. [a-z]+_[a-z_]+"),
+)
+
+
+def _visible_text(html: str) -> str:
+    import html as html_mod
+
+    html = re.sub(r"data:image/png;base64,[A-Za-z0-9+/=]+", "", html)
+    html = re.sub(r"<style>.*?</style>", "", html, flags=re.S)
+    return html_mod.unescape(re.sub(r"<[^>]+>", " ", html))
+
+
+def test_no_internal_identifiers_in_the_page(built):
+    out, res = built
+    html = (out / "index.html").read_text(encoding="utf-8")
+    text = _visible_text(html)
+    hits = [(what, text[max(0, m.start() - 60):m.end() + 20].replace("\n", " "))
+            for what, pat in INTERNAL_WORDS for m in re.finditer(pat, text)]
+    assert hits == []
+    names = set(res.runs) | {f"{n}.paper-code" for n in res.runs}
+    for h in re.findall(r"<h[23][^>]*>(.*?)</h[23]>", html):
+        assert not any(h.startswith(n + ":") or h == n for n in names), h
+
+
+def test_internal_words_test_catches_each_word():
+    """The patterns above find what they are for (so the page test can fail)."""
+    samples = ["the hanging_lqr margin", "value in this build", "their own cache keys", "tcp://HOST:8786",
+               "daqp/obj/api.o, bnb.o", "param-variation.paper-code: computing", "['5.0'] / ['5.0']",
+               "as the paper's Fig. object_error"]
+    for (what, pat), sample in zip(INTERNAL_WORDS, samples):
+        assert re.search(pat, sample), what
+    assert not re.search(INTERNAL_WORDS[5][1], "`data/param-variation.paper-code.json`")
+
+
+def test_every_section_links_its_data(built):
+    out, res = built
+    html = (out / "index.html").read_text(encoding="utf-8")
+    for anchor in re.findall(r'<h2 id="([^"]+)"', html):
+        if anchor in ("build", "other"):
+            continue
+        assert "data/" in _section_text(html, anchor), anchor
+
+
+# --------------------------------------------------------------------------- figures checked at save time
+def test_built_figures_pass_the_save_time_checks(built):
+    _, res = built
+    assert not [w for w in res.warnings if w.startswith("figure ")]
+
+
+def _line_fig(width_in: float = 5.0):
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(width_in, 3.0))
+    x = np.linspace(0.0, 1.0, 50)
+    ax.plot(x, x, label="diagonal")  # passes through the upper-right corner
+    return fig, ax
+
+
+def test_legend_over_a_line_is_found_and_moved_clear():
+    import matplotlib.pyplot as plt
+
+    from traydesign.report import figcheck
+
+    fig, ax = _line_fig()
+    ax.legend(loc="upper right")
+    assert figcheck.legend_overlaps(fig)
+    figcheck.place_legends(fig)
+    assert figcheck.legend_overlaps(fig) == []
+    plt.close(fig)
+    # nowhere free inside the axes: the legend goes outside, to the right
+    fig, ax = _line_fig()
+    for y in np.linspace(0.0, 1.0, 41):
+        ax.axhline(y, color="0.5", linewidth=0.5)
+    ax.legend(loc="upper right")
+    figcheck.place_legends(fig)
+    assert figcheck.legend_overlaps(fig) == []
+    box = ax.get_legend().get_window_extent()
+    assert box.x0 >= ax.get_window_extent().x1
+    plt.close(fig)
+
+
+def test_legend_clear_of_data_is_not_flagged():
+    import matplotlib.pyplot as plt
+
+    from traydesign.report import figcheck
+
+    fig, ax = _line_fig()
+    ax.legend(loc="upper left")
+    assert figcheck.legend_overlaps(fig) == []
+    plt.close(fig)
+
+
+def test_text_size_is_measured_at_the_embedded_scale():
+    """A PNG wider than the column is shown shrunk: 7 pt text at 150 dpi in a PNG w px wide shows at
+    7 / 72 * 150 * min(1, 1098 / w) px; in a 20 in figure that is below 9 px, in a 5 in one above."""
+    import matplotlib.pyplot as plt
+
+    from traydesign.report import figcheck
+
+    for width_in, small in ((20.0, True), (5.0, False)):
+        fig, ax = _line_fig(width_in)
+        ax.set_title("seven points", fontsize=7)
+        ax.tick_params(labelsize=12)
+        ax.set_xlabel("x (m)", fontsize=12)
+        ax.set_ylabel("y (m)", fontsize=12)
+        nominal_px = int(round(width_in * F.PNG_DPI))
+        px, text = figcheck.smallest_text_px(fig, F.PNG_DPI, nominal_px)
+        assert text == "seven points"
+        assert px == pytest.approx(7 / 72 * F.PNG_DPI * min(1.0, figcheck.COLUMN_PX / nominal_px))
+        rf = F.render(fig, "t", "t", "")
+        shown = 7 / 72 * F.PNG_DPI * figcheck.shown_scale(figcheck.png_width(rf.png))  # the saved, cropped PNG
+        assert (shown < figcheck.MIN_TEXT_PX) is small
+        assert any("seven points" in p for p in rf.problems) is small
+        plt.close(fig)
+
+
+# --------------------------------------------------------------------------- claims as shown
+def test_claim_units_and_values():
+    from traydesign.report import claims as CL
+
+    assert CL.unit_of("x (measured: smallest violating a of the grid, m/s^2)") == "m/s^2"
+    assert CL.unit_of("x (measured: settling time after switch-on, s, relative tray speed < 0.01 m/s)") == "s"
+    assert CL.unit_of("x (measured: spilled ml)") == "ml"
+    assert CL.unit_of("x (measured: fraction of pairs; holds: > 1/2)") is None
+    assert CL.value_cell(0.003, "m") == "3 mm" and CL.value_cell("<= 0.003", "m") == "≤ 3 mm"
+    assert CL.value_cell(">= 0", "N") == "≥ 0 N" and CL.value_cell("typically", None) == "typically"
+    assert CL.value_cell("['5.0'] / ['5.0']", "m/s^2") == "5 m/s² / 5 m/s²"
+    assert CL.value_cell([], "m") == "none" and CL.value_cell(None, "m") == "–"
+    text, how = CL.statement("hanging_lqr margin decreases as h increases (measured: s_min(h_max), N; holds: x)")
+    assert text == "hanging tray + LQR margin decreases as h increases" and how.startswith("measured: s_min(h_max)")
+    assert CL.pretty("a > mu|g| = 0.981 m/s^2, gamma, sigma") == "a > μ|g| = 0.981 m/s², γ, σ"
+
+
+def test_why_a_claim_does_not_hold_comes_from_the_data():
+    from traydesign.report import claims as CL
+
+    rows = {"0.1": {"hanging": 0.08, "hanging_lqr": 0.06}, "0.15": {"hanging": 0.07, "hanging_lqr": 0.07},
+            "0.2": {"hanging": 0.05, "hanging_lqr": 0.05}}
+    claim = {"claim": "hanging_lqr margin decreases as h increases (measured: x, N)", "paper": "< 0",
+             "measured": -0.01, "holds": False}
+    why = CL.why_not("param-variation", claim, {"height": rows})
+    assert "From h = 0.1 m to 0.15 m the margin rises (0.06 N → 0.07 N)" in why
+    assert "0.02 N below the unstabilized run" in why and "decreases with h at every step" in why
+    # the data of another study, or data that does not show the pattern: the plain comparison
+    assert CL.why_not("param-variation", claim, {}) == "Measured -0.01 N where the paper has < 0 N."
+    spill = {"profiles": {"fast": {"static": {"peak_height_m": 0.01, "freeboard_m": 0.04, "spilled_ml": 0.0}}}}
+    why = CL.why_not("liquid-handling", {"claim": "fast profile: a considerable amount spilled from the cup on "
+                                                  "the static tray (measured: spilled ml)"}, spill)
+    assert "rises 10 mm" in why and "25 % of the 40 mm freeboard" in why
+
+
+# --------------------------------------------------------------------------- tables fit the column
+def test_wide_tables_are_split_keeping_the_row_names():
+    t = render.Table(["profile", "tray"] + [f"σ = {i} m/s² (mm)" for i in range(14)],
+                     [["slow", "static"] + [f"{0.1 * i:.4f}" for i in range(14)],
+                      ["fast", "hanging"] + [f"{1000 + i:.1f}" for i in range(14)]], caption="vibration")
+    parts = render.split_wide(t)
+    assert len(parts) > 1
+    for p in parts:
+        assert p.header[:2] == ["profile", "tray"] and [r[:2] for r in p.rows] == [["slow", "static"],
+                                                                                    ["fast", "hanging"]]
+        assert sum(render._col_px(h, c) for h, c in zip(p.header, zip(*p.rows))) <= render.COLUMN_PX
+    assert [h for p in parts for h in p.header[2:]] == t.header[2:]
+    narrow = render.Table(["a", "b"], [["1", "2"]])
+    assert render.split_wide(narrow) == [narrow]

@@ -6,8 +6,10 @@ import pytest
 from traydesign.controllers.base import Hold, Trapezoid
 from traydesign.params import GRAVITY, preset
 from traydesign.sim import so3_exp
-from traydesign.sim_mujoco import (CREEP_TOLERANCE, TIMESTEP, MujocoPlant, MujocoResult, model_xml,
-                                   simulate_mujoco)
+from traydesign.fastest import hanging_rotation
+from traydesign.sim import so3_log
+from traydesign.sim_mujoco import (CREEP_TOLERANCE, NUMERICS, TIMESTEP, MujocoPlant, MujocoResult, Numerics,
+                                   creep_bound, model_xml, simulate_mujoco, slip_converged)
 
 PAPER = preset("paper")
 
@@ -71,6 +73,48 @@ def test_sliding_box_relative_acceleration_is_coulomb():
     assert abs(res.obj_disp[-1, 1]) < 1e-4 and res.yaw_max_rad < 1e-3
 
 
+def test_slip_near_the_sliding_boundary_is_converged_in_the_step():
+    # 10 % above mu g for 0.5 s, then braking at -a: a Coulomb block slides (a - mu g) T^2 / 2 and then
+    # v^2 / (2 (a + mu g)) further before braking pulls it back; MuJoCo at its step and at half of it
+    # agree by the validation's rule, and both are the closed form within 8 %
+    mu_g = PAPER.mu * GRAVITY
+    a, T = 1.1 * mu_g, 0.5
+    v = (a - mu_g) * T
+    coulomb = (a - mu_g) * T**2 / 2 + v**2 / (2 * (a + mu_g))
+    slip = [simulate_mujoco(PAPER, Trapezoid(a, T, 0.0), duration=1.5, dt=0.01, mode="static", numerics=n).slip_max_m
+            for n in (NUMERICS, NUMERICS.halved())]
+    assert slip_converged(*slip)
+    assert slip == pytest.approx([coulomb, coulomb], rel=0.08)
+
+
+def test_convergence_rule_and_numerics_limits():
+    assert slip_converged(1.19e-3, 1.0e-3) and not slip_converged(1.21e-3, 1.0e-3)  # 20 % of the finer one
+    assert slip_converged(0.09e-3, 0.045e-3) and not slip_converged(0.11e-3, 0.055e-3)  # or 0.05 mm
+    half = NUMERICS.halved()
+    assert half.timestep == TIMESTEP / 2 and half.contact_solref == NUMERICS.contact_solref
+    # the contact time constant resolved by several steps, and at least MuJoCo's two
+    assert NUMERICS.contact_solref[0] >= 8 * NUMERICS.timestep and NUMERICS.rope_solref[0] >= 2 * NUMERICS.timestep
+    with pytest.raises(ValueError, match="contact_solref"):
+        Numerics(1e-3, (1.5e-3, 1.0))
+    with pytest.raises(ValueError, match="timestep"):
+        Numerics(0.0)
+    assert f'timestep="{TIMESTEP!r}"' in model_xml(PAPER)
+    assert creep_bound(PAPER) == pytest.approx(PAPER.mu * GRAVITY * NUMERICS.contact_solref[0] ** 2)
+
+
+def test_an_offset_object_settles_at_its_hanging_equilibrium():
+    # the object 3 cm off centre tilts the tray at rest: settled in that orientation, it stays there
+    system = PAPER.with_(offset_x=0.03)
+    rest = so3_log(hanging_rotation(system))
+    assert np.linalg.norm(rest) > 0.01
+    res = simulate_mujoco(system, Hold(), duration=1.0, dt=0.01, rest_rotvec=rest)
+    np.testing.assert_allclose(res.C[0], hanging_rotation(system), atol=2e-4)
+    assert np.max(np.linalg.norm(res.v_tray - res.r_dot, axis=1)) < 1e-3
+    level = simulate_mujoco(system, Hold(), duration=1.0, dt=0.01)  # settled from level: it swings
+    assert np.max(np.linalg.norm(level.v_tray - level.r_dot, axis=1)) > 10 * np.max(
+        np.linalg.norm(res.v_tray - res.r_dot, axis=1))
+
+
 def test_save_and_load_round_trip(tmp_path):
     res = simulate_mujoco(PAPER, Hold(), duration=0.05, dt=0.01, meta={"note": "x"})
     res.save(tmp_path / "r.npz")
@@ -84,7 +128,7 @@ def test_bad_input():
     with pytest.raises(ValueError, match="mode"):
         model_xml(PAPER, "point-mass")
     with pytest.raises(ValueError, match="dt must be a positive multiple"):
-        simulate_mujoco(PAPER, Hold(), duration=1.0, dt=0.0015)
+        simulate_mujoco(PAPER, Hold(), duration=1.0, dt=0.0011)
     with pytest.raises(ValueError, match="controller"):
         simulate_mujoco(PAPER, lambda_ctrl(), duration=0.1, dt=0.01)
 

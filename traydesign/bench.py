@@ -516,20 +516,299 @@ def bench_blas(cfg: BenchConfig) -> dict[str, Any]:
             "blas_ratio_2_over_1": float(np.median(two) / np.median(one))}
 
 
+#: the fastest section's cases: (name, plan_fastest arguments, goal wall s for the block path)
+FASTEST_CASES = (
+    ("nominal", dict(distance=1.0, a_max=3.0), 1.0),
+    ("robust4", dict(distance=1.0, a_max=1.0, robust_offset=0.05, directions=4), 10.0),
+    ("robust8_3m", dict(distance=3.0, a_max=1.0, v_max=1.0, robust_offset=0.05, directions=8), 60.0),
+    ("grid", dict(distance=1.0, a_max=1.0, j_max=5.0, v_max=1.0, robust_offset=0.05, directions=2, period=0.04), 10.0),
+)
+#: IPOPT iterations given to the facet path per solve in the side-by-side (it took > 1,500 s on robust4)
+FASTEST_FACETS_ITER = 150
+FASTEST_SWEEP = 20  #: random requests of the reliability sweep
+FASTEST_PERTURBED = 3  #: of them re-solved from seeds perturbed by 1e-6 (iteration counts compared)
+
+
+def _timed_plan(system, kw: dict, solver, max_iter: int = 3000) -> dict[str, Any]:
+    import time as _t
+
+    from .fastest import plan_fastest
+
+    t0, c0 = _t.perf_counter(), _t.process_time()
+    p = plan_fastest(system, tray="hanging", accept=False, max_iter=max_iter, solver=solver, **kw)
+    return {"wall_s": _t.perf_counter() - t0, "cpu_s": _t.process_time() - c0, "status": p.status,
+            "T_s": p.T if p.status == "optimal" else None, "iterations": p.iterations}
+
+
+def sweep_requests(count: int, seed: int = 0) -> list[dict[str, Any]]:
+    """``count`` random plan requests: distance 0.2-5 m, a_max 0.5-3 m/s^2, offsets 0-5 cm in 2, 4
+    or 8 directions, half with a jerk bound (2-10 m/s^3), half with a speed bound (0.5-1.5 m/s)."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(count):
+        kw = {"distance": round(float(rng.uniform(0.2, 5.0)), 3), "a_max": round(float(rng.uniform(0.5, 3.0)), 3),
+              "robust_offset": round(float(rng.uniform(0.0, 0.05)), 4), "directions": int(rng.choice([2, 4, 8]))}
+        if rng.uniform() < 0.5:
+            kw["j_max"] = round(float(rng.uniform(2.0, 10.0)), 2)
+        if rng.uniform() < 0.5:
+            kw["v_max"] = round(float(rng.uniform(0.5, 1.5)), 2)
+        out.append(kw)
+    return out
+
+
 @section("fastest")
 def bench_fastest(cfg: BenchConfig) -> dict[str, Any]:
-    """Solve time of one nominal and one robust friction-constrained minimum-time plan (1 m,
-    a_max 1 m/s^2, paper preset; the robust one for the object 5 cm off along the move either way)."""
-    from .fastest import plan_fastest
+    """The friction-constrained minimum-time planner, paper preset: each case of
+    :data:`FASTEST_CASES` by the block path (generator-form forces, block derivatives) and the
+    facet path (facet rows, MX derivatives; at most :data:`FASTEST_FACETS_ITER` iterations a
+    solve) side by side -- wall and CPU s, IPOPT iterations, T; then a reliability sweep of
+    :data:`FASTEST_SWEEP` random requests on the block path (each converged, refused up front
+    with a reason, or failed; accepted plans replayed on every planned model), and iteration
+    counts from seeds perturbed by 1e-6 for the first :data:`FASTEST_PERTURBED`."""
+    from .fastest import Solver, plan_fastest
     from .params import preset
 
     system = preset(cfg.preset)
-    nom = plan_fastest(system, 1.0, a_max=1.0, n=30, accept=False)
-    rob = plan_fastest(system, 1.0, a_max=1.0, n=30, robust_offset=0.05, directions=2, accept=False)
-    return {"fastest_nominal_solve_s": nom.solve_s, "fastest_nominal_status": nom.status,
-            "fastest_nominal_T_s": nom.T, "fastest_robust_solve_s": rob.solve_s, "fastest_robust_status": rob.status,
-            "fastest_robust_T_s": rob.T, "fastest_robust_models": len(rob.offsets),
-            "fastest_ratio_robust_over_nominal_solve": rob.solve_s / nom.solve_s}
+    out: dict[str, Any] = {}
+    for name, kw, goal in FASTEST_CASES:
+        new = _timed_plan(system, kw, Solver.BLOCKS)
+        old = _timed_plan(system, kw, Solver.FACETS, FASTEST_FACETS_ITER)
+        out[f"fastest_{name}"] = {"blocks": new, "facets": old, "goal_wall_s": goal,
+                                  "meets_goal": new["status"] == "optimal" and new["wall_s"] <= goal,
+                                  "ratio_wall_facets_over_blocks": old["wall_s"] / new["wall_s"],
+                                  "T_difference_s": (None if new["T_s"] is None or old["T_s"] is None
+                                                     else new["T_s"] - old["T_s"])}
+    sweep = []
+    for kw in sweep_requests(FASTEST_SWEEP):
+        row: dict[str, Any] = {"request": kw}
+        try:
+            import time as _t
+
+            t0 = _t.perf_counter()
+            p = plan_fastest(system, **kw)
+            row.update(outcome="accepted" if p.accepted else p.status, T_s=p.T, iterations=p.iterations,
+                       wall_s=_t.perf_counter() - t0, s_min_simulated=p.s_min_simulated, message=p.message)
+        except ValueError as exc:
+            row.update(outcome="refused", message=str(exc))
+        sweep.append(row)
+    out["fastest_sweep"] = sweep
+    out["fastest_sweep_accepted"] = sum(r["outcome"] == "accepted" for r in sweep)
+    out["fastest_sweep_refused"] = sum(r["outcome"] == "refused" for r in sweep)
+    out["fastest_sweep_failed"] = len(sweep) - out["fastest_sweep_accepted"] - out["fastest_sweep_refused"]
+    out["fastest_sweep_wall_s_max"] = max((r.get("wall_s", 0.0) for r in sweep), default=0.0)
+    pert = []
+    for r in [r for r in sweep if r["outcome"] == "accepted"][:FASTEST_PERTURBED]:
+        its = [_perturbed_iterations(system, r["request"], eps) for eps in (1e-6, -1e-6)]
+        pert.append({"request": r["request"], "iterations": r["iterations"], "perturbed_iterations": its,
+                     "max_relative_change": max(abs(i - r["iterations"]) / r["iterations"] for i in its)})
+    out["fastest_perturbed"] = pert
+    return out
+
+
+def _perturbed_iterations(system, kw: dict, eps: float) -> int:
+    """IPOPT iterations of the block path for ``kw`` with its seed input scaled by ``1 + eps``."""
+    from .fastest import PlanRequest, plan
+
+    return plan(PlanRequest(system, accept=False, seed_scale=1.0 + eps, **kw)).iterations
+
+
+@dataclass(frozen=True)
+class EstimatorCase:
+    """One run of the estimator section: the tray released ``tilt_deg`` (deg, about world y: a
+    swing along x) from its hanging rest, on a rope ``length_ratio`` times the modelled length;
+    ``move`` (m): a :data:`ESTIMATOR_MOVE` transport along +x in the hardware loop (0: the base
+    holds still); ``late``: the tray measurement arrives :data:`ESTIMATOR_LATENCY` periods late."""
+
+    name: str
+    tilt_deg: float
+    length_ratio: float = 1.0
+    move: float = 0.0
+    late: bool = False
+
+
+#: the estimator section's runs (a free swing of 10 deg and of about the settle speed, the latter
+#: on a rope 20 % longer than modelled and measured late, and a transport from a 10 deg start)
+ESTIMATOR_CASES = (
+    EstimatorCase("free10", 10.0),
+    EstimatorCase("free03", 0.3),
+    EstimatorCase("free03long", 0.3, length_ratio=1.2),
+    EstimatorCase("move10", 10.0, move=1.0),
+    EstimatorCase("free03late2", 0.3, late=True),
+)
+ESTIMATOR_PERIOD = 0.04  #: s, the hardware loop's control period (25 Hz)
+ESTIMATOR_SEEDS = 5  #: noise sequences every estimator is fed (the same for all)
+ESTIMATOR_DURATION = 10.0  #: s simulated per run
+ESTIMATOR_MIN_DURATION = 2.5  #: s, the shortest run whose swing frequency and phase can be read (two periods)
+ESTIMATOR_LATENCY = 2  #: control periods of a late case's tray measurement
+ESTIMATOR_MOVE = "ruckig-zv+mpc"  #: the move case's candidate (the controllers study's winner)
+#: the hardware loop's estimator before the Kalman filter (the rule's pick at the identified frequency alone)
+HOLT_PREVIOUS = {"kind": "holt", "alpha": 0.4, "beta": 0.35, "position": "smoothed"}
+
+
+class _Echo:
+    """A controller returning the observation it is given (to read what a measurement layer passes on)."""
+
+    def reset(self) -> None:
+        pass
+
+    def __call__(self, t, obs):
+        return obs
+
+
+def _estimator_runs(system, case: EstimatorCase, estimator, seeds: int, duration: float):
+    """The case's hardware-loop runs with ``estimator`` in the loop: ``(results, task)``, one
+    :class:`~traydesign.sim.SimResult` per seed for a move (the closed loop depends on the
+    noise) and one for a free swing (the base holds still whatever it measures); ``task`` the
+    move's :class:`~traydesign.controllers.candidates.Task` or ``None``."""
+    import math
+
+    from .controllers.base import Hold, VelocityCommandLoop
+    from .controllers.candidates import NOISE_STD, ControllerModel, Task, build, wrap_loop
+    from .controllers.shaping import MotionLimits
+    from .sim import simulate
+    from .studies import controllers as C
+
+    true = system if case.length_ratio == 1 else system.with_(length=system.length * case.length_ratio)
+    rotvec, rest_xy = C.calibrated_start(true, np.array([0.0, math.radians(case.tilt_deg), 0.0]))
+    if not case.move:
+        loop = VelocityCommandLoop(Hold(), ESTIMATOR_PERIOD)
+        return [simulate(true, loop, duration=duration, dt=DT, initial_rotvec=rotvec)], None
+    task = Task(case.move, MotionLimits(**C.config()["limits"]), ESTIMATOR_PERIOD)
+    out = []
+    for seed in range(seeds):
+        ctrl, _ = build(ESTIMATOR_MOVE, task, ControllerModel(system, 1.0, rest_xy))
+        outer, _ = wrap_loop(ctrl, "hardware", task, seed=seed, noise_std=NOISE_STD, estimator=estimator,
+                             latency=ESTIMATOR_LATENCY if case.late else 0)
+        out.append(simulate(true, outer, duration=duration, dt=DT, initial_rotvec=rotvec,
+                            target_world=task.target_world))
+    return out, task
+
+
+def _control_instants(res) -> np.ndarray:
+    """Indices of ``res``'s samples at the control instants (every :data:`ESTIMATOR_PERIOD`)."""
+    return np.arange(0, len(res.t), int(round(ESTIMATOR_PERIOD / DT)))
+
+
+def _fourier(t: np.ndarray, x: np.ndarray, omega: np.ndarray) -> np.ndarray:
+    """Hann-windowed Fourier coefficients of ``x`` (n, m) sampled at ``t`` (n,) at each ``omega``
+    (k,) rad/s: (k, m) complex."""
+    win = np.hanning(len(t) + 2)[1:-1]
+    return np.exp(-1j * np.outer(omega, t)) @ (win[:, None] * x)
+
+
+def _swing_frequency(t: np.ndarray, v_rel: np.ndarray, omega_model: float) -> float:
+    """The dominant frequency (rad/s) of the true relative tray velocity ``v_rel`` (n, 2) within
+    0.6-1.4 times the model's ``omega_model``: the windowed spectrum's peak, refined on a grid
+    100 times finer."""
+    grid = np.linspace(0.6, 1.4, 801) * omega_model
+    k = int(np.argmax(np.sum(np.abs(_fourier(t, v_rel, grid)) ** 2, axis=1)))
+    fine = np.linspace(grid[max(k - 1, 0)], grid[min(k + 1, len(grid) - 1)], 201)
+    return float(fine[np.argmax(np.sum(np.abs(_fourier(t, v_rel, fine)) ** 2, axis=1))])
+
+
+def _replay(estimator, res, seeds: int, late: bool) -> np.ndarray:
+    """``estimator``'s horizontal tray velocity estimates (seeds, n, 2) (m/s, world) on the
+    observations of ``res`` at the control instants, through the hardware loop's
+    measurement (:class:`~traydesign.controllers.measurement.Measured`, the 1 mm noise of seeds
+    0..seeds-1, the same for every estimator), :data:`ESTIMATOR_LATENCY` periods late if ``late``."""
+    from .controllers.base import Observation
+    from .controllers.candidates import NOISE_STD
+    from .controllers.measurement import Delayed, Measured
+
+    idx = _control_instants(res)
+    out = np.zeros((seeds, len(idx), 2))
+    for seed in range(seeds):
+        loop = Measured(_Echo(), noise_std=NOISE_STD, seed=seed, estimator=estimator)
+        if late:
+            loop = Delayed(loop, ESTIMATOR_LATENCY)
+        for i, k in enumerate(idx):
+            obs = Observation(float(res.t[k]), res.r[k].copy(), res.r_dot[k].copy(), res.r_tray[k].copy(),
+                              res.v_tray[k].copy())
+            out[seed, i] = loop(obs.t, obs).v_tray_world[:2]
+    return out
+
+
+def _estimate_errors(t: np.ndarray, v_true: np.ndarray, v_pivot: np.ndarray, v_hat: np.ndarray,
+                     omega: float) -> dict[str, float]:
+    """Velocity RMS error (mm/s, of the horizontal error vector over every sample and seed) and
+    the gain and lag (ms, > 0: the estimate lags) at the swing frequency ``omega`` (rad/s) of the
+    estimated relative tray velocity: the seeds' mean ratio of its windowed Fourier coefficients
+    to the truth's (least squares over the two axes).  ``v_true``, ``v_pivot`` (n, 2), ``v_hat``
+    (seeds, n, 2), m/s, world."""
+    err = v_hat - v_true[None]
+    X = _fourier(t, v_true - v_pivot, np.array([omega]))[0]
+    G = np.mean([np.vdot(X, _fourier(t, v - v_pivot, np.array([omega]))[0]) / np.vdot(X, X) for v in v_hat])
+    return {"velocity_rms_mm_s": 1e3 * float(np.sqrt(np.mean(np.sum(err**2, axis=-1)))),
+            "lag_ms": 1e3 * float(-np.angle(G) / omega), "gain": float(abs(G))}
+
+
+def _settle_times(runs, task) -> list[float | None]:
+    """Each run's settle time (s, the scoreboard's :func:`~traydesign.studies.controllers.settle_time`:
+    relative tray speed < 1 cm/s and pivot within 1 cm of ``task``'s target to the end, held
+    1 s; ``None`` if never)."""
+    from .studies import controllers as C
+
+    return [C.settle_time(r.t, r.relative_tray_speed(), np.linalg.norm(r.r[:, :2] - task.target_world[:2], axis=1))
+            for r in runs]
+
+
+@section("estimator")
+def bench_estimator(cfg: BenchConfig, seeds: int = ESTIMATOR_SEEDS, duration: float = ESTIMATOR_DURATION,
+                    cases: tuple[EstimatorCase, ...] = ESTIMATOR_CASES) -> dict[str, Any]:
+    """The tray estimators of the hardware loop side by side on the same runs and noise: the
+    rule's (:func:`~traydesign.controllers.candidates.hardware_estimator`; for a late case also
+    the rule's filter for that latency, ``rule_late``), the previous :data:`HOLT_PREVIOUS` and the
+    rule's best holt.  Each case of ``cases`` is simulated (full simulator, 25 Hz
+    velocity-controlled base; a move with the rule's estimator in the loop), its true
+    observations at the control instants recorded, and every estimator fed them with the same
+    1 mm noise of ``seeds`` seeds: velocity RMS error (mm/s), lag (ms) and gain at the run's
+    swing frequency (:func:`_estimate_errors`), the ratio holt_previous / rule of the RMS error;
+    for a move, the median settle time (s) over the seeds with each estimator in the loop."""
+    import math
+
+    from .controllers.candidates import NOISE_STD, hardware_estimator
+    from .controllers.measurement import choose_estimator, estimator_from
+    from .controllers.mpc import REST_SPEED
+    from .controllers.shaping import swing_period
+    from .limits import REPEATS, check_count
+    from .params import preset
+
+    check_count("seeds", seeds, REPEATS)
+    if not (isinstance(duration, (int, float)) and duration >= ESTIMATOR_MIN_DURATION):
+        raise ValueError(f"duration must be at least {ESTIMATOR_MIN_DURATION:g} s (two swing periods), "
+                         f"got {duration!r}")
+    system = preset(cfg.preset)
+    omega = 2 * math.pi / swing_period(system, (1.0, 0.0, 0.0))
+    rule = hardware_estimator(NOISE_STD, ESTIMATOR_PERIOD, cfg.preset)
+    late = choose_estimator(NOISE_STD, ESTIMATOR_PERIOD, omega, REST_SPEED, latency=ESTIMATOR_LATENCY)[0]
+    holt = choose_estimator(NOISE_STD, ESTIMATOR_PERIOD, omega, REST_SPEED)[1]["holt"]  # its fields and numbers
+    holt = estimator_from({k: holt[k] for k in ("kind", "alpha", "beta", "position")})
+    fixed = {"rule": rule, "holt_previous": estimator_from(HOLT_PREVIOUS), "holt_rule_best": holt}
+    out: dict[str, Any] = {"estimator_rule_choice": rule.label(), "estimator_rule_late": late.label(),
+                           "estimator_holt_rule_best": holt.label()}
+    for case in cases:
+        runs, task = _estimator_runs(system, case, rule, seeds, duration)
+        rec = runs[0]  # the rule's run (noise of seed 0): what every estimator is fed
+        idx = _control_instants(rec)
+        t, v_true, v_pivot = rec.t[idx], rec.v_tray[idx, :2], rec.r_dot[idx, :2]
+        w = _swing_frequency(t, v_true - v_pivot, omega)
+        ests = fixed | ({"rule_late": late} if case.late else {})
+        pre = f"estimator_{case.name}_"
+        for name, est in ests.items():
+            errs = _estimate_errors(t, v_true, v_pivot, _replay(est, rec, seeds, case.late), w)
+            out |= {f"{pre}{name}_{k}": v for k, v in errs.items()}
+        out[f"{pre}ratio_holt_over_rule_velocity_rms"] = (out[f"{pre}holt_previous_velocity_rms_mm_s"]
+                                                          / out[f"{pre}rule_velocity_rms_mm_s"])
+        out[f"{pre}swing_frequency_rad_s"] = w
+        if task is None:
+            continue
+        for name, est in ests.items():
+            settled = _settle_times(runs if est is rule else _estimator_runs(system, case, est, seeds, duration)[0],
+                                    task)
+            out[f"{pre}{name}_unsettled_runs"] = sum(s is None for s in settled)
+            if all(s is not None for s in settled):
+                out[f"{pre}{name}_settle_s"] = float(np.median(settled))
+    return out
 
 
 def run(cfg: BenchConfig | None = None, sections: list[str] | None = None,
@@ -632,11 +911,38 @@ def format_text(res: dict[str, Any]) -> str:
     if "controllers_study_s" in res:
         lines.append(f"study controllers: {res['controllers_study_s']:.1f} s wall, {res['controllers_study_cpu_s']:.1f} s "
                      f"CPU, {res['controllers_closed_loop_steps']} closed-loop steps in {res['controllers_runs']} runs")
-    if "fastest_nominal_solve_s" in res:
-        lines.append(f"non-sliding minimum-time plan (1 m, a_max 1): nominal {res['fastest_nominal_solve_s']:.1f} s "
-                     f"({res['fastest_nominal_status']}), robust to 5 cm with {res['fastest_robust_models']} models "
-                     f"{res['fastest_robust_solve_s']:.1f} s ({res['fastest_robust_status']}): "
-                     f"{res['fastest_ratio_robust_over_nominal_solve']:.1f}x")
+    if "fastest_sweep" in res:
+        lines.append("non-sliding minimum-time plans, block path vs facet path (wall / CPU s, iterations):")
+        for name, _, _ in FASTEST_CASES:
+            c = res[f"fastest_{name}"]
+            b, f = c["blocks"], c["facets"]
+            lines.append(f"  {name:11s} blocks {b['wall_s']:6.1f} / {b['cpu_s']:5.1f} s, {b['iterations']:4d} it, "
+                         f"{b['status']}" + (f" T {b['T_s']:.4f}" if b["T_s"] else "") + f"; facets {f['wall_s']:6.1f} / "
+                         f"{f['cpu_s']:5.1f} s, {f['iterations']:4d} it, {f['status']}"
+                         + (f" T {f['T_s']:.4f}" if f["T_s"] else "") + f"; {c['ratio_wall_facets_over_blocks']:.1f}x; "
+                         f"goal <= {c['goal_wall_s']:g} s: {'met' if c['meets_goal'] else 'NOT met'}")
+        lines.append(f"  sweep of {len(res['fastest_sweep'])} random requests: {res['fastest_sweep_accepted']} accepted, "
+                     f"{res['fastest_sweep_refused']} refused up front, {res['fastest_sweep_failed']} failed; "
+                     f"worst {res['fastest_sweep_wall_s_max']:.1f} s")
+        for p in res["fastest_perturbed"]:
+            lines.append(f"  seed perturbed by +-1e-6: {p['iterations']} -> {p['perturbed_iterations']} iterations "
+                         f"({100 * p['max_relative_change']:.0f} %)")
+    if "estimator_rule_choice" in res:
+        lines.append(f"tray estimators on the same recorded hardware-loop runs and noise (velocity RMS error, lag, "
+                     f"gain): rule {res['estimator_rule_choice']}, for a late measurement {res['estimator_rule_late']}, "
+                     f"best holt {res['estimator_holt_rule_best']}")
+        tail = "_velocity_rms_mm_s"
+        cases = [k[len("estimator_"):-len("_rule" + tail)] for k in res
+                 if k.startswith("estimator_") and k.endswith("_rule" + tail)]
+        for case in cases:
+            pre = f"estimator_{case}_"
+            names = [k[len(pre):-len(tail)] for k in res if k.startswith(pre) and k.endswith(tail)]
+            cols = [f"{n} {res[pre + n + tail]:.2f} mm/s, {res[pre + n + '_lag_ms']:.0f} ms, "
+                    f"{res[pre + n + '_gain']:.3f}" for n in names]
+            settle = [f"{n} {res[pre + n + '_settle_s']:.2f} s" for n in names if pre + n + "_settle_s" in res]
+            lines.append(f"  {case:11s} " + "; ".join(cols)
+                         + f"; holt_previous / rule {res[pre + 'ratio_holt_over_rule_velocity_rms']:.1f}x"
+                         + (f"; settled after {', '.join(settle)}" if settle else ""))
     if "ocp_speedup" in res:
         lines.append("minimum-time bound, exact Hessian vs L-BFGS: " + ", ".join(
             f"{d:g} m {res[f'ocp_exact_{d:g}m_s']:.2f} s vs {res[f'ocp_lbfgs_{d:g}m_s']:.2f} s "
@@ -646,7 +952,7 @@ def format_text(res: dict[str, Any]) -> str:
         lines.append(f"MPC QP build in 2 workers: BLAS 1 thread {res['blas_qp_build_ms_1_thread']:.1f} ms, "
                      f"2 threads {res['blas_qp_build_ms_2_threads']:.1f} ms: {res['blas_ratio_2_over_1']:.1f}x")
     known = {"step", "contact", "nominal", "engines", "environment", "codegen", "codegen-mpc", "waiter",
-             "executors", "fastest", "mpc", "studies", "ocp", "blas"}
+             "executors", "fastest", "estimator", "mpc", "studies", "ocp", "blas"}
     extra = [n for n in res.get("sections", []) if n not in known]
     if extra:
         lines.append(f"other sections: {', '.join(extra)} (see --json)")

@@ -34,6 +34,12 @@ by ``R`` in each of ``directions`` horizontal directions (body frame), every mod
 state (starting from its own hanging equilibrium: an offset object tilts the tray at rest),
 contact forces and constraints.  The nominal problem is solved first and seeds the robust one.
 
+Two NLPs solve this (:class:`~traydesign.planner.solve.Solver`): the default block NLP of
+:mod:`traydesign.planner` (the forces in the pyramid's generator form, every constraint a
+stage-sized SX function with its own derivatives, the grid searched one interval at a time and an
+attempt infeasible only on IPOPT's certificate), and the facet NLP below (the pyramid's facet
+rows, CasADi's MX derivatives of the whole NLP, a spherical-pendulum seed), kept to compare.
+
 A plan is accepted only after :func:`replay` on the full simulator (:func:`traydesign.sim.simulate`,
 ``dt = 0.01`` s, the input averaged over each step) keeps ``s* >= 0`` at every step for every
 planned model and the tray ends at rest relative to the pivot (< 1 cm/s).
@@ -52,12 +58,15 @@ import casadi as ca
 import numpy as np
 
 from . import __version__
-from .contact import ContactGeometry, make_solver
-from .models import contact_demand, pendulum3d, rk4_step
+from .models import contact_demand
 from .params import TraySystem, from_dict, to_dict
+from .planner.solve import Solver, resample as _resample, solve as solve_blocks
+from .planner.model import (DEFAULT_MARGIN, TrayKind, displaced, force_guess as _force_guess,  # noqa: F401
+                            geometry as _geometry, hanging_rotation, offset_models, planned_margins, rest_margin,
+                            simulate_model as _simulate_model, static_closed_form, static_friction_limit,
+                            step_fn as _step_fn, unit as _unit)
 
 TRAYS = ("hanging", "static")
-DEFAULT_MARGIN = 0.005  #: N, required friction margin s_req of every contact (4 % of the paper preset's rest margin)
 REST_SPEED = 0.01  #: m/s, tray CoM speed relative to the pivot that counts as at rest
 ACCEPT_DT = 0.01  #: s, simulator step of the acceptance replay
 TAIL_S = 1.0  #: s, simulated after arrival to check the tray stays at rest
@@ -74,106 +83,6 @@ GRID_STEP = 3  #: intervals added per retry of a robust grid plan
 GRID_MAX_ITER = 120  #: IPOPT iterations per grid attempt (feasible ones took 17-83; proving infeasibility up to 400)
 FORCE_WEIGHT = 1e-6  #: s/N^2 (or (m/s^2)^2/N^2 on a fixed grid), weight of the mean squared force
 STATUSES = ("optimal", "infeasible", "solver_failed", "rejected")
-
-
-# --------------------------------------------------------------------------- the models
-def hanging_rotation(system: TraySystem) -> np.ndarray:
-    """Orientation ``C`` (3, 3) of the tray at rest: the combined CoM straight below the pivot
-    (no yaw)."""
-    from scipy.spatial.transform import Rotation
-
-    c = system.combined_body.c
-    rot, _ = Rotation.align_vectors([[0.0, 0.0, -1.0]], [c / np.linalg.norm(c)])
-    return rot.as_matrix()
-
-
-def offset_models(system: TraySystem, robust_offset: float = 0.0, directions: int = 4) -> list[tuple[float, float]]:
-    """Object offsets (body frame xy, m) added to the configured one: the nominal ``(0, 0)``, then
-    ``robust_offset`` in ``directions`` evenly spaced directions (starting along +x)."""
-    if robust_offset == 0:
-        return [(0.0, 0.0)]
-    ang = 2 * math.pi * np.arange(directions) / directions
-    return [(0.0, 0.0)] + [(float(robust_offset * math.cos(a)), float(robust_offset * math.sin(a))) for a in ang]
-
-
-def displaced(system: TraySystem, dx: float, dy: float) -> TraySystem:
-    """``system`` with the object moved by ``(dx, dy)`` (body frame, m); ``ValueError`` if it
-    leaves the tray."""
-    if dx == 0 and dy == 0:
-        return system
-    return system.with_(offset_x=system.obj.offset_x + dx, offset_y=system.obj.offset_y + dy)
-
-
-def _geometry(system: TraySystem, tray: str) -> ContactGeometry:
-    anchors = None if tray == "static" else system.anchor_points_body
-    return ContactGeometry(system.contact_points_body, anchors, system.mu)
-
-
-def rest_margin(system: TraySystem, tray: str = "hanging") -> float:
-    """``s*`` (N) of the object at rest (the tray hanging at its equilibrium, or held level)."""
-    geom = _geometry(system, tray)
-    C = np.eye(3) if tray == "static" else hanging_rotation(system)
-    fn = contact_demand(system.tray_body, system.object_body, rigidly_held=(tray == "static"))
-    _, _, w_obj, w_tot = fn(C, np.zeros(3), np.zeros(3), np.zeros(3))
-    return float(make_solver(geom).solve(np.asarray(w_obj).ravel(), np.asarray(w_tot).ravel()).s_star)
-
-
-def static_friction_limit(system: TraySystem, margin: float = DEFAULT_MARGIN, direction=(1.0, 0.0),
-                          a_hi: float = 50.0, tol: float = 1e-10) -> float:
-    """Largest pivot acceleration (m/s^2) along ``direction`` that keeps ``s* >= margin`` on a
-    rigidly held tray: bisection on the contact SOCP (Clarabel), independent of the OCP."""
-    geom = _geometry(system, "static")
-    solver = make_solver(geom)
-    fn = contact_demand(system.tray_body, system.object_body, rigidly_held=True)
-    d = np.array([*_unit(direction), 0.0])
-
-    def s_at(a):
-        _, _, w_obj, _ = fn(np.eye(3), np.zeros(3), np.zeros(3), a * d)
-        return solver.solve(np.asarray(w_obj).ravel()).s_star
-
-    if s_at(0.0) < margin:
-        return 0.0
-    lo, hi = 0.0, a_hi
-    if s_at(hi) >= margin:
-        return hi
-    while hi - lo > tol:
-        mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if s_at(mid) >= margin else (lo, mid)
-    return lo
-
-
-def static_closed_form(system: TraySystem, distance: float, a_max: float, margin: float = DEFAULT_MARGIN,
-                       direction=(1.0, 0.0)) -> float:
-    """``2 sqrt(D / a_eff)`` (s) with ``a_eff = min(a_max, static_friction_limit)``."""
-    a_eff = min(a_max, static_friction_limit(system, margin, direction))
-    return 2.0 * math.sqrt(distance / a_eff) if a_eff > 0 else math.inf
-
-
-def _unit(direction) -> np.ndarray:
-    d = np.asarray(direction, float).ravel()[:2]
-    n = float(np.linalg.norm(d)) if d.size == 2 and np.all(np.isfinite(d)) else 0.0
-    if n == 0:
-        raise ValueError(f"direction must be a non-zero horizontal vector, got {direction!r}")
-    return d / n
-
-
-def _pendulum_fn(system: TraySystem) -> ca.Function:
-    """``z = [vec(C) (9, column-major), omega (3, body)]``, ``u`` (3, world) -> ``z_dot``."""
-    f3 = pendulum3d(system.combined_body)
-    z, u = ca.SX.sym("z", 12), ca.SX.sym("u", 3)
-    C, w = ca.reshape(z[:9], 3, 3), z[9:12]
-    w_dot, _ = f3(C, w, ca.SX.zeros(3), u)
-    return ca.Function("pendulum_flat", [z, u], [ca.vertcat(ca.reshape(C @ ca.skew(w), 9, 1), w_dot)],
-                       ["z", "u"], ["z_dot"])
-
-
-def _step_fn(system: TraySystem, substeps: int) -> ca.Function:
-    f = _pendulum_fn(system)
-    z, u, h = ca.SX.sym("z", 12), ca.SX.sym("u", 3), ca.SX.sym("h")
-    zk = z
-    for _ in range(substeps):
-        zk = rk4_step(f, zk, u, h / substeps)
-    return ca.Function("pendulum_rk4", [z, u, h], [zk], ["z", "u", "h"], ["z_next"])
 
 
 def _constraint_fn(system: TraySystem, tray: str, direction_angle: float = 0.0) -> ca.Function:
@@ -234,6 +143,9 @@ class FastestPlan:
     t_nodes: np.ndarray = field(default_factory=lambda: np.zeros(0))
     s_planned: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))  #: (models, 2 n) s* at the plan's states
     checks: list[dict] = field(default_factory=list)  #: per replayed model: offset, s_min, rest speed, swing
+    solver: Solver = Solver.BLOCKS
+    attempts: list = field(default_factory=list)  #: the IPOPT solves (:class:`traydesign.planner.solve.Attempt`)
+    notes: list = field(default_factory=list)  #: grid sizes passed over and why
 
     @property
     def T(self) -> float:
@@ -269,7 +181,8 @@ class FastestPlan:
                 "peak_accel": float(np.max(np.abs(self.accel))) if self.accel.size else None,
                 "status": self.status, "message": self.message, "solve_s": self.solve_s,
                 "iterations": self.iterations, "intervals": int(len(self.accel)), "interval_s": self.interval,
-                "accepted": self.accepted, "system": self.system.name}
+                "accepted": self.accepted, "system": self.system.name, "solver": Solver(self.solver).value,
+                "notes": list(self.notes)}
 
     def to_json(self) -> dict[str, Any]:
         out = self.summary()
@@ -305,34 +218,78 @@ class SavedPlan:
         return np.outer(self.accel, [*self.direction, 0.0])
 
 
+#: largest plan file read (a 400-interval plan with its checks and system is ~40 KiB)
+MAX_PLAN_BYTES = 1 << 20
+#: m and m/s: how far a plan file's input may leave the pivot from its ``distance_m`` and from rest
+PLAN_END_TOL = 1e-4
+
+
+def _number(path, key: str, val) -> float:
+    if isinstance(val, bool) or not isinstance(val, (int, float)) or not math.isfinite(val):
+        raise ValueError(f"plan: {path}: {key} must be a finite number, got {json.dumps(val)[:40]}")
+    return float(val)
+
+
 def load_plan(path: str | Path) -> SavedPlan:
-    """Read a plan file (``ValueError`` naming what is wrong)."""
-    try:
-        data = json.loads(Path(path).read_text())
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"plan: {path} is not JSON ({exc.msg} at line {exc.lineno})") from None
+    """Read a plan file (``ValueError`` naming the file and what is wrong).
+
+    The file must be a regular UTF-8 file of at most :data:`MAX_PLAN_BYTES`
+    (:func:`traydesign.params.read_text_file`); every field has its JSON type (numbers are
+    numbers, not strings or booleans), the input is within the planner's limits, and it is a
+    rest-to-rest move: integrated over its intervals it stops the pivot and moves it by
+    ``distance_m`` (both within :data:`PLAN_END_TOL`)."""
+    from .params import parse_json, read_text_file
+
+    data = parse_json(read_text_file("plan", path, MAX_PLAN_BYTES), f"plan: {path}")
     if not isinstance(data, dict) or data.get("format") != "traydesign-plan":
         raise ValueError(f"plan: {path} is not a traydesign plan file")
+    for key in ("accel_mps2", "interval_s", "system_params", "tray", "direction", "distance_m"):
+        if key not in data:
+            raise ValueError(f"plan: {path}: missing field {key}")
+    raw, direction = data["accel_mps2"], data["direction"]
+    if not isinstance(raw, list) or not raw:
+        raise ValueError(f"plan: {path}: accel_mps2 must be a non-empty list of numbers")
+    if len(raw) > MAX_NODES:
+        raise ValueError(f"plan: {path}: accel_mps2 has {len(raw)} intervals, more than {MAX_NODES}")
+    accel = np.array([_number(path, f"accel_mps2[{i}]", a) for i, a in enumerate(raw)])
+    interval = _number(path, "interval_s", data["interval_s"])
+    distance = _number(path, "distance_m", data["distance_m"])
+    if not isinstance(direction, list) or len(direction) != 2:
+        raise ValueError(f"plan: {path}: direction must be a list of 2 numbers (a horizontal unit vector)")
+    direction = tuple(_number(path, f"direction[{i}]", v) for i, v in enumerate(direction))
+    tray = data["tray"]
+    if not isinstance(tray, str) or tray not in TRAYS:
+        raise ValueError(f"plan: {path}: tray must be one of {', '.join(TRAYS)}, got {json.dumps(tray)[:40]}")
+    if not isinstance(data["system_params"], dict):
+        raise ValueError(f"plan: {path}: system_params must be a table of the system's parameters")
     try:
-        accel = np.asarray(data["accel_mps2"], float)
-        interval = float(data["interval_s"])
         system = from_dict(data["system_params"])
-        tray, direction, distance = data["tray"], tuple(float(v) for v in data["direction"]), float(data["distance_m"])
-    except (KeyError, TypeError, ValueError) as exc:
-        raise ValueError(f"plan: {path} is missing or has a bad field ({exc})") from None
-    if accel.ndim != 1 or not accel.size or not np.all(np.isfinite(accel)) or not (0 < interval < math.inf):
-        raise ValueError(f"plan: {path} has no valid input sequence")
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"plan: {path}: system_params: {str(exc).splitlines()[0]}") from None
     # bounded like a planned move, so a doctored file cannot ask for an endless replay
-    if len(accel) > MAX_NODES or np.max(np.abs(accel)) > MAX_ACCEL or len(accel) * interval > MAX_PLAN_S:
+    if not 0 < interval <= MAX_PERIOD:
+        raise ValueError(f"plan: {path}: interval_s must be in (0, {MAX_PERIOD:g}] s, got {interval!r}")
+    if np.max(np.abs(accel)) > MAX_ACCEL or len(accel) * interval > MAX_PLAN_S:
         raise ValueError(f"plan: {path} has an input sequence beyond the limits (at most {MAX_NODES} intervals, "
                          f"|a| <= {MAX_ACCEL:g} m/s^2, {MAX_PLAN_S:g} s)")
-    if len(direction) != 2 or not abs(math.hypot(*direction) - 1.0) < 1e-6:
+    if not abs(math.hypot(*direction) - 1.0) < 1e-6:
         raise ValueError(f"plan: {path} has a bad direction {list(direction)} (expected a horizontal unit vector)")
     if not 0 < distance <= MAX_DISTANCE:
         raise ValueError(f"plan: {path} has a bad distance_m {distance!r} (expected (0, {MAX_DISTANCE:g}] m)")
-    if tray not in TRAYS:
-        raise ValueError(f"plan: tray must be one of {', '.join(TRAYS)}, got {tray!r}")
+    p_end, v_end = pivot_end(accel, interval)
+    if abs(v_end) > PLAN_END_TOL:
+        raise ValueError(f"plan: {path}: accel_mps2 does not return the pivot to rest (final speed {v_end:+.3g} m/s)")
+    if abs(p_end - distance) > PLAN_END_TOL:
+        raise ValueError(f"plan: {path}: accel_mps2 moves the pivot {p_end:.6g} m, not distance_m = {distance:g} m")
     return SavedPlan(system, tray, (direction[0], direction[1]), distance, accel, interval, data)
+
+
+def pivot_end(accel: np.ndarray, interval: float) -> tuple[float, float]:
+    """Position (m) and speed (m/s) along the move after the piecewise-constant input ``accel``
+    (m/s^2) on intervals of ``interval`` s, from rest (exact for this input)."""
+    a = np.asarray(accel, float)
+    v = np.concatenate([[0.0], np.cumsum(a) * interval])
+    return float(np.sum(v[:-1] * interval + 0.5 * a * interval ** 2)), float(v[-1])
 
 
 # --------------------------------------------------------------------------- replay
@@ -429,6 +386,47 @@ def _validate(system, tray, distance, a_max, j_max, v_max, margin, robust_offset
         raise ValueError(f"directions must be one of {ROBUST_DIRECTIONS}, got {directions!r}")
     if n is not None and (isinstance(n, bool) or int(n) != n or not 8 <= n <= MAX_NODES):
         raise ValueError(f"n must be an integer in [8, {MAX_NODES}], got {n!r}")
+    reach_move(system, tray, distance, a_max, v_max, n)
+
+
+#: the longest shooting interval of a hanging-tray plan, as a fraction of the swing period
+#: (RK4 on half of it, a swing phase of 0.63 rad a step, and friction checked at both ends)
+INTERVAL_PER_SWING = 0.2
+
+
+def bang_bang_time(distance: float, a_max: float, v_max: float | None = None) -> float:
+    """Lower bound (s) on any rest-to-rest move over ``distance`` (m) with ``|a| <= a_max``
+    (m/s^2) and ``|v| <= v_max`` (m/s): the bang-bang move, or the trapezoid at ``v_max``."""
+    if v_max is not None and v_max < math.sqrt(distance * a_max):
+        return distance / v_max + v_max / a_max
+    return 2.0 * math.sqrt(distance / a_max)
+
+
+def max_interval(system: TraySystem, tray: str) -> float:
+    """Longest shooting interval (s) the OCP resolves: :data:`INTERVAL_PER_SWING` of the swing
+    period of the equivalent point pendulum (a static tray has no swing: :data:`MAX_PLAN_S`)."""
+    if tray == "static":
+        return MAX_PLAN_S
+    from .ocp import equivalent_length
+    from .params import GRAVITY
+
+    return INTERVAL_PER_SWING * 2 * math.pi * math.sqrt(equivalent_length(system) / GRAVITY)
+
+
+def reach_move(system: TraySystem, tray: str, distance: float, a_max: float, v_max: float | None,
+               n: int | None = None) -> None:
+    """``ValueError`` (before any solve) if even the bang-bang lower bound on the move's duration
+    needs more than ``n`` (default :data:`MAX_NODES`) intervals of :func:`max_interval`, or is
+    longer than :data:`MAX_PLAN_S`."""
+    T_lb = bang_bang_time(distance, a_max, v_max)
+    cap = min(MAX_PLAN_S, (n or MAX_NODES) * max_interval(system, tray))
+    if T_lb > cap:
+        speed = "" if v_max is None else f" and {v_max:g} m/s"
+        key = "a_max" if v_max is None or v_max >= math.sqrt(distance * a_max) else "v_max"
+        limit = (f"the longest plan, {MAX_PLAN_S:g} s" if cap == MAX_PLAN_S else
+                 f"{n or MAX_NODES} intervals of at most {max_interval(system, tray):.3f} s ({cap:.1f} s)")
+        raise ValueError(f"{key}: at {a_max:g} m/s^2{speed} the {distance:g} m move takes at least {T_lb:.1f} s "
+                         f"(bang-bang), more than {limit}")
 
 
 def feasibility(system: TraySystem, tray: str, margin: float, models: list[TraySystem]) -> str | None:
@@ -565,70 +563,6 @@ class _Problem:
         return sol, ok and bool(stats.get("success", False)), stats
 
 
-def _simulate_model(m: TraySystem, accel: np.ndarray, h: float, d3: np.ndarray, substeps: int = 2) -> np.ndarray:
-    step = _step_fn(m, substeps)
-    z = np.concatenate([hanging_rotation(m).ravel(order="F"), np.zeros(3)])
-    zs = [z]
-    for a in accel:
-        zs.append(np.asarray(step(zs[-1], a * d3, h)).ravel())
-    return np.array(zs)
-
-
-def _eval_points(zs, v, accel, d3):
-    """(z, r_dot, u) at the 2 n evaluation points: interval starts, then interval ends."""
-    n = len(accel)
-    z_eval = None if zs is None else np.vstack([zs[:-1], zs[1:]])
-    rd = np.outer(np.concatenate([v[:-1], v[1:]]), d3)
-    u = np.outer(np.concatenate([accel, accel]), d3)
-    return [(None if z_eval is None else z_eval[j], rd[j], u[j]) for j in range(2 * n)]
-
-
-def _demand(m: TraySystem, tray: str):
-    fn = contact_demand(m.tray_body, m.object_body, rigidly_held=(tray == "static"))
-
-    def at(z, rd, u):
-        if z is None:
-            C, w = np.eye(3), np.zeros(3)
-        else:
-            C, w = z[:9].reshape(3, 3, order="F"), z[9:12]
-        _, _, w_obj, w_tot = fn(C, w, C.T @ rd, u)
-        return np.asarray(w_obj).ravel(), np.asarray(w_tot).ravel()
-
-    return at
-
-
-def planned_margins(m: TraySystem, tray: str, zs, v, accel, d3) -> tuple[np.ndarray, np.ndarray]:
-    """``s*`` (2 n,) of the contact SOCP at the plan's evaluation points and the forces
-    (2 n, 3 n_c + n_a) it gives (NaN where it has none)."""
-    geom = _geometry(m, tray)
-    solver, at = make_solver(geom), _demand(m, tray)
-    pts = _eval_points(zs, v, accel, d3)
-    s, F = np.zeros(len(pts)), np.full((len(pts), geom.n_forces), np.nan)
-    for j, (z, rd, u) in enumerate(pts):
-        w_obj, w_tot = at(z, rd, u)
-        sj, x, _, _ = solver.solve_raw(w_obj, w_tot)
-        s[j] = sj
-        if x is not None:
-            F[j] = x
-    return s, F
-
-
-def _force_guess(m, tray, zs, v, accel, d3) -> np.ndarray:
-    geom = _geometry(m, tray)
-    _, F = planned_margins(m, tray, zs, v, accel, d3)
-    bad = ~np.all(np.isfinite(F), axis=1)
-    if bad.any():  # no SOCP answer (e.g. slack ropes): the least-squares forces of the wrench
-        at = _demand(m, tray)
-        pts = _eval_points(zs, v, accel, d3)
-        Wp = np.linalg.pinv(geom.contact_map)
-        Dp = None if not geom.n_a else np.linalg.pinv(geom.rope_directions)
-        for j in np.nonzero(bad)[0]:
-            w_obj, w_tot = at(*pts[j])
-            parts = [Wp @ w_obj] + ([] if Dp is None else [Dp @ w_tot[3:6]])
-            F[j] = np.concatenate(parts)
-    return F
-
-
 def _initial_move(system, tray, distance, a_max, v_max, j_max, n, direction, margin):
     """Seed input (n,) and duration: the existing minimum-time move (spherical pendulum,
     :func:`traydesign.ocp.min_time_transport`) for a hanging tray, at the acceleration the static
@@ -650,14 +584,6 @@ def _bang(distance, a, n):
     T = 2 * math.sqrt(distance / a)
     t = (np.arange(n) + 0.5) * T / n
     return np.where(t < T / 2, a, -a) * (2 * math.sqrt(distance / a) / T) ** 2
-
-
-def _resample(accel: np.ndarray, T: float, n: int) -> np.ndarray:
-    """The input of duration ``T`` on ``n`` equal intervals (mean over each new interval)."""
-    old = np.concatenate([[0.0], np.cumsum(accel) * T / len(accel)])
-    knots = np.linspace(0, T, len(accel) + 1)
-    new = np.interp(np.linspace(0, T, n + 1), knots, old)
-    return np.diff(new) / (T / n)
 
 
 def _run(models, tray, distance, d, n, a_max, j_max, v_max, margin, period, accel0, T0, max_iter):
@@ -689,16 +615,24 @@ def plan_fastest(system: TraySystem, distance: float, tray: str = "hanging", dir
                  a_max: float = 1.0, j_max: float | None = None, v_max: float | None = None,
                  margin: float = DEFAULT_MARGIN, robust_offset: float = 0.0, directions: int = 4,
                  n: int | None = None, period: float | None = None, accept: bool = True,
-                 max_iter: int = 3000) -> FastestPlan:
-    """The minimum-time non-sliding rest-to-rest move (see the module doc).
+                 max_iter: int = 3000, solver: Solver = Solver.BLOCKS) -> FastestPlan:
+    """:func:`plan` of the :class:`PlanRequest` with these fields (see there)."""
+    return plan(PlanRequest(system, distance, TrayKind(tray) if tray in TRAYS else tray, tuple(direction), a_max,
+                            j_max, v_max, margin, robust_offset, directions, n, period, accept, max_iter,
+                            Solver(solver)))
 
-    Parameters
+
+@dataclass(frozen=True)
+class PlanRequest:
+    """One request for the minimum-time non-sliding rest-to-rest move (see the module doc).
+
+    Attributes
     ----------
     system : TraySystem
         What the plan believes (the nominal object position).
     distance : float
         m, along the horizontal unit ``direction`` (world xy).
-    tray : {'hanging', 'static'}
+    tray : TrayKind
     a_max, j_max, v_max : float
         Bounds on the pivot acceleration (m/s^2), its change per interval over the interval
         length (m/s^3) and the pivot speed (m/s); ``None``: unbounded.
@@ -706,15 +640,42 @@ def plan_fastest(system: TraySystem, distance: float, tray: str = "hanging", dir
         Required friction margin ``s_req`` of every contact (N).
     robust_offset : float
         ``R`` (m): plan for the object at the nominal position and displaced by ``R`` in
-        ``directions`` (4 or 8) directions at once.
+        ``directions`` (2, 4 or 8) directions at once.
     n : int, optional
-        Intervals (default: about 30 per second of the move, at least 40).
+        Intervals of the free-time solve (default: about 20 per second of the move, at least 30).
     period : float, optional
-        Put the plan on a control grid of this interval (s): after the free-time solve, the
-        smoothest feasible input on ``ceil(T / period)`` intervals of exactly ``period``
-        (one more interval at a time, up to 4, if that fails).
+        Put the plan on a control grid of this interval (s): the smoothest feasible input on
+        ``N`` intervals of exactly ``period``, ``N`` up from the free-time optimum's.
     accept : bool
         Replay every planned model on the full simulator and reject the plan if it fails.
+    max_iter : int
+        IPOPT iterations per solve.
+    solver : Solver
+        The block NLP (default) or the facet NLP with MX derivatives (the earlier path).
+    seed_scale : float
+        The seed input is scaled by this (1; a perturbation for reliability checks).
+    """
+
+    system: TraySystem
+    distance: float
+    tray: TrayKind = TrayKind.HANGING
+    direction: tuple = (1.0, 0.0)
+    a_max: float = 1.0
+    j_max: float | None = None
+    v_max: float | None = None
+    margin: float = DEFAULT_MARGIN
+    robust_offset: float = 0.0
+    directions: int = 4
+    n: int | None = None
+    period: float | None = None
+    accept: bool = True
+    max_iter: int = 3000
+    solver: Solver = Solver.BLOCKS
+    seed_scale: float = 1.0
+
+
+def plan(request: PlanRequest) -> FastestPlan:
+    """The minimum-time non-sliding rest-to-rest move for ``request``.
 
     Returns
     -------
@@ -723,6 +684,13 @@ def plan_fastest(system: TraySystem, distance: float, tray: str = "hanging", dir
         'solver_failed' or 'rejected'.  Bad arguments or a request found infeasible before any
         solve (e.g. an object that slides at rest) raise ``ValueError`` with one line.
     """
+    r = request
+    system, distance, tray, direction, a_max, j_max, v_max = (r.system, r.distance, r.tray, r.direction, r.a_max,
+                                                                r.j_max, r.v_max)
+    margin, robust_offset, directions, n, period, accept, max_iter = (r.margin, r.robust_offset, r.directions, r.n,
+                                                                       r.period, r.accept, r.max_iter)
+    if isinstance(tray, TrayKind):
+        tray = tray.value
     _validate(system, tray, distance, a_max, j_max, v_max, margin, robust_offset, directions, n, period)
     d = _unit(direction)
     offsets = offset_models(system, robust_offset, directions)
@@ -737,6 +705,14 @@ def plan_fastest(system: TraySystem, distance: float, tray: str = "hanging", dir
         T_est = 2 * math.sqrt(distance / a_max) + 1.2
     n_free = int(n or min(MAX_NODES, max(30, math.ceil(20 * T_est))))
     n_free += n_free % 2  # an even count puts a node at the middle of a bang-bang move
+    if Solver(r.solver) == Solver.BLOCKS:
+        out = solve_blocks(models, tray, distance, d, n_free, a_max, j_max, v_max, margin, period, max_iter, MAX_NODES,
+                           r.seed_scale)
+        accel, h, ok, iters = out.accel, out.interval, out.ok, out.iterations
+        status = out.status
+        solve_s = time.perf_counter() - t_start
+        return _finish(system, tray, distance, d, a_max, j_max, v_max, margin, robust_offset, offsets, models,
+                       accel, h, ok, status, solve_s, iters, accept, out)
     accel0, T0 = _initial_move(system, tray, distance, a_max, v_max, j_max, n_free, d, margin)
     if len(accel0) != n_free:
         accel0 = _resample(accel0, T0, n_free)
@@ -778,12 +754,23 @@ def plan_fastest(system: TraySystem, distance: float, tray: str = "hanging", dir
         accel, _, ok, status, _, _ = res
         h = period
     solve_s = time.perf_counter() - t_start
+    return _finish(system, tray, distance, d, a_max, j_max, v_max, margin, robust_offset, offsets, models,
+                   accel, h, ok, status, solve_s, iters, accept, None)
+
+
+def _finish(system, tray, distance, d, a_max, j_max, v_max, margin, robust_offset, offsets, models, accel, h, ok,
+            status, solve_s, iters, accept, outcome) -> FastestPlan:
+    attempts = [] if outcome is None else outcome.attempts
+    notes = [] if outcome is None else outcome.notes
+    solver = Solver.FACETS if outcome is None else Solver.BLOCKS
     if not ok:
         kind = "infeasible" if "Infeasible" in status else "solver_failed"
         return FastestPlan(system, tray, distance, (float(d[0]), float(d[1])), a_max, j_max, v_max, margin,
-                           robust_offset, offsets, accel, h, kind, f"ipopt: {status}", solve_s, iters)
+                           robust_offset, offsets, accel, h, kind, f"ipopt: {status}", solve_s, iters,
+                           solver=solver, attempts=attempts, notes=notes)
     plan = FastestPlan(system, tray, distance, (float(d[0]), float(d[1])), a_max, j_max, v_max, margin,
-                       robust_offset, offsets, accel, h, "optimal", "", solve_s, iters)
+                       robust_offset, offsets, accel, h, "optimal", "", solve_s, iters, solver=solver,
+                       attempts=attempts, notes=notes)
     _fill_planned(plan, models)
     if accept:
         accept_plan(plan, models)

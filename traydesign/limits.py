@@ -79,6 +79,9 @@ REPEATS = Limit(100, "repeats", "a nominal run takes ~0.1 s on the fast path and
 SAMPLES = Limit(100_000, "samples", "each is a full simulation, ~0.2 s: 100,000 take hours on a laptop")
 #: worker processes
 JOBS = Limit(256, "worker processes", "each loads numpy, CasADi and the simulator, ~200 MB resident; more than the cores only adds overhead")
+#: seconds allowed to connect to a Dask scheduler and see a worker (connect, handshake, first worker)
+SCHEDULER_TIMEOUT = Limit(3600.0, "s", "an hour covers any cluster that is starting up; beyond it a typo in the "
+                          "address would keep a run waiting without saying so")
 #: indentation of --json output
 INDENT = Limit(16, "spaces", "wider indents help no reader")
 

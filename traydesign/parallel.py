@@ -14,6 +14,13 @@ run with :func:`executor` (the CLI's ``--executor local|dask``, ``--scheduler``,
   cluster live for the whole ``with`` block and are closed by it.  The workers must be able to
   import ``traydesign`` (the same installation, which holds ``traydesign.studies``).
 
+Connecting to ``--scheduler`` is bounded as a whole by one deadline (:data:`SCHEDULER_TIMEOUT_S`,
+30 s, or ``$TRAYDESIGN_SCHEDULER_TIMEOUT`` seconds): the TCP connect, the handshake and the wait
+for at least one worker.  Before Dask's client is created, :func:`probe_scheduler` exchanges the
+handshake itself and reads at most :data:`MAX_HANDSHAKE_BYTES`, so a peer that is not a Dask
+scheduler (a web server, a silent port, random bytes) is named in one line instead of hanging the
+client or making it allocate whatever length the peer's first eight bytes spell.
+
 Results come back in task order whatever the finishing order, so a study whose tasks carry
 their own seeds gives the same numbers bit for bit on any executor and number of workers.
 Tasks of workers that die are rescheduled by Dask's scheduler (``distributed.scheduler.
@@ -28,16 +35,29 @@ from __future__ import annotations
 import contextlib
 import contextvars
 import os
+import pickle
+import socket
+import struct
 import sys
+import threading
+import time
 import uuid
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from typing import Any, Callable, Iterable, Iterator, Sequence
+from urllib.parse import urlsplit
 
 from tqdm import tqdm
 
+from . import limits
+
 EXECUTORS = ("local", "dask")
-CONNECT_TIMEOUT_S = 30  #: seconds to wait for a scheduler (``--scheduler``) before giving up
+#: seconds from the first connect to a ``--scheduler`` until it must have given a worker
+SCHEDULER_TIMEOUT_S = 30.0
+#: environment variable that overrides :data:`SCHEDULER_TIMEOUT_S` (seconds)
+SCHEDULER_TIMEOUT_ENV = "TRAYDESIGN_SCHEDULER_TIMEOUT"
+#: largest handshake read from a scheduler (a real one is under 100 bytes)
+MAX_HANDSHAKE_BYTES = 64 * 1024
 
 
 class TaskFailed(RuntimeError):
@@ -91,20 +111,190 @@ def check_executor(kind: str, scheduler: str | None = None, jobs: int | None = N
     if scheduler is not None:
         if kind != "dask":
             raise ValueError("scheduler: --scheduler needs --executor dask")
-        if "://" not in scheduler or not scheduler.split("://", 1)[1]:
-            raise ValueError(f"scheduler: expected an address like tcp://HOST:PORT, got {scheduler!r}")
+        scheduler_host_port(scheduler)
+        scheduler_timeout()
+
+
+def scheduler_host_port(address: str) -> tuple[str, int]:
+    """``(host, port)`` of a ``tcp://HOST:PORT`` address; ``ValueError`` naming ``scheduler``."""
+    bad = ValueError(f"scheduler: expected an address like tcp://HOST:PORT, got {address!r}")
+    if not isinstance(address, str) or "://" not in address:
+        raise bad
+    try:
+        parts = urlsplit(address)
+        port = parts.port
+    except ValueError:
+        raise bad from None
+    if parts.scheme != "tcp":
+        raise ValueError(f"scheduler: only tcp:// addresses are supported, got {address!r}")
+    if not parts.hostname or port is None or port == 0 or parts.path not in ("", "/") or parts.query \
+            or parts.fragment or parts.username is not None:
+        raise bad
+    return parts.hostname, port
+
+
+def scheduler_timeout(timeout_s: float | None = None) -> float:
+    """The deadline (s) of connecting to a scheduler: ``timeout_s``, else ``$TRAYDESIGN_SCHEDULER_TIMEOUT``,
+    else :data:`SCHEDULER_TIMEOUT_S`; ``ValueError`` naming the source of a bad value."""
+    name, value = "scheduler timeout", timeout_s
+    if value is None:
+        raw = os.environ.get(SCHEDULER_TIMEOUT_ENV)
+        if raw is None or raw.strip() == "":
+            return SCHEDULER_TIMEOUT_S
+        name = SCHEDULER_TIMEOUT_ENV
+        try:
+            value = float(raw)
+        except ValueError:
+            raise ValueError(f"{name}: expected a number of seconds, got {raw!r}") from None
+    f = limits.check_at_most(name, value, limits.SCHEDULER_TIMEOUT)
+    if not f > 0:
+        raise ValueError(f"{name}: must be a positive number of seconds, got {value!r}")
+    return f
+
+
+def _handshake_bytes() -> bytes:
+    """What a Dask client sends first: its handshake (distributed's TCP framing: the byte count
+    of the packed frames, then the frames)."""
+    from distributed.protocol import dumps
+    from distributed.protocol.utils import pack_frames
+
+    packed = pack_frames(dumps({"compression": None, "python": tuple(sys.version_info)[:3],
+                                "pickle-protocol": pickle.HIGHEST_PROTOCOL}))
+    return struct.pack("Q", len(packed)) + packed
+
+
+def _recv_exactly(sock: socket.socket, n: int, deadline: float, address: str, what: str) -> bytes:
+    buf = bytearray()
+    while len(buf) < n:
+        left = deadline - time.monotonic()
+        if left <= 0:
+            raise TimeoutError
+        sock.settimeout(left)
+        chunk = sock.recv(n - len(buf))
+        if not chunk:
+            got = f" after {bytes(buf[:16])!r}" if buf else ""
+            raise ValueError(f"scheduler: {address} closed the connection during the handshake ({what}{got}): "
+                             f"not a Dask scheduler?")
+        buf += chunk
+    return bytes(buf)
+
+
+def probe_scheduler(address: str, deadline: float, timeout_s: float) -> dict:
+    """Exchange Dask's handshake with ``address`` before ``time.monotonic()`` reaches ``deadline``;
+    returns the scheduler's handshake (a dict).  Reads at most :data:`MAX_HANDSHAKE_BYTES`.
+
+    ``ValueError`` naming ``scheduler`` if nothing listens, the peer stays silent or closes, or
+    what it sends is not a Dask handshake (an HTTP reply, random bytes, a length beyond the cap).
+    """
+    from distributed.protocol import loads
+    from distributed.protocol.utils import unpack_frames
+
+    host, port = scheduler_host_port(address)
+    within = f"within {timeout_s:g} s"
+    try:
+        left = max(deadline - time.monotonic(), 1e-3)
+        with socket.create_connection((host, port), timeout=left) as sock:
+            sock.settimeout(max(deadline - time.monotonic(), 1e-3))
+            sock.sendall(_handshake_bytes())
+            head = _recv_exactly(sock, 8, deadline, address, "no reply")
+            (n,) = struct.unpack("Q", head)
+            if not 8 <= n <= MAX_HANDSHAKE_BYTES:
+                raise ValueError(f"scheduler: {address} is not a Dask scheduler: it replied {head!r}, not a Dask "
+                                 f"handshake")
+            body = _recv_exactly(sock, n, deadline, address, f"{n} bytes announced")
+    except (TimeoutError, socket.timeout):
+        raise ValueError(f"scheduler: {address} gave no Dask handshake {within} (a Dask scheduler replies at "
+                         f"once; is this its port?)") from None
+    except OSError as exc:
+        raise ValueError(f"scheduler: cannot connect to {address} {within} "
+                         f"({exc.strerror or type(exc).__name__})") from None
+    try:
+        msg = loads(unpack_frames(body), deserialize=False)
+    except Exception:  # noqa: BLE001 - whatever the bytes make the decoder raise
+        msg = None
+    if not isinstance(msg, dict) or not {"python", "pickle-protocol"} <= set(msg):
+        raise ValueError(f"scheduler: {address} is not a Dask scheduler: its reply {body[:24]!r} is not a Dask "
+                         f"handshake")
+    return msg
+
+
+#: s the caller waits past the deadline for the helper's own, more specific, timeout message
+_GRACE_S = 0.25
+
+
+def connect_scheduler(address: str, timeout_s: float | None = None):
+    """A ``dask.distributed.Client`` of the scheduler at ``address`` with at least one worker,
+    all within one deadline of ``timeout_s`` seconds (default :func:`scheduler_timeout`).
+
+    Steps: :func:`probe_scheduler` and Dask's client, both in a helper thread (so that the
+    deadline holds whatever a name lookup or the client's own handshake does: Dask's client
+    waits for a handshake without a limit), then the wait for a worker.  ``ValueError`` naming
+    ``scheduler`` and the deadline if a step fails or runs out of time; a client the helper
+    gets after the deadline is closed by it.
+    """
+    from dask.distributed import Client
+
+    timeout_s = scheduler_timeout(timeout_s)
+    deadline = time.monotonic() + timeout_s
+    box: dict[str, Any] = {"stage": "probe"}
+    lock = threading.Lock()
+
+    def connect() -> None:
+        try:
+            probe_scheduler(address, deadline, timeout_s)
+            with lock:
+                box["stage"] = "client"
+            client = Client(address, timeout=max(deadline - time.monotonic(), 1e-3))
+        except BaseException as exc:  # noqa: BLE001 - raised again in the caller's thread
+            with lock:
+                box["error"] = exc
+            return
+        with lock:
+            if box.get("abandoned"):
+                client.close()
+            else:
+                box["client"] = client
+
+    helper = threading.Thread(target=connect, name="traydesign-dask-connect", daemon=True)
+    helper.start()
+    helper.join(max(deadline - time.monotonic(), 0.0) + _GRACE_S)
+    with lock:
+        client, error, stage = box.get("client"), box.get("error"), box["stage"]
+        if client is None and error is None:
+            box["abandoned"] = True
+    if isinstance(error, ValueError):  # the probe's own one-line message
+        raise ValueError(str(error)) from None
+    if error is not None:
+        text = str(error).splitlines()[0] if str(error) else ""
+        raise ValueError(f"scheduler: cannot connect to {address} within {timeout_s:g} s "
+                         f"({type(error).__name__}{': ' + text if text else ''})") from None
+    if client is None:
+        what = "no Dask handshake arrived" if stage == "probe" else "the Dask client did not connect"
+        raise ValueError(f"scheduler: {address}: {what} within {timeout_s:g} s")
+    try:
+        client.wait_for_workers(1, timeout=max(deadline - time.monotonic(), 1e-3))
+    except BaseException as exc:
+        client.close()
+        if isinstance(exc, (TimeoutError, OSError)) or type(exc).__name__ == "TimeoutError":
+            raise ValueError(f"scheduler: {address} has no worker: none joined within {timeout_s:g} s (start one "
+                             f"with 'dask worker {address}')") from None
+        raise
+    return client
 
 
 @contextlib.contextmanager
 def executor(kind: str = "local", scheduler: str | None = None, jobs: int | None = None,
-             processes: bool = True) -> Iterator[_Backend]:
+             processes: bool = True, timeout_s: float | None = None) -> Iterator[_Backend]:
     """Make every :func:`pmap` inside the block run on ``kind`` (see the module docstring).
 
     ``jobs``: local processes per map, or LocalCluster workers (default: all cores);
     ignored with ``scheduler`` (the cluster has the workers it has).  ``processes=False``
-    runs the LocalCluster's workers as threads of this process (for tests).
+    runs the LocalCluster's workers as threads of this process (for tests).  ``timeout_s``:
+    the deadline of connecting to ``scheduler`` (:func:`connect_scheduler`).
     """
     check_executor(kind, scheduler, jobs)
+    if scheduler is not None:
+        scheduler_timeout(timeout_s)
     if kind == "local":
         token = _ACTIVE.set(_Backend("local", jobs))
         try:
@@ -124,11 +314,7 @@ def executor(kind: str = "local", scheduler: str | None = None, jobs: int | None
             if processes:
                 client.run(single_threaded_blas)
         else:
-            try:
-                client = stack.enter_context(Client(scheduler, timeout=CONNECT_TIMEOUT_S))
-            except OSError as exc:
-                raise ValueError(f"scheduler: cannot connect to {scheduler} within {CONNECT_TIMEOUT_S} s "
-                                 f"({exc})") from None
+            client = stack.enter_context(connect_scheduler(scheduler, timeout_s))
         token = _ACTIVE.set(_Backend("dask", jobs, client))
         try:
             yield _ACTIVE.get()

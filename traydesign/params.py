@@ -22,7 +22,7 @@ import math
 import tomllib
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -149,7 +149,7 @@ class TrayObject:
         # what the shape does not use stays at its default, so that equal objects compare equal
         # and a configuration file round-trips without keys that would be ignored
         for shape, keys in SHAPE_ONLY_KEYS.items():
-            if shape != self.shape and self.shape in SHAPE_ONLY_KEYS:
+            if shape != self.shape and isinstance(self.shape, str) and self.shape in SHAPE_ONLY_KEYS:
                 for k in keys:
                     object.__setattr__(self, k, _OBJECT_DEFAULTS[k])
 
@@ -319,18 +319,20 @@ def validate(system: TraySystem) -> None:
         reach = float(np.max(np.linalg.norm(corners, axis=1)))
     else:
         limits.check_param("object.radius", o.radius, "size")
-        if isinstance(o.n_contacts, bool) or not isinstance(o.n_contacts, (int, float, np.integer)) \
-                or int(o.n_contacts) != o.n_contacts or o.n_contacts < 3:
-            raise ValueError(f"object.n_contacts must be an integer >= 3, got {o.n_contacts!r}")
-        limits.check_count("object.n_contacts", o.n_contacts, limits.CONTACTS, minimum=3)
+        _check_count("object.n_contacts", o.n_contacts, limits.CONTACTS)
         reach = math.hypot(o.offset_x, o.offset_y) + o.radius
     if reach > t.radius:
         raise ValueError(f"object.offset: the object's base reaches {reach:.4f} m from the tray centre, "
                          f"beyond tray.radius {t.radius} m")
-    if isinstance(system.n_ropes, bool) or not isinstance(system.n_ropes, (int, float, np.integer)) \
-            or int(system.n_ropes) != system.n_ropes or system.n_ropes < 3:
-        raise ValueError(f"n_ropes must be an integer >= 3, got {system.n_ropes!r}")
-    limits.check_count("n_ropes", system.n_ropes, limits.ROPES, minimum=3)
+    _check_count("n_ropes", system.n_ropes, limits.ROPES)
+
+
+def _check_count(name: str, value, limit: limits.Limit) -> None:
+    """An integer field: an ``int`` (not ``3.0``: every use indexes or sizes arrays with it) in
+    ``[3, limit]``."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise ValueError(f"{name} must be an integer >= 3 (written without a decimal point), got {value!r}")
+    limits.check_count(name, int(value), limit, minimum=3)
 
 
 # --------------------------------------------------------------------------- presets
@@ -395,7 +397,7 @@ def from_dict(data: dict[str, Any], strict: bool = False) -> TraySystem:
             shape = raw.get("shape", TrayObject.shape)
             for other, keys in SHAPE_ONLY_KEYS.items():
                 bad = [k for k in keys if k in raw]
-                if bad and other != shape and shape in SHAPE_ONLY_KEYS:
+                if bad and other != shape and isinstance(shape, str) and shape in SHAPE_ONLY_KEYS:
                     raise ValueError(f"object.{bad[0]}: only a {other} has {bad[0]} (this object is a {shape})")
         kwargs["obj" if sec == "object" else sec] = cls(**raw)
     top = {f.name for f in fields(TraySystem)} - {"tray", "obj"}
@@ -426,13 +428,36 @@ def dumps_toml(system: TraySystem) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _parse(kind: str, loads: Callable[[str], Any], decode_error: type[Exception],
+           describe: Callable[[Any], str], text: str, source: str) -> Any:
+    """``loads(text)`` with every way it can fail as one ``ValueError`` naming ``source``."""
+    try:
+        return loads(text)
+    except decode_error as exc:
+        raise ValueError(f"{source}: malformed {kind}: {describe(exc)}") from None
+    except RecursionError:  # the parsers recurse once per level: a few hundred brackets exhaust the stack
+        raise ValueError(f"{source}: malformed {kind}: nested too deeply") from None
+    except ValueError as exc:  # e.g. an integer of more than 4,300 digits
+        raise ValueError(f"{source}: malformed {kind}: {str(exc).split(':')[0]}") from None
+
+
+def parse_toml(text: str, source: str) -> dict[str, Any]:
+    """The table of TOML ``text``; ``ValueError`` naming ``source`` if it is malformed, nested
+    too deeply for the parser or holds an integer too long to convert."""
+    return _parse("TOML", tomllib.loads, tomllib.TOMLDecodeError, lambda e: str(e).splitlines()[0], text, source)
+
+
+def parse_json(text: str, source: str) -> Any:
+    """The value of JSON ``text``; ``ValueError`` naming ``source`` if it is malformed, nested too
+    deeply for the parser or holds an integer too long to convert (as :func:`parse_toml`)."""
+    import json
+
+    return _parse("JSON", json.loads, json.JSONDecodeError, lambda e: f"{e.msg} at line {e.lineno}", text, source)
+
+
 def loads_toml(text: str, source: str = "config") -> TraySystem:
     """A system from TOML text; ``source`` names it in errors."""
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ValueError(f"{source}: malformed TOML: {exc}") from None
-    return from_dict(data, strict=True)
+    return from_dict(parse_toml(text, source), strict=True)
 
 
 #: largest configuration file read (a real one is a few hundred bytes)

@@ -9,12 +9,22 @@ parameters, and fields left out keep the built-in default (:data:`DEFAULT_TOML`)
     [latency_periods] dist = "integers", low = 0, high = 2          # control periods
 
 Distributions: ``fixed`` (``value``), ``uniform`` (``low``, ``high``), ``normal`` (``mean``,
-``sigma``, optional ``low``/``high``: truncated there, by inverse CDF), ``integers`` (``low``,
-``high``, both included; integer fields only), and for ``com_offset`` ``disk`` (``radius``:
-uniform over the disk) or ``fixed`` (``x``, ``y``).  Every field has a domain (a mass is
-positive, a noise sigma non-negative, the object stays on the tray); a distribution whose
-support leaves it, an unknown key or a missing parameter is a ``ValueError`` of one line
-naming the field.
+``sigma``, ``low``, ``high``: truncated there, by inverse CDF), ``integers`` (``low``,
+``high``, both included; integer fields only, written without a decimal point), and for
+``com_offset`` ``disk`` (``radius``: uniform over the disk) or ``fixed`` (``x``, ``y``).
+
+Every field has a range, the model's own limits (:func:`field_range`): the mass, height and
+friction of :data:`traydesign.limits.PARAM_RANGES`, a rope length ratio that keeps the true
+length in the rope range, the base acceleration of :data:`traydesign.limits.ACCEL`, a tilt below
+60 deg, directions within two turns either way, the object on the tray.  Each distribution's whole
+support must lie inside its field's range, checked when the model is loaded (one-line
+``ValueError`` naming the field), so that every sample is a system the simulator accepts.  A
+normal's support is unbounded, so a normal must be truncated on both sides (``low`` and
+``high`` inside the range; nothing is truncated silently), its ``mean`` must lie in the range and
+its ``sigma`` be 0 or between 1e-9 and 1 times the range's width (a narrower one is a ``fixed``
+value, a wider one a uniform).  Unknown keys, missing parameters and non-finite numbers are
+refused the same way.  :func:`parse` with ``dt`` also checks that the time step resolves the
+swing of the shortest-period system the model can draw.
 
 Sampling (:meth:`Uncertainty.sample`) is a pure function of the sample's seed: field ``k``
 draws from ``numpy.random.default_rng([seed, k])``, so a sample is reproducible alone, and
@@ -35,7 +45,7 @@ from typing import Any
 
 import numpy as np
 
-from . import params
+from . import limits, params
 from .params import TraySystem
 
 DEFAULT_TOML = """\
@@ -92,19 +102,24 @@ low = 0.8
 high = 1.2
 """
 
-#: field -> (domain low, domain high, low included, high included, integer?, unit); order = draw stream
-FIELDS: dict[str, tuple[float, float, bool, bool, bool, str]] = {
-    "com_offset": (0.0, math.inf, True, False, False, "m"),
-    "object_mass": (0.0, math.inf, False, False, False, "kg"),
-    "object_height": (0.0, math.inf, False, False, False, "m"),
-    "mu": (0.0, math.inf, True, False, False, ""),
-    "length_ratio": (0.0, math.inf, False, False, False, ""),
-    "noise_sigma": (0.0, 0.1, True, True, False, "m"),
-    "latency_periods": (0, 25, True, True, True, "periods"),
-    "swing_angle_deg": (0.0, 60.0, True, True, False, "deg"),
-    "swing_direction_deg": (-math.inf, math.inf, False, False, False, "deg"),
-    "a_max": (0.0, math.inf, False, False, False, "m/s^2"),
+#: field -> (range low, range high, integer?, unit, why the range); ``length_ratio``'s range is
+#: that of the true length over the nominal one (:func:`field_range`); order = draw stream
+FIELDS: dict[str, tuple[float, float, bool, str, str]] = {
+    "com_offset": (0.0, math.inf, False, "m", "the object's base must stay on the tray"),
+    "object_mass": (*limits.PARAM_RANGES["mass"][:2], False, "kg", limits.PARAM_RANGES["mass"][3]),
+    "object_height": (*limits.PARAM_RANGES["size"][:2], False, "m", limits.PARAM_RANGES["size"][3]),
+    "mu": (*limits.PARAM_RANGES["mu"][:2], False, "", "friction coefficients of real materials stay below ~2"),
+    "length_ratio": (*limits.PARAM_RANGES["length"][:2], False, "",
+                     "the true rope length must stay in " + limits.PARAM_RANGES["length"][3]),
+    "noise_sigma": (0.0, 0.1, False, "m", "a position noise beyond 10 cm is no measurement"),
+    "latency_periods": (0, 25, True, "periods", "1 s of latency at 25 Hz; the loop keeps a buffer of them"),
+    "swing_angle_deg": (0.0, 60.0, False, "deg", "the small-swing models and the rope geometry hold below 60 deg"),
+    "swing_direction_deg": (-720.0, 720.0, False, "deg", "a direction repeats every turn; two turns either "
+                            "way write any range"),
+    "a_max": (0.01, limits.ACCEL.value, False, "m/s^2", "1 % of the planned 1 m/s^2 up to " + limits.ACCEL.why),
 }
+SIGMA_MIN_REL = 1e-9  #: smallest normal sigma, relative to its field's range (a narrower one is fixed)
+MAX_MAGNITUDE = 1e15  #: no parameter of any field is larger (the widest range is a few thousand)
 PARAMETERS = {"fixed": ("value",), "uniform": ("low", "high"), "normal": ("mean", "sigma"),
               "integers": ("low", "high"), "disk": ("radius",)}
 OPTIONAL = {"normal": ("low", "high")}
@@ -112,17 +127,32 @@ OPTIONAL = {"normal": ("low", "high")}
 SAMPLED = ("com_offset_x", "com_offset_y") + tuple(FIELDS)[1:]
 
 
-def _num(field: str, key: str, v: Any) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+def _num(field: str, key: str, v: Any, integer: bool = False) -> float | int:
+    """A finite number (``integer``: an ``int``, not ``1.0``) of at most 1e15 in magnitude."""
+    if integer and not (isinstance(v, int) and not isinstance(v, bool)):
+        raise ValueError(f"uncertainty: {field}.{key} must be an integer (written without a decimal point), "
+                         f"got {v!r}")
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not (isinstance(v, int) or math.isfinite(v)):
         raise ValueError(f"uncertainty: {field}.{key} must be a finite number, got {v!r}")
-    return float(v)
+    if abs(v) > MAX_MAGNITUDE:
+        raise ValueError(f"uncertainty: {field}.{key} is beyond any field's range (above {MAX_MAGNITUDE:g} in "
+                         f"magnitude)")
+    return v if integer else float(v)
 
 
-def _check_field(name: str, spec: Any) -> dict[str, Any]:
+def field_range(name: str, nominal: TraySystem) -> tuple[float, float]:
+    """The range ``[low, high]`` every value of field ``name`` must lie in, for the ``nominal`` system."""
+    lo, hi = FIELDS[name][:2]
+    if name == "length_ratio":
+        return lo / nominal.length, hi / nominal.length
+    return lo, hi
+
+
+def _check_field(name: str, spec: Any, nominal: TraySystem) -> dict[str, Any]:
     """The validated distribution of one field (a plain dict, as written in the summary)."""
     if not isinstance(spec, dict):
         raise ValueError(f"uncertainty: {name} must be a table with dist = ..., got {spec!r}")
-    lo_dom, hi_dom, lo_in, hi_in, integer, unit = FIELDS[name]
+    _, _, integer, unit, why = FIELDS[name]
     dist = spec.get("dist")
     allowed = ("disk", "fixed") if name == "com_offset" else (("integers", "fixed") if integer else
                                                               ("fixed", "uniform", "normal"))
@@ -140,26 +170,34 @@ def _check_field(name: str, spec: Any) -> dict[str, Any]:
     out: dict[str, Any] = {"dist": dist}
     for k in spec:
         if k != "dist":
-            out[k] = _num(name, k, spec[k])
+            out[k] = _num(name, k, spec[k], integer)
     if name == "com_offset":
         if dist == "disk" and out["radius"] < 0:
             raise ValueError(f"uncertainty: com_offset.radius must be non-negative, got {out['radius']}")
-        return out
-    if integer:
-        for k in ("value", "low", "high"):
-            if k in out:
-                if out[k] != int(out[k]):
-                    raise ValueError(f"uncertainty: {name}.{k} must be an integer, got {out[k]}")
-                out[k] = int(out[k])
-    if dist == "normal" and out["sigma"] < 0:
-        raise ValueError(f"uncertainty: {name}.sigma must be non-negative, got {out['sigma']}")
+        return out  # the tray's rim bounds it (_check_on_tray)
+    lo_f, hi_f = field_range(name, nominal)
+    rng = f"[{lo_f:g}, {hi_f:g}]{' ' + unit if unit else ''}"
+    if dist == "normal":
+        width = hi_f - lo_f
+        if not lo_f <= out["mean"] <= hi_f:
+            raise ValueError(f"uncertainty: {name}.mean {out['mean']:g} is outside the field's range {rng} ({why})")
+        sig = out["sigma"]
+        if sig != 0 and not SIGMA_MIN_REL * width <= sig <= width:
+            raise ValueError(f"uncertainty: {name}.sigma must be 0 or in [{SIGMA_MIN_REL * width:g}, {width:g}] "
+                             f"(1e-9 to 1 times the width of the field's range {rng}), got {sig:g}")
+        if sig > 0 and ("low" not in out or "high" not in out):
+            side = "low" if "low" not in out else "high"
+            raise ValueError(f"uncertainty: {name}: a normal is unbounded: give {side!r} (truncate it inside the "
+                             f"field's range {rng})")
+        if sig > 0 and not out["low"] < out["high"]:
+            raise ValueError(f"uncertainty: {name}: a normal needs low < high, got [{out['low']:g}, "
+                             f"{out['high']:g}] (for one value use dist = 'fixed')")
     lo, hi = support(out)
     if lo > hi:
         raise ValueError(f"uncertainty: {name}: low {lo:g} is above high {hi:g}")
-    if (lo < lo_dom or (lo == lo_dom and not lo_in)) or (hi > hi_dom or (hi == hi_dom and not hi_in)):
-        dom = f"{'[' if lo_in else '('}{lo_dom:g}, {hi_dom:g}{']' if hi_in else ')'}"
+    if lo < lo_f or hi > hi_f:
         raise ValueError(f"uncertainty: {name}: the distribution's support [{lo:g}, {hi:g}] leaves the field's "
-                         f"domain {dom}{' ' + unit if unit else ''}")
+                         f"range {rng} ({why})")
     return out
 
 
@@ -191,9 +229,10 @@ def _draw(d: dict[str, Any], rng: np.random.Generator):
 
     if d["sigma"] == 0:
         return d["mean"]
-    a = (d.get("low", -math.inf) - d["mean"]) / d["sigma"]
-    b = (d.get("high", math.inf) - d["mean"]) / d["sigma"]
-    return float(d["mean"] + d["sigma"] * truncnorm.ppf(rng.random(), a, b))
+    lo, hi = d.get("low", -math.inf), d.get("high", math.inf)
+    x = float(d["mean"] + d["sigma"] * truncnorm.ppf(rng.random(), (lo - d["mean"]) / d["sigma"],
+                                                     (hi - d["mean"]) / d["sigma"]))
+    return min(max(x, lo), hi)  # the inverse CDF's rounding stays inside the window
 
 
 @dataclass(frozen=True)
@@ -239,9 +278,10 @@ class Uncertainty:
                 "latency": int(values["latency_periods"]), "a_max": float(values["a_max"])}
 
 
-def parse(data: dict[str, Any], base: dict[str, Any] | None = None) -> Uncertainty:
+def parse(data: dict[str, Any], base: dict[str, Any] | None = None, dt: float | None = None) -> Uncertainty:
     """Validate a model dict (as read from TOML); fields left out come from ``base`` (default:
-    the built-in model)."""
+    the built-in model).  ``dt`` (s): the simulator step the samples will run at, checked to
+    resolve the swing of every system the model can draw (:func:`check_step`)."""
     if not isinstance(data, dict):
         raise ValueError("uncertainty: expected a table of fields")
     unknown = sorted(set(data) - set(FIELDS) - {"preset"})
@@ -256,10 +296,37 @@ def parse(data: dict[str, Any], base: dict[str, Any] | None = None) -> Uncertain
         nom = params.preset(name)
     except ValueError as exc:  # name the file's field, as every other error here does
         raise ValueError(f"uncertainty: {exc}") from None
-    fields = tuple((f, tuple(_check_field(f, merged[f]).items())) for f in FIELDS)
+    fields = tuple((f, tuple(_check_field(f, merged[f], nom).items())) for f in FIELDS)
     model = Uncertainty(name, fields)
     _check_on_tray(model, nom)
+    if dt is not None:
+        check_step(model, dt)
     return model
+
+
+def extreme_systems(model: Uncertainty) -> list[TraySystem]:
+    """The true systems at the corners of the support of object mass, height and rope length
+    (object centred): where the swing periods are extreme."""
+    fields = {n: dict(d) for n, d in model.fields}
+    nom = model.nominal()
+    out = []
+    for m in sorted(set(support(fields["object_mass"]))):
+        for h in sorted(set(support(fields["object_height"]))):
+            for r in sorted(set(support(fields["length_ratio"]))):
+                out.append(nom.with_(mass=m, height=h, length=nom.length * r, offset_x=0.0, offset_y=0.0))
+    return out
+
+
+def check_step(model: Uncertainty, dt: float) -> None:
+    """``ValueError`` naming ``length_ratio`` unless a step of ``dt`` (s) resolves the swing of
+    every corner system (:func:`extreme_systems`), as the simulator requires."""
+    worst = min(extreme_systems(model), key=lambda s: s.swing_period())
+    period = worst.swing_period()
+    if dt > period / limits.STEPS_PER_SWING.value:
+        raise ValueError(f"uncertainty: length_ratio: the model draws a {worst.length:.4g} m rope (object "
+                         f"{worst.obj.mass:g} kg, {worst.obj.height:g} m tall) with a swing period of {period:.3g} s, "
+                         f"which the study's {dt:g} s step cannot resolve (at most 1/{limits.STEPS_PER_SWING.value:g} "
+                         f"of the period: {limits.STEPS_PER_SWING.why})")
 
 
 def _check_on_tray(model: Uncertainty, nom: TraySystem) -> None:
@@ -277,14 +344,11 @@ def default() -> Uncertainty:
     return parse({})
 
 
-def load(path: str | Path | None) -> Uncertainty:
-    """The model in TOML file ``path`` (fields left out: the built-in default); ``None``: the default."""
+def load(path: str | Path | None, dt: float | None = None) -> Uncertainty:
+    """The model in TOML file ``path`` (fields left out: the built-in default); ``None``: the
+    default.  ``dt``: as in :func:`parse`."""
     if path is None:
-        return default()
+        return parse({}, dt=dt)
     p = Path(path)
-    text = params.read_text_file("uncertainty", p)
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ValueError(f"uncertainty: {p}: not valid TOML ({exc})") from None
-    return parse(data)
+    data = params.parse_toml(params.read_text_file("uncertainty", p), f"uncertainty: {p}")
+    return parse(data, dt=dt)

@@ -24,9 +24,13 @@ def register(sub) -> None:
                    help="planned controllers only: the move the plan is made for, m (default 1)")
     add_system_args(p)
     p.add_argument("--out", type=path_arg("out"), default=None, metavar="DIR",
-                   help="output folder (default codegen/<controller>); must be new, empty or an earlier codegen "
-                        "folder unless --force")
-    p.add_argument("--force", action="store_true", help="write into a non-empty folder that is not a codegen output")
+                   help="output folder (default codegen/<controller>): new, empty or an earlier codegen folder (one "
+                        "with its controller.json and traydesign_ctrl.h), which is replaced as a whole once the "
+                        "build is verified (files you added to it are removed; a failure leaves it as it was); "
+                        "any other non-empty folder is refused unless --force")
+    p.add_argument("--force", action="store_true",
+                   help="write into a non-empty folder that is not a codegen output: its other files are kept, files "
+                        "of the same names replaced, and the folder is marked so that no later run replaces it")
     p.add_argument("--period", type=float_arg("period", limits.PERIOD_MIN.value, inclusive=True, maximum=1.0),
                    default=0.04, help=f"nominal base period, s (default 0.04 = 25 Hz; at least "
                                       f"{limits.PERIOD_MIN.text()}, at most 1/{limits.PERIODS_PER_SWING.value:g} of "
@@ -38,10 +42,12 @@ def register(sub) -> None:
     p.add_argument("--tau", type=float_arg("tau", 0.0, inclusive=True, maximum=10.0), default=None,
                    help="velocity smoothing time constant of the ema (pivot; tray with --estimator ema), s "
                         "(default 0.02; 0 = raw finite difference)")
-    p.add_argument("--estimator", choices=("ema", "holt"), default=None,
-                   help="tray estimator: ema (finite difference smoothed with --tau) or holt (level + trend, "
-                        "--alpha, --beta; the level is the tray position). Default: for mpc the controllers "
-                        "study's hardware estimator (candidates.hardware_estimator()), else ema")
+    p.add_argument("--estimator", choices=("ema", "holt", "kalman"), default=None,
+                   help="tray estimator: ema (finite difference smoothed with --tau), holt (level + trend, "
+                        "--alpha, --beta; the level is the tray position) or kalman (steady-state Kalman filter of "
+                        "the linearized swing with the commanded pivot acceleration, the estimator rule's for the "
+                        "system at --period). Default: for mpc the controllers study's hardware estimator "
+                        "(candidates.hardware_estimator()), else ema")
     p.add_argument("--alpha", type=float_arg("alpha", 0.0, maximum=1.0), default=None,
                    help="holt: level weight per sample, in (0, 1]")
     p.add_argument("--beta", type=float_arg("beta", 0.0, maximum=1.0), default=None,
@@ -137,9 +143,16 @@ def run(args) -> int:
             print(f"  step time          C {res['ns_per_call_c'] / 1e3:.3g} us/call (loop mean){per_input}; "
                   f"ctypes binding {res['ns_per_call_python_binding'] / 1e3:.3g} us/call")
         est = res.get("estimator") or {}
-        print(f"  tray estimator     {est.get('kind')}"
-              + (f" (alpha {est['alpha']:g}, beta {est['beta']:g}, level as position)" if est.get("kind") == "holt"
-                 else f" (tau {est.get('tau_s', 0):g} s)"))
+        if est.get("kind") == "holt":
+            est_text = f"alpha {est['alpha']:g}, beta {est['beta']:g}, level as position"
+        elif est.get("kind") == "kalman":
+            est_text = (f"steady-state, omega {est['omega']:.4g} rad/s, q {est['q']:.3g} m^2/s^3, designed for "
+                        f"{1e3 * est['sigma']:g} mm noise at {est['period']:g} s, gain "
+                        f"({', '.join(f'{k:.4g}' for k in est['gain'])})"
+                        + (f", measurement {est['latency']} periods late" if est["latency"] else ""))
+        else:
+            est_text = f"tau {est.get('tau_s', 0):g} s"
+        print(f"  tray estimator     {est.get('kind')} ({est_text})")
         plan = res.get("plan")
         if plan:
             print(f"  planned move       {plan['distance_m']:g} m in {plan['n_periods']} periods "

@@ -2,8 +2,9 @@
 
 Argument types (:func:`float_arg`, :func:`count_arg`, :func:`path_arg`) refuse bad values while
 parsing, with one line naming the option; :func:`out_dir` / :func:`out_file` refuse an output path
-that cannot be written before any work starts; :func:`print_json` prints one line (``--indent N``
-for humans).  Size limits live in :mod:`traydesign.limits`.
+that cannot be written before any work starts (a folder a command replaces as a whole goes through
+:func:`traydesign.io.check_owned_folder` and :func:`traydesign.io.replace_folder`);
+:func:`print_json` prints one line (``--indent N`` for humans).  Size limits live in :mod:`traydesign.limits`.
 """
 
 from __future__ import annotations
@@ -97,12 +98,16 @@ def path_arg(name: str):
 
 
 def out_dir(name: str, path, replace: bool = False):
-    """The output folder ``path`` after :func:`traydesign.io.check_writable` (``ValueError``)."""
+    """The output folder ``path`` after :func:`traydesign.io.check_writable` (``ValueError``
+    naming ``name``); ``replace``: it is swapped in by a rename, so its parent is written too."""
     return check_writable(name, path, folder=True, replace=replace)
 
 
 def out_file(name: str, path):
-    """The output file ``path`` after :func:`traydesign.io.check_writable` (``ValueError``)."""
+    """The output file ``path`` after :func:`traydesign.io.check_writable` (``ValueError``
+    naming ``name`` and the path): a regular file or nothing (never a device, FIFO, socket,
+    folder or a link to one), not written as a folder (``new/``), in a folder that takes a new
+    file.  Call it before any work; the write itself checks again right before its rename."""
     return check_writable(name, path, folder=False)
 
 

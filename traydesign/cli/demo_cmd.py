@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 
 from .. import limits
-from .common import add_system_args, load_system, out_file, path_arg, positive_float, print_json
+from .common import add_system_args, load_system, path_arg, positive_float, print_json
 
 
 def _seed(text: str) -> int:
@@ -39,7 +39,9 @@ def register(sub) -> None:
                    help="simulated time, s (default the scene's, 50 s for the built-in scene)")
     w.add_argument("--seed", type=_seed, default=0, help="seed of the camera's depth noise (default 0)")
     w.add_argument("--animate", type=path_arg("animate"), default=None, metavar="FILE",
-                   help="write a top-down animation (.gif, or .mp4 with ffmpeg) and a camera still FILE-camera.png")
+                   help="write a top-down animation (.gif, or .mp4 with ffmpeg) and a camera still FILE-camera.png "
+                        "(x.gif: x-camera.png); both are checked before any work and neither is written unless "
+                        "both can be")
     w.add_argument("--json", action="store_true", help="print one JSON object")
     w.add_argument("--no-progress", action="store_true", help="no progress bar")
     w.set_defaults(func=run)
@@ -55,10 +57,10 @@ def run(args) -> int:
     limits.steps("duration", sc.duration, DT_SIM)  # before the controller is generated
     system = load_system(args)
     anim = None
-    if args.animate is not None:
-        from ..waiter.animate import check_target
+    if args.animate is not None:  # both files it writes, before any work
+        from ..waiter.animate import check_targets
 
-        anim = out_file("animate", check_target(args.animate))
+        anim = check_targets(args.animate)[0]
     cb, close = (None, lambda: None) if args.no_progress else _progress_bar(int(round(sc.duration / 0.01)))
     try:
         res = run_demo(sc, system, DEFAULT_CONTROLLER if args.controller is None else args.controller, args.law, seed=args.seed, progress=cb)
@@ -66,10 +68,9 @@ def run(args) -> int:
         close()
     out = res.summary()
     if anim is not None:
-        from ..waiter.animate import animate, camera_still
+        from ..waiter.animate import write_pictures
 
-        out["animation"] = str(animate(res, anim))
-        out["camera_still"] = str(camera_still(res, anim.with_name(anim.stem + "-camera.png")))
+        out["animation"], out["camera_still"] = map(str, write_pictures(res, anim))
     if args.json:
         print_json(out)
         return 0

@@ -9,6 +9,7 @@ accepted only if s* >= 0 at every step and the tray ends at rest relative to the
 from __future__ import annotations
 
 import math
+import sys
 
 from .common import add_system_args, add_tray_arg, float_arg, load_system, out_file, positive_float, print_json
 
@@ -46,23 +47,48 @@ def register(sub) -> None:
     f.set_defaults(func=run)
 
 
+#: the planner's argument names as this command's options, so every error names the option
+OPTION_NAMES = {"a_max": "a-max", "j_max": "jerk-max", "v_max": "v-max", "robust_offset": "robust-offset",
+                "directions": "robust-directions", "n": "intervals"}
+PROG = "traydesign plan fastest"
+
+
+def _option_error(exc: ValueError) -> str:
+    """The planner's one-line error with its leading argument name spelled as the option."""
+    text = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+    head, sep, rest = text.partition(" ")
+    key = head.rstrip(":")
+    return OPTION_NAMES[key] + head[len(key):] + sep + rest if key in OPTION_NAMES else text
+
+
 def run(args) -> int:
+    try:
+        return _run(args)
+    except ValueError as exc:
+        print(f"{PROG}: error: {_option_error(exc)}", file=sys.stderr)
+        return 2
+
+
+def _run(args) -> int:
     from ..fastest import DEFAULT_MARGIN, MAX_NODES, plan_fastest
 
-    if args.save is not None:
-        out_file("save", args.save)
+    save = None if args.save is None else out_file("save", args.save)  # refused before any work
     if args.intervals is not None and not 8 <= args.intervals <= MAX_NODES:
         raise ValueError(f"intervals must be in [8, {MAX_NODES}], got {args.intervals}")
+    if args.intervals is not None and args.period is not None:
+        raise ValueError("intervals: not with --period (the control grid sets the number of intervals: "
+                         "the move's duration over the period)")
     system = load_system(args, tray=args.tray)
     rad = math.radians(args.direction)
     margin = DEFAULT_MARGIN if args.margin is None else args.margin
     plan = plan_fastest(system, args.distance, args.tray, (math.cos(rad), math.sin(rad)), args.a_max,
                         args.jerk_max, args.v_max, margin, args.robust_offset, args.robust_directions,
                         args.intervals, args.period)
-    if args.save and plan.status in ("optimal", "rejected"):
-        plan.save(args.save)
+    saved = save is not None and plan.status in ("optimal", "rejected")
+    if saved:
+        plan.save(save)
     out = plan.summary()
-    out["saved"] = args.save if (args.save and plan.status in ("optimal", "rejected")) else None
+    out["saved"] = args.save if saved else None
     if args.json:
         print_json(out)
     else:

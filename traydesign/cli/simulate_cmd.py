@@ -9,6 +9,7 @@ Sec. VI-C instead (a = 0.5 m/s^2 for 2 s, then eq. (11) with the same magnitude)
 
 from __future__ import annotations
 
+import argparse
 import math
 import sys
 
@@ -24,11 +25,29 @@ CONVENTIONS_HELP = ("how the inputs are sampled in time: exact (default) or pape
                     "closed-phases, strict-switch, planned-target, unnormalized-swing, integral-first")
 
 
+def conventions_arg(text: str) -> str:
+    """``--conventions``: the name of a setting of :class:`traydesign.conventions.Conventions`,
+    checked when the command line is read (argparse error naming the choices)."""
+    from ..conventions import Conventions
+
+    try:
+        return Conventions.parse(text).name
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+#: options of the paper's experiment that a replayed plan has no use for (attribute, option)
+NOT_FOR_PLAN = (("pump", "--pump"), ("point_mass", "--point-mass"), ("accel", "--accel"),
+                ("conventions", "--conventions"), ("from_sample", "--from-sample"), ("sample", "--sample"),
+                ("candidate", "--candidate"))
+
+
 def register(sub) -> None:
     p = sub.add_parser("simulate", help="simulate the tray, solving the friction-margin problem at every step",
                        description=__doc__.split("\n\n")[1].replace("\n", " ").replace("``", ""))
     add_system_args(p)
     add_tray_arg(p)
+    p.set_defaults(tray=None)  # given or not: a plan's own tray unless --tray names one
     p.add_argument("--point-mass", action="store_true",
                    help="the paper's limiting case: tray and object as point masses at the tray's top centre")
     p.add_argument("--accel", type=float_arg("accel", 0.0, inclusive=True, maximum=limits.ACCEL), default=None,
@@ -50,16 +69,19 @@ def register(sub) -> None:
                         f"{limits.SIM_STEPS.text()} of dt)")
     p.add_argument("--plan", default=None, metavar="FILE",
                    help="replay a plan of 'traydesign plan fastest --save' open loop (input averaged over each "
-                        "step), then --stabilize from its end (default none); its system unless --preset/--config")
+                        "step), then --stabilize from its end (default none); its system unless --preset/--config, "
+                        "its tray unless --tray; not with --pump, --point-mass, --accel, --conventions")
     p.add_argument("--dt", type=positive_float("dt"), default=0.01, metavar="S",
                    help=f"time step, s (default 0.01; must divide 2 s and be at most 1/"
                         f"{limits.STEPS_PER_SWING.value:g} of the swing period)")
     p.add_argument("--solver", default="clarabel", metavar="NAME",
                    help="contact solver: clarabel (fast path, default) or cvxpy (reference)")
-    p.add_argument("--conventions", default="exact", metavar="NAME", help=CONVENTIONS_HELP)
+    p.add_argument("--conventions", type=conventions_arg, default=None, metavar="NAME",
+                   help=CONVENTIONS_HELP + "; not with --plan")
     p.add_argument("--engine", choices=("traydesign", "mujoco"), default="traydesign",
                    help="traydesign (rigid object, friction margin s* per step; default) or mujoco (the object "
-                        "free to slide on MuJoCo contacts: object slip and tray swing; dt a multiple of 1 ms)")
+                        "free to slide on MuJoCo contacts: object slip and tray swing; dt a multiple of its "
+                        "slip-converged step, which 'validate mujoco' checks); either replays a --plan")
     p.add_argument("--save", type=path_arg("save"), default=None, metavar="FILE",
                    help="write the result (npz with JSON metadata)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
@@ -100,10 +122,11 @@ def run(args) -> int:
     from ..conventions import Conventions
     from ..sim import Plant, check_dt_resolves_swing, simulate
 
-    if args.from_sample is not None or args.sample is not None:
-        return _from_sample(args)
     if args.plan is not None:
         return run_plan(args)
+    if args.from_sample is not None or args.sample is not None:
+        return _from_sample(args)
+    args.tray = args.tray or "hanging"
     args.duration = 16.0 if args.duration is None else args.duration
     if args.point_mass and args.tray == "static":
         raise ValueError("point-mass: the point-mass limit is a hanging-tray mode (drop --tray static)")
@@ -114,7 +137,7 @@ def run(args) -> int:
     n = limits.steps("duration", args.duration, args.dt)
     if args.dt > args.duration:
         raise ValueError(f"dt must not exceed duration ({args.dt:g} > {args.duration:g} s)")
-    conv = Conventions.parse(args.conventions)
+    conv = Conventions.parse(args.conventions or "exact")
     system = _system(args)
     mode = "point-mass" if args.point_mass else args.tray
     accel = args.accel if args.accel is not None else (0.5 if args.pump else 1.0)
@@ -162,14 +185,36 @@ def run(args) -> int:
     return 0
 
 
+def _check_mujoco_options(args, mode: str) -> None:
+    """The options that only the traydesign engine has, refused on the MuJoCo engine."""
+    if mode == "point-mass":
+        raise ValueError("engine: the MuJoCo engine has no point-mass mode (drop --point-mass)")
+    if args.stop_on_violation:
+        raise ValueError("stop-on-violation: belongs to the traydesign engine (the friction margin), not --engine mujoco")
+    if args.solver != "clarabel":
+        raise ValueError("solver: the contact solver belongs to the traydesign engine, not --engine mujoco")
+
+
+def _mujoco_lines(out: dict, system) -> list[str]:
+    """The MuJoCo run's slip, swing, final error and settling as lines of text."""
+    lines = [f"  object slip max {out['object_slip_max_m'] * 1e3:.3f} mm, yaw max "
+             f"{math.degrees(out['object_yaw_max_rad']):.3f} deg (mu = {system.mu:g})",
+             f"  tray swing max {out['swing_deg_max']:.2f} deg"]
+    if out["pivot_error_final"] is not None:
+        lines.append(f"  final pivot error {out['pivot_error_final'] * 1e3:.2f} mm, "
+                     f"final tray speed {out['tray_speed_final'] * 1e3:.2f} mm/s")
+    if out.get("settling_time") is not None:
+        lines.append(f"  tray settled (speed relative to the pivot < 1 cm/s) from t = {out['settling_time']:.2f} s")
+    if out["saved"]:
+        lines.append(f"  saved to {out['saved']}")
+    return lines
+
+
 def _run_mujoco(args, system, mode, controller, target, t_stab, stabilize, accel, meta, n) -> int:
     """The same run on the MuJoCo engine: object slip instead of the friction margin."""
     from ..sim_mujoco import simulate_mujoco
 
-    if mode == "point-mass":
-        raise ValueError("engine: the MuJoCo engine has no point-mass mode (drop --point-mass)")
-    if args.stop_on_violation or args.solver != "clarabel":
-        raise ValueError("engine: --stop-on-violation and --solver belong to the traydesign engine")
+    _check_mujoco_options(args, mode)
     cb, close = _progress_bar(n)
     try:
         res = simulate_mujoco(system, controller, duration=args.duration, dt=args.dt, mode=mode, progress=cb,
@@ -186,20 +231,8 @@ def _run_mujoco(args, system, mode, controller, target, t_stab, stabilize, accel
     if args.json:
         print_json(out)
         return 0
-    what = _what(out)
-    lines = [f"{out['system']} / {mode} tray, a = {accel:g} m/s^2, {what}: {out['steps']} steps of {args.dt:g} s "
-             f"in {out['wall_s']:.2f} s (mujoco)",
-             f"  object slip max {out['object_slip_max_m'] * 1e3:.3f} mm, yaw max "
-             f"{math.degrees(out['object_yaw_max_rad']):.3f} deg (mu = {system.mu:g})",
-             f"  tray swing max {out['swing_deg_max']:.2f} deg"]
-    if out["pivot_error_final"] is not None:
-        lines.append(f"  final pivot error {out['pivot_error_final'] * 1e3:.2f} mm, "
-                     f"final tray speed {out['tray_speed_final'] * 1e3:.2f} mm/s")
-    if settle is not None:
-        lines.append(f"  tray settled (speed relative to the pivot < 1 cm/s) from t = {settle:.2f} s")
-    if args.save:
-        lines.append(f"  saved to {args.save}")
-    print("\n".join(lines))
+    print("\n".join([f"{out['system']} / {mode} tray, a = {accel:g} m/s^2, {_what(out)}: {out['steps']} steps of "
+                     f"{args.dt:g} s in {out['wall_s']:.2f} s (mujoco)"] + _mujoco_lines(out, system)))
     return 0
 
 
@@ -251,18 +284,14 @@ def _human(out: dict, res) -> str:
 
 def _from_sample(args) -> int:
     """One sample of a robustness study alone: the same numbers as in its summary."""
-    import json
-
     from ..studies import robustness
 
     if args.from_sample is None or args.sample is None:
         raise ValueError("from-sample: give both --from-sample SUMMARY and --sample I")
-    from ..params import read_text_file
+    from ..params import parse_json, read_text_file
 
-    try:
-        cfg = json.loads(read_text_file("from-sample", args.from_sample, max_bytes=256 << 20))
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"from-sample: {args.from_sample} is not JSON ({exc})") from None
+    cfg = parse_json(read_text_file("from-sample", args.from_sample, max_bytes=256 << 20),
+                     f"from-sample: {args.from_sample}")
     cfg = cfg.get("config", cfg) if isinstance(cfg, dict) else cfg
     if not isinstance(cfg, dict) or not set(robustness.config(True)) <= set(cfg):
         raise ValueError(f"from-sample: {args.from_sample} is not a robustness summary or config")
@@ -278,19 +307,28 @@ def _from_sample(args) -> int:
               f"{'passes' if m['passes'] else 'fails'}")
 
 
+def _check_plan_options(args) -> None:
+    """Refuse the first option given that a replayed plan does not use (named, exit 2)."""
+    for attr, opt in NOT_FOR_PLAN:
+        if getattr(args, attr) not in (None, False):
+            raise ValueError(f"{opt.lstrip('-')}: does not apply to a replayed plan (--plan plays the saved "
+                             "input, then --stabilize)")
+
+
 def run_plan(args) -> int:
-    """``--plan FILE``: the saved plan open loop on the full simulator, then the stabilizer."""
+    """``--plan FILE``: the saved plan open loop on either engine, then the stabilizer."""
     import numpy as np
 
     from ..controllers import make_stabilizer
     from ..fastest import load_plan, replay
 
-    if args.pump or args.point_mass or args.accel is not None:
-        raise ValueError("plan: --pump, --point-mass and --accel do not apply to a replayed plan")
+    _check_plan_options(args)
+    if args.engine == "mujoco":
+        _check_mujoco_options(args, "hanging")
     if args.save is not None:
         out_file("save", args.save)
     plan = load_plan(args.plan)
-    tray = plan.tray if args.tray == "hanging" else args.tray
+    tray = args.tray or plan.tray
     system = _system(args, load_system(args, tray=tray) if (args.preset or args.config) else plan.system)
     stabilize = args.stabilize or "none"
     target = np.array([plan.distance * plan.direction[0], plan.distance * plan.direction[1], 0.0])
@@ -298,31 +336,75 @@ def run_plan(args) -> int:
     if stab is None:
         make_stabilizer(stabilize, system)  # validates the name
     duration = args.duration if args.duration is not None else plan.T + 4.0
-    cb, close = _progress_bar(limits.steps("duration", duration, args.dt))
+    n = limits.steps("duration", duration, args.dt)
+    meta = {"experiment": "plan", "plan": str(args.plan), "stabilize": stabilize}
+    if args.engine == "mujoco":
+        return _replay_mujoco(args, plan, system, tray, stab, target, duration, n, meta)
+    cb, close = _progress_bar(n)
     try:
         res = replay(system, plan.u_world, plan.interval, tray, args.dt, stabilizer=stab, duration=duration,
                      target_world=target, solver=args.solver, stop_on_violation=args.stop_on_violation, progress=cb,
-                     meta={"experiment": "plan", "plan": str(args.plan), "stabilize": stabilize})
+                     meta=meta)
     finally:
         close()
     if args.save:
         res.save(args.save)
-    out = res.summary()
-    k = min(int(np.ceil(plan.T / args.dt - 1e-9)), len(res.t) - 1)
-    out.update({"system": system.name, "mode": tray, "solver": args.solver, "plan": str(args.plan),
-                "plan_T_s": plan.T, "stabilize": stabilize, "duration": duration, "dt": args.dt, "mu": system.mu,
-                "offset_m": [system.obj.offset_x, system.obj.offset_y],
-                "rest_speed_after_arrival": float(np.max(res.relative_tray_speed()[k:])),
-                "settling_time": None if tray == "static" else res.settling_time(plan.T),
-                "solver_errors": res.meta["solver_errors"], "saved": args.save})
+    out = {"engine": "traydesign", **res.summary(), "swing_deg_max": _swing_deg_max(res)}
+    out.update(_plan_fields(args, plan, system, tray, stabilize, duration, res))
+    out.update({"solver": args.solver, "solver_errors": res.meta["solver_errors"]})
     if args.json:
         print_json(out)
         return 0
     tf = out["t_fail"]
-    print(f"{out['system']} / {tray} tray, plan {args.plan} ({plan.T:.3f} s), then {stabilize}: {out['steps']} steps "
-          f"of {args.dt:g} s in {out['wall_s']:.2f} s ({args.solver})\n"
+    print(f"{_plan_head(out, args, plan, tray, stabilize)} ({args.solver})\n"
           f"  object offset {out['offset_m'][0]:+.3f}, {out['offset_m'][1]:+.3f} m; friction margin s_min = "
           f"{out['s_min']:+.6f} N: " + ("feasible throughout" if tf is None else f"first violation at t = {tf:.2f} s")
           + f"\n  final pivot error {1e3 * out['pivot_error_final']:.2f} mm, largest tray speed after arrival "
           f"{1e3 * out['rest_speed_after_arrival']:.2f} mm/s" + (f"\n  saved to {args.save}" if args.save else ""))
+    return 0
+
+
+def _plan_fields(args, plan, system, tray, stabilize, duration, res) -> dict:
+    """What a plan replay reports on either engine (``res`` a SimResult or a MujocoResult)."""
+    k = min(int(np.ceil(plan.T / args.dt - 1e-9)), len(res.t) - 1)
+    rel_speed = np.linalg.norm(res.v_tray - res.r_dot, axis=1)
+    return {"system": system.name, "mode": tray, "plan": str(args.plan), "plan_T_s": plan.T, "stabilize": stabilize,
+            "duration": duration, "dt": args.dt, "mu": system.mu,
+            "offset_m": [system.obj.offset_x, system.obj.offset_y],
+            "rest_speed_after_arrival": float(np.max(rel_speed[k:])),
+            "settling_time": None if tray == "static" else res.settling_time(plan.T), "saved": args.save}
+
+
+def _plan_head(out: dict, args, plan, tray: str, stabilize: str) -> str:
+    return (f"{out['system']} / {tray} tray, plan {args.plan} ({plan.T:.3f} s), then {stabilize}: {out['steps']} "
+            f"steps of {args.dt:g} s in {out['wall_s']:.2f} s")
+
+
+def _replay_mujoco(args, plan, system, tray, stab, target, duration, n, meta) -> int:
+    """The plan open loop on the MuJoCo engine from the tray's hanging equilibrium, then ``stab``."""
+    from ..controllers.base import Schedule
+    from ..fastest import PlanPlayer, hanging_rotation
+    from ..sim import so3_log
+    from ..sim_mujoco import simulate_mujoco
+
+    player = PlanPlayer(plan.u_world, plan.interval, args.dt)
+    ctrl = player if stab is None else Schedule([(0.0, player), (player.duration, stab)])
+    rest = None if tray == "static" else so3_log(hanging_rotation(system))
+    cb, close = _progress_bar(n)
+    try:
+        res = simulate_mujoco(system, ctrl, duration=duration, dt=args.dt, mode=tray, rest_rotvec=rest, progress=cb,
+                              meta=meta)
+    finally:
+        close()
+    if args.save:
+        res.save(args.save)
+    stabilize = meta["stabilize"]
+    out = {"engine": "mujoco", **res.summary(), "pivot_error_final": res.pivot_error_final(target)}
+    out.update(_plan_fields(args, plan, system, tray, stabilize, duration, res))
+    if args.json:
+        print_json(out)
+        return 0
+    print("\n".join([f"{_plan_head(out, args, plan, tray, stabilize)} (mujoco)",
+                     f"  object offset {out['offset_m'][0]:+.3f}, {out['offset_m'][1]:+.3f} m; largest tray speed "
+                     f"after arrival {1e3 * out['rest_speed_after_arrival']:.2f} mm/s"] + _mujoco_lines(out, system)))
     return 0

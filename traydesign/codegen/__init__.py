@@ -50,7 +50,10 @@ def codegen(controller: str, system: TraySystem, out_dir: str | Path, options: S
 
     ``out_dir`` must be new, empty or an earlier codegen folder unless ``force``
     (:func:`.emit.check_out`); every size is checked against :mod:`traydesign.limits` before
-    any work.  ``progress(text)`` is called at each stage.
+    any work.  Everything is built and verified in a scratch folder; only then is ``out_dir``
+    replaced by it as a whole (:func:`.emit.install`: no file of an earlier generation is left;
+    with ``force``, a folder of other files keeps them), so a failure leaves ``out_dir`` as it
+    was.  ``progress(text)`` is called at each stage.
     """
     from . import emit, verify
 
@@ -84,7 +87,7 @@ def codegen(controller: str, system: TraySystem, out_dir: str | Path, options: S
                                    n_verify, bench, say)
         result["wall_s"] = time.perf_counter() - t0
         atomic_write_json(Path(scratch) / "verification.json", result)
-        emit.install(Path(scratch), out)
+        emit.install(Path(scratch), out, force)
     return result
 
 

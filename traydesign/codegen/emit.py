@@ -23,7 +23,6 @@ import hashlib
 import io
 import json
 import math
-import os
 import re
 import shutil
 import subprocess
@@ -36,7 +35,7 @@ import casadi as ca
 import numpy as np
 
 from .. import __version__
-from ..io import _atomic, atomic_write_json, atomic_write_text, check_writable
+from ..io import _atomic, atomic_write_json, atomic_write_text, check_owned_folder, check_writable, replace_folder
 from ..params import TraySystem, to_dict
 from . import step as stepmod
 from . import templates
@@ -226,7 +225,8 @@ def _solver_values(spec: stepmod.StepSpec, libs: set[str]) -> dict[str, Any]:
 
 def _estimator_text(o: stepmod.StepOptions) -> str:
     """The API header's paragraph on the velocity estimates (C comment lines)."""
-    common = (f"Velocities by finite difference of the positions over h, the time since the last valid "
+    fd = "Pivot velocity" if o.estimator == "kalman" else "Velocities"
+    common = (f"{fd} by finite difference of the positions over h, the time since the last valid "
               f"measurement (each component clamped to {stepmod.V_EST_MAX:g} m/s).  Pivot: exponentially "
               f"smoothed with time constant tau = {o.tau:g} s (weight h / (tau + h)).  ")
     if o.estimator == "holt":
@@ -236,8 +236,12 @@ def _estimator_text(o: stepmod.StepOptions) -> str:
                 "used as the tray position and b as its velocity "
                 "(= traydesign.controllers.measurement.Estimator('holt', alpha, beta, 'smoothed')).  "
                 f"Source: {o.estimator_source}.")
-    else:
+    elif o.estimator == "kalman":
+        tray = o.kalman_text()
+    elif o.estimator == "ema":
         tray = "Tray: the same exponential smoothing of its finite difference; the raw position is used."
+    else:
+        raise ValueError(f"estimator: no header text for {o.estimator!r}")
     if any(o.tray_rest_xy):
         tray += (f"  The tray position is taken relative to its calibrated rest: ({o.tray_rest_xy[0]:g}, "
                  f"{o.tray_rest_xy[1]:g}) m (world xy) is subtracted from r_tray, the tray centre's offset from "
@@ -259,6 +263,14 @@ def template_values(spec: stepmod.StepSpec, system: TraySystem, libs: set[str] |
         "st_bad_dt": stepmod.STATUS_BAD_DT, "st_bad_state": stepmod.STATUS_BAD_STATE,
         "prefix": GEN, **work_sizes(spec), **_solver_values(spec, libs or set()),
     }
+
+
+def state_fields(spec: stepmod.StepSpec) -> dict[str, str]:
+    """Meaning of each field of the step's state (the manifest's ``state.fields``): the fields of
+    its layout, in layout order, from the step's field tables (common, plan, Kalman estimator;
+    the law's memory ``z`` is the law's own)."""
+    docs = {name: doc for name, _, doc in stepmod.STATE_FIELDS + stepmod.PLAN_FIELDS + stepmod.KALMAN_FIELDS}
+    return {name: docs[name] for name in spec.layout if name in docs}
 
 
 def manifest(spec: stepmod.StepSpec, system: TraySystem, sources: dict[str, str],
@@ -288,8 +300,7 @@ def manifest(spec: stepmod.StepSpec, system: TraySystem, sources: dict[str, str]
                                                             "PLAN_SKIPPED": stepmod.STATUS_PLAN_SKIPPED}
                                                            if spec.plan is not None else {}) | {"ERR_WORK": -1},
         "state": {"nx": spec.nx, "layout": {k: {"offset": off, "size": n} for k, (off, n) in spec.layout.items()},
-                  "fields": {name: doc for name, _, doc in stepmod.STATE_FIELDS
-                             + (stepmod.PLAN_FIELDS if spec.plan is not None else ())}},
+                  "fields": state_fields(spec)},
         "plan": None if spec.plan is None else spec.plan.parameters,
         "api": {"header": "traydesign_ctrl.h", "init": "traydesign_ctrl_init", "step": "traydesign_ctrl_step",
                 "generated_step": f"{GEN}_step", "generated_init": f"{GEN}_init", "casadi_int": "long long int",
@@ -341,39 +352,63 @@ def read_csv(path: str | Path) -> np.ndarray:
     return read_csv_text(Path(path).read_text())
 
 
+#: manifest key set when --force wrote into a folder codegen does not own (so it is never swapped away)
+SHARED_KEY = "written_into_a_foreign_folder"
+#: what an earlier output holds (for the error refusing a foreign folder)
+OURS = ("no controller.json of a folder traydesign codegen made, next to traydesign_ctrl.h; a folder written into "
+        "with --force is never replaced")
+
+
 def is_codegen_output(folder: str | Path) -> bool:
-    """Whether ``folder`` holds what :func:`emit` writes (a ``controller.json`` manifest of
-    traydesign next to the API header), so that writing into it again replaces only our files."""
+    """Whether ``folder`` is an output of :func:`emit` that codegen owns: a ``controller.json``
+    manifest of traydesign next to the API header, not marked as written with ``force`` into a
+    folder of other files (:data:`SHARED_KEY`).  Such a folder is replaced as a whole."""
     folder = Path(folder)
     try:
         man = json.loads((folder / "controller.json").read_text())
     except (OSError, ValueError):
         return False
-    return isinstance(man, dict) and "package_version" in man and (folder / "traydesign_ctrl.h").is_file()
+    return (isinstance(man, dict) and "package_version" in man and not man.get(SHARED_KEY)
+            and (folder / "traydesign_ctrl.h").is_file())
 
 
 def check_out(out_dir: str | Path, force: bool = False) -> Path:
     """Refuse, before any work, an output folder that cannot be written or that holds other files.
 
-    ``out_dir`` must be new, empty, an earlier output of :func:`emit` or ``force`` must be given
-    (then files of the same names are overwritten, others are left).  ``ValueError`` naming ``out``.
+    ``out_dir`` must be new, empty or an earlier output (:func:`is_codegen_output`): it is then
+    replaced as a whole (:func:`install`).  With ``force`` any folder is accepted; one that is
+    not an earlier output keeps its other files.  ``ValueError`` naming ``out``.
     """
-    out = check_writable("out", out_dir, folder=True)
-    if out.is_dir() and not force and any(out.iterdir()) and not is_codegen_output(out):
-        raise ValueError(f"out: {out} is not empty and is not a traydesign codegen folder (no controller.json); "
-                         "choose a new or empty folder, or give --force to write into it")
-    return out
+    if force:
+        return check_writable("out", out_dir, folder=True, replace=True)
+    try:
+        return check_owned_folder("out", out_dir, is_codegen_output, OURS)
+    except ValueError as exc:
+        if "not empty" not in str(exc):
+            raise
+        raise ValueError(f"{str(exc).rstrip('.')}, or give --force to write into it (its other files are "
+                         "kept)") from None
 
 
-def install(work: Path, out: Path) -> None:
-    """Move every file of the finished folder ``work`` into ``out`` (created if needed), each
-    through a temporary name and a rename, keeping its mode; other files in ``out`` are left."""
-    for src in sorted(p for p in Path(work).rglob("*") if p.is_file()):
-        dst = out / src.relative_to(work)
-        dst.parent.mkdir(parents=True, exist_ok=True)
-        tmp = dst.with_name(f".{dst.name}.install")
-        shutil.copy2(src, tmp)
-        os.replace(tmp, dst)
+def install(work: Path, out: Path, force: bool = False) -> None:
+    """Put the finished folder ``work`` in place as ``out``.
+
+    New, empty or an earlier output: ``out`` is replaced as a whole (:func:`traydesign.io.replace_folder`),
+    so no file of an earlier generation survives.  A folder of other files (``force``): every
+    file of ``work`` is moved into it through a temporary name and a rename, keeping its mode,
+    and the manifest is marked (:data:`SHARED_KEY`) so that no later run replaces the folder."""
+    out = Path(out)
+    if force and out.is_dir() and any(out.iterdir()) and not is_codegen_output(out):
+        man = json.loads((work / "controller.json").read_text())
+        atomic_write_json(work / "controller.json", {**man, SHARED_KEY: True})
+        for src in sorted(p for p in Path(work).rglob("*") if p.is_file()):
+            dst = out / src.relative_to(work)
+            dst.parent.mkdir(parents=True, exist_ok=True)
+            _atomic(dst, lambda fh, s=src: fh.write(s.read_bytes()))
+            shutil.copymode(src, dst)
+        return
+    with replace_folder("out", out, is_codegen_output, OURS) as new:
+        shutil.copytree(work, new, symlinks=True, dirs_exist_ok=True)
 
 
 def emit(spec: stepmod.StepSpec, system: TraySystem, out_dir: str | Path, log: np.ndarray | None = None,

@@ -25,6 +25,16 @@ What it does, in order (all world frame, z up, except ``v_base``):
    tray position and ``b`` as its velocity.  The first valid step only stores the positions
    (status ``STARTUP``, command unchanged; holt: ``l = p``, ``b = 0`` as ``Estimator.initial``);
    the second seeds the ema with the raw difference (holt: runs the recursion from ``b = 0``).
+   ``'kalman'``: the steady-state Kalman filter of
+   :class:`traydesign.controllers.measurement.KalmanEstimator` (same formulas, its gain), on the
+   tray centre's offset from the pivot per horizontal axis (state fields :data:`KALMAN_FIELDS`),
+   its known input the commanded pivot acceleration over the time since the stored positions,
+   ``(v_cmd - v_ref) / h`` (the velocity-controlled base ramps from the command in effect at the
+   stored positions, ``v_ref``, to the last one sent); the tray position passed on is ``r_pivot
+   + e + b`` (xy; z measured) and its velocity the pivot's plus ``e_dot`` (z from the rope).  A
+   (re)start stores ``e = r_tray - r_pivot``, ``e_dot = b = 0`` as ``KalmanEstimator.initial``.
+   A filter designed for a tray measurement ``d`` periods late keeps the pivot positions and
+   commanded accelerations of the last ``d`` steps and predicts over them.
 3. Control law: the reduced error state ``x' = [gamma, r - r_d, delta_xy, r_dot_xy,
    delta_dot_xy]`` of :class:`traydesign.controllers.lqr.LQRController` (same formulas: the
    measured unit vector from the pivot to the tray centre; the integral ``gamma`` of the pivot
@@ -70,8 +80,9 @@ import numpy as np
 
 from .. import limits as _limits
 from ..controllers.candidates import PARTS, ControllerModel
+from ..controllers.kalman import transition
 from ..controllers.lqr import GAMMA_MAX_DEFAULT, design_lqr
-from ..controllers.measurement import Estimator, rest_offset
+from ..controllers.measurement import VERTICAL_MIN, Estimator, KalmanEstimator, rest_offset
 from ..controllers.shaping import Feedforward, MotionLimits, make_move, planned_move
 from ..models import STATE_NAMES, model_length
 from ..params import TraySystem
@@ -98,6 +109,7 @@ L_MIN = 1.0e-3  #: m, smallest accepted pivot-to-tray distance (the unit vector 
 REST_OFFSET_MAX = 0.5  #: m, largest calibrated rest offset of the tray centre (``StepOptions.tray_rest_xy``)
 V_EST_MAX = 50.0  #: m/s, clamp of each component of a finite-difference velocity
 STATE_BOUND = 1.0e6  #: largest |value| accepted in the integral / command / law-memory entries
+A_EST_MAX = 100.0  #: m/s^2, clamp of each component of the commanded acceleration the Kalman filter predicts with
 
 #: Common state fields: (name, size, meaning).  The law's memory ``z`` follows them.
 STATE_FIELDS = (
@@ -122,9 +134,19 @@ PLAN_FIELDS = (
                     "it was skipped)"),
 )
 
+#: State fields of the Kalman tray estimator, after the common (and plan) fields.
+#: ``kalman`` holds ``6 + 4 latency`` values: KalmanEstimator's state (n_states, 2) row by row.
+KALMAN_FIELDS = (
+    ("kalman", 6, "Kalman state [e_x, e_y, e_dot_x, e_dot_y, b_x, b_y] at the latest tray measurement: the tray "
+                  "centre's swing offset from the pivot (m), its rate (m/s) and the rest offset (m), world xy; with "
+                  "a latency of d periods then the d pivot positions (m) and the d commanded accelerations (m/s^2) "
+                  "since that measurement, xy pairs, oldest first (6 + 4 d values)"),
+    ("v_ref", 2, "velocity command in effect at the stored positions (the pivot velocity then), world xy, m/s"),
+)
+
 PIVOT_VELOCITY = ("measured", "command")
 #: tray estimators of the step (see :class:`StepOptions`)
-ESTIMATORS = ("ema", "holt")
+ESTIMATORS = ("ema", "holt", "kalman")
 
 
 @dataclass(frozen=True)
@@ -219,6 +241,8 @@ class StepOptions:
     pivot) or ``'holt'`` (:class:`traydesign.controllers.measurement.Estimator` ``('holt',
     alpha, beta, 'smoothed')``: weights per sample ``alpha`` of the level, ``beta`` of the trend,
     both in (0, 1]; the level is the tray position); ``alpha``/``beta`` only with ``'holt'``.
+    ``'kalman'``: the steady-state Kalman filter ``kalman`` (a
+    :class:`traydesign.controllers.measurement.KalmanEstimator` designed at ``period``).
     ``estimator_source``: where the estimator came from (for the manifest; free text).
     ``tray_rest_xy``: the tray centre's horizontal offset from the pivot (m, world frame)
     measured with the tray hanging at rest, subtracted from every measured tray position, so the
@@ -237,6 +261,7 @@ class StepOptions:
     beta: float | None = None
     estimator_source: str = "given"
     tray_rest_xy: tuple[float, float] = (0.0, 0.0)
+    kalman: KalmanEstimator | None = None
 
     def __post_init__(self):
         for name in ("period", "a_max", "v_max", "gamma_max"):
@@ -266,19 +291,54 @@ class StepOptions:
             for name in ("alpha", "beta"):
                 if getattr(self, name) is not None:
                     raise ValueError(f"{name}: only the holt estimator takes {name} (ema uses tau)")
+        if self.estimator == "kalman":
+            if not isinstance(self.kalman, KalmanEstimator):
+                raise ValueError("kalman: the kalman estimator needs a KalmanEstimator (kalman=...)")
+            if abs(self.kalman.period - self.period) > 1e-12:
+                raise ValueError(f"kalman: designed for a period of {self.kalman.period:g} s, the step runs at "
+                                 f"{self.period:g} s")
+        elif self.kalman is not None:
+            raise ValueError("kalman: only the kalman estimator takes a KalmanEstimator")
 
     def tray_estimator(self) -> Estimator | None:
         """The :class:`~traydesign.controllers.measurement.Estimator` the step's holt estimator
-        reproduces (``None`` for ``'ema'``, whose weight depends on ``h`` through ``tau``)."""
+        reproduces (``None`` for ``'ema'``, whose weight depends on ``h`` through ``tau``; the
+        :class:`~traydesign.controllers.measurement.KalmanEstimator` for ``'kalman'``)."""
+        if self.estimator == "kalman":
+            return self.kalman
         if self.estimator != "holt":
             return None
         return Estimator("holt", float(self.alpha), float(self.beta), "smoothed")
+
+    def kalman_text(self) -> str:
+        """One paragraph on the Kalman tray estimator for the API header (plain text; empty
+        unless ``estimator`` is ``'kalman'``)."""
+        if self.estimator != "kalman":
+            return ""
+        kf = self.kalman
+        k0, k1, k2 = kf.gain
+        return (f"Tray: steady-state Kalman filter of the linearized swing per world axis x, y "
+                f"(traydesign.controllers.measurement.KalmanEstimator): state [e, e_dot, b] (field kalman), e the "
+                f"tray centre's offset from the pivot, b its rest offset; e_ddot = -omega^2 e - coupling u with "
+                f"omega = {kf.omega:.6g} rad/s, coupling = {kf.coupling:g}, u the commanded pivot acceleration "
+                f"(v_cmd - v_ref) / h; predict with the exact zero-order hold over h, correct with the innovation "
+                f"nu = (r_tray - r_pivot) - e - b and the gain K = ({k0:.6g}, {k1:.6g}, {k2:.6g}) (designed for "
+                f"{1e3 * kf.sigma:g} mm noise at {kf.period:g} s, process noise q = {kf.q:.3g} m^2/s^3).  The tray "
+                "position used is r_pivot + e + b (z measured), its velocity the pivot's plus e_dot (z from the "
+                "rope: the tray centre moves on a sphere about the pivot)."
+                + (f"  The tray measurement is taken as {kf.latency} periods old: the filter runs at its time and "
+                   "predicts forward over the stored pivot positions and commanded accelerations since."
+                   if kf.latency else "") + f"  Source: {self.estimator_source}.")
 
     def estimator_dict(self) -> dict[str, Any]:
         """The tray estimator for the manifest (SI units)."""
         if self.estimator == "holt":
             return {"kind": "holt", "alpha": self.alpha, "beta": self.beta, "position": "smoothed (level)",
                     "source": self.estimator_source}
+        if self.estimator == "kalman":
+            kf = self.kalman
+            return {**kf.as_dict(), "gain": kf.gain.tolist(), "position": "r_pivot + e + b (filtered)",
+                    "input": "commanded pivot acceleration (v_cmd - v_ref) / h", "source": self.estimator_source}
         return {"kind": "ema", "tau_s": self.tau, "alpha": f"h / (tau + h) ({self.period / (self.tau + self.period):.6g}"
                 f" at the period)", "position": "raw", "source": self.estimator_source}
 
@@ -290,7 +350,8 @@ def default_options(controller: str, system: TraySystem, **overrides) -> StepOpt
     study's hardware loop, :func:`traydesign.controllers.candidates.hardware_estimator` at the
     step's period for the system's preset (``'paper'`` when the system is not a preset), so the
     deployed MPC filters the tray as the scoreboard's MPC did.  Other controllers: ``ema``
-    with ``tau`` = 0.02 s.  ``overrides`` are :class:`StepOptions` fields.
+    with ``tau`` = 0.02 s.  ``overrides`` are :class:`StepOptions` fields; ``estimator='kalman'``
+    without a ``kalman`` takes :func:`rule_kalman` for the system at the period.
     """
     bad = sorted(set(overrides) - set(StepOptions.__dataclass_fields__))
     if bad:
@@ -305,7 +366,9 @@ def default_options(controller: str, system: TraySystem, **overrides) -> StepOpt
         est = hardware_estimator(NOISE_STD, float(period), name)
         src = (f"traydesign.controllers.candidates.hardware_estimator(noise_std={NOISE_STD:g}, period={period:g}, "
                f"preset_name={name!r}) = {est.label()}")
-        if est.kind == "holt" and est.position == "smoothed":
+        if est.kind == "kalman":
+            overrides.update(estimator="kalman", kalman=est, estimator_source=src)
+        elif est.kind == "holt" and est.position == "smoothed":
             if overrides.get("alpha") is not None or overrides.get("beta") is not None:
                 raise ValueError("alpha: give --estimator holt with alpha/beta, or neither (scoreboard's estimator)")
             overrides.update(estimator="holt", alpha=est.alpha, beta=est.beta, estimator_source=src)
@@ -316,9 +379,23 @@ def default_options(controller: str, system: TraySystem, **overrides) -> StepOpt
                              f"(choose --estimator ema|holt)")
     else:
         overrides = {k: v for k, v in overrides.items() if v is not None or k in ("alpha", "beta")}
+        if overrides.get("estimator") == "kalman" and overrides.get("kalman") is None:
+            overrides["kalman"] = rule_kalman(system, float(overrides.get("period", StepOptions.period)))
         overrides.setdefault("estimator_source", "default (ema, tau 0.02 s)" if "estimator" not in overrides
                              else "given")
     return StepOptions(**overrides)
+
+
+def rule_kalman(system: TraySystem, period: float, latency: int = 0) -> KalmanEstimator:
+    """The Kalman estimator the estimator rule picks among its Kalman family for ``system``
+    (its identified swing frequency), the hardware loop's noise, ``period`` (s) and the tray
+    measurement's ``latency`` (periods)."""
+    from ..controllers.candidates import NOISE_STD
+    from ..controllers.measurement import choose_estimator
+    from ..controllers.mpc import REST_SPEED
+
+    omega = 2 * math.pi / ControllerModel(system).period
+    return choose_estimator(NOISE_STD, float(period), omega, REST_SPEED, grid=(), latency=latency)[0]
 
 
 @dataclass(frozen=True)
@@ -457,9 +534,13 @@ def reduced_state_function(sym=ca.SX) -> ca.Function:
                        ["r_tray", "r_pivot", "v_tray", "v_pivot", "r_dot", "gamma", "target"], ["x"])
 
 
-def state_layout(nz: int, plan: bool = False) -> dict[str, tuple[int, int]]:
+def state_layout(nz: int, plan: bool = False, kalman_latency: int | None = None) -> dict[str, tuple[int, int]]:
+    """Field name -> (offset, size): the common fields, the plan's (``plan``), the Kalman
+    estimator's (``kalman_latency`` not None: its latency in periods), then the law's ``nz``."""
     layout, off = {}, 0
-    for name, n, _ in STATE_FIELDS + (PLAN_FIELDS if plan else ()):
+    kalman = () if kalman_latency is None else KALMAN_FIELDS
+    for name, n, _ in STATE_FIELDS + (PLAN_FIELDS if plan else ()) + kalman:
+        n = n + 4 * kalman_latency if name == "kalman" else n
         layout[name] = (off, n)
         off += n
     layout["z"] = (off, nz)
@@ -496,7 +577,9 @@ def _plan_state_ok(plan: PlanSpec, t, d):
 def _build(sym, law: LawSpec, opt: StepOptions, prefix: str, plan: PlanSpec | None = None):
     """Build (step, init) with symbols of type ``sym`` (SX or MX)."""
     nz = int(np.size(law.z0))
-    layout = state_layout(nz, plan is not None)
+    kalman = opt.estimator == "kalman"
+    lat = opt.kalman.latency if kalman else 0
+    layout = state_layout(nz, plan is not None, lat if kalman else None)
     nx = sum(n for _, n in layout.values())
     r_t, r_p = sym.sym("r_tray", 3), sym.sym("r_pivot", 3)
     yaw, dt = sym.sym("yaw"), sym.sym("dt")
@@ -512,7 +595,10 @@ def _build(sym, law: LawSpec, opt: StepOptions, prefix: str, plan: PlanSpec | No
         _within(f["v_pivot_hat"], V_EST_MAX), _within(f["gamma"], STATE_BOUND),
         _within(f["v_cmd"], STATE_BOUND), _within(f["t_gap"] - DT_MAX / 2, DT_MAX / 2),
         _within(f["yaw_prev"], YAW_MAX)] + ([_within(f["z"], STATE_BOUND)] if nz else [])
-        + ([_plan_state_ok(plan, f["plan_time"], f["plan_dir"])] if plan else []))
+        + ([_plan_state_ok(plan, f["plan_time"], f["plan_dir"])] if plan else [])
+        + ([_within(f["kalman"][0:2], POS_MAX), _within(f["kalman"][2:4], V_EST_MAX),
+            _within(f["kalman"][4:6 + 2 * lat], POS_MAX), _within(f["v_ref"], STATE_BOUND)]
+           + ([_within(f["kalman"][6 + 2 * lat:], A_EST_MAX)] if lat else []) if kalman else []))
     zero = lambda n: ca.DM.zeros(n, 1)  # noqa: E731
     # a corrupt state restarts from scratch; a finite command is kept (clamped) for continuity
     v_in = _sat_norm(_sel(_within(f["v_cmd"], STATE_BOUND), f["v_cmd"], zero(2)), opt.v_max)
@@ -563,6 +649,38 @@ def _build(sym, law: LawSpec, opt: StepOptions, prefix: str, plan: PlanSpec | No
         vt_new = _clamp(trend, -V_EST_MAX, V_EST_MAX)
         # the level is the tray position (the raw one if the level sits on the pivot)
         r_tray_est = _sel(ca.sqrt(ca.sumsqr(level - r_ps)) >= L_MIN, level, r_ts)
+    elif kalman:  # KalmanEstimator.update per horizontal axis, vertical from the rope (its track)
+        kf = opt.kalman
+        ks_in = _sel(state_ok, f["kalman"], zero(6 + 4 * lat))
+        v_ref = _sel(state_ok, f["v_ref"], zero(2))
+        e_prev, b_prev = ks_in[0:2], ks_in[4:6]
+        rate_prev = _sel(running, ks_in[2:4], zero(2))  # after the stored first sample: e_dot = 0
+        accel = _clamp((v_in - v_ref) / h, -A_EST_MAX, A_EST_MAX)  # the commanded pivot acceleration
+        # the pivot positions and accelerations since the (latency periods old) tray measurement
+        pivots = [ks_in[6 + 2 * i:8 + 2 * i] for i in range(lat)] + [r_ps[:2]]
+        accels = [ks_in[6 + 2 * lat + 2 * i:8 + 2 * lat + 2 * i] for i in range(lat)] + [accel]
+        p00, p01, p10, p11, g0, g1 = transition(kf.omega, h, kf.coupling, ca.cos, ca.sin)
+        e_pred = p00 * e_prev + p01 * rate_prev + g0 * accels[0]
+        r_pred = p10 * e_prev + p11 * rate_prev + g1 * accels[0]
+        nu = (r_ts[:2] - pivots[0]) - e_pred - b_prev
+        k0, k1, k2 = (float(k) for k in kf.gain)
+        # bounds only keep the state valid at absurd inputs (never active in operation)
+        e_new = _clamp(e_pred + k0 * nu, -POS_MAX, POS_MAX)
+        rate_new = _clamp(r_pred + k1 * nu, -V_EST_MAX, V_EST_MAX)
+        b_new = _clamp(b_prev + k2 * nu, -POS_MAX, POS_MAX)
+        e_f, rate_f = e_new, rate_new
+        for a in accels[1:]:  # forward from the measurement's time to now
+            e_f, rate_f = p00 * e_f + p01 * rate_f + g0 * a, p10 * e_f + p11 * rate_f + g1 * a
+        e_f, rate_f = _clamp(e_f, -POS_MAX, POS_MAX), _clamp(rate_f, -V_EST_MAX, V_EST_MAX)
+        d_z = r_ts[2] - r_ps[2]
+        d_xy = e_f + b_new
+        rate_z = _sel(d_z <= -VERTICAL_MIN, -ca.dot(d_xy, rate_f) / ca.fmin(d_z, -VERTICAL_MIN), 0.0)
+        level = ca.vertcat(r_ps[:2] + d_xy, r_ts[2])
+        vt_new = _clamp(ca.vertcat(vp_new[:2] + rate_f, vp_new[2] + rate_z), -V_EST_MAX, V_EST_MAX)
+        r_tray_est = _sel(ca.sqrt(ca.sumsqr(level - r_ps)) >= L_MIN, level, r_ts)
+        ks_new = ca.vertcat(e_new, rate_new, b_new, *pivots[1:], *accels[1:])
+        # KalmanEstimator.initial: the measured offset, the pivot history at the pivot, no acceleration
+        ks_start = ca.vertcat(r_ts[:2] - r_ps[:2], zero(4), *([r_ps[:2]] * lat), zero(2 * lat))
     else:
         vt_new = _sel(running, vt_hat + alpha * (vt_raw - vt_hat), vt_raw)
         level = r_tray_est = r_ts
@@ -630,15 +748,17 @@ def _build(sym, law: LawSpec, opt: StepOptions, prefix: str, plan: PlanSpec | No
     n_rt = _sel(compute, level, _sel(valid, r_ts, rt_prev))  # holt: the level (ema: the raw position)
     n_rp = _sel(valid, r_ps, rp_prev)
     # holt: a (re)start stores b = 0 with l = p, as Estimator.initial
-    n_vt = _sel(compute, vt_new, _sel(valid, zero(3), vt_hat) if opt.estimator == "holt" else vt_hat)
+    n_vt = _sel(compute, vt_new, _sel(valid, zero(3), vt_hat) if opt.estimator in ("holt", "kalman") else vt_hat)
     n_vp = _sel(compute, vp_new, vp_hat)
     n_gamma = _sel(compute, gamma_new, gamma_in)
     n_gap = _sel(valid, 0.0, _sel(ca.logic_and(dt_ok, h <= DT_MAX), h, 0.0))
     n_yaw = _sel(meas_ok, yaw_s, yaw_prev)
     n_z = _sel(law_used, z_law, z_in) if nz else z_in
     n_plan = [n_time, direction] if plan is not None else []
+    # kalman: a (re)start stores the measured offset with e_dot = b = 0, and the command in effect
+    n_kalman = [_sel(compute, ks_new, _sel(valid, ks_start, ks_in)), _sel(valid, v_in, v_ref)] if kalman else []
     state_next = ca.vertcat(n_phase, n_target_set, n_target, n_rt, n_rp, n_vt, n_vp, n_gamma, v_out,
-                            n_gap, n_yaw, *n_plan, n_z)
+                            n_gap, n_yaw, *n_plan, *n_kalman, n_z)
 
     status = (_sel(ca.logic_and(valid, ca.logic_not(have_prev)), STATUS_STARTUP, 0)
               + _sel(meas_ok, 0, STATUS_BAD_MEASUREMENT) + _sel(dt_ok, 0, STATUS_BAD_DT)
@@ -659,7 +779,8 @@ def _build(sym, law: LawSpec, opt: StepOptions, prefix: str, plan: PlanSpec | No
     has = ca.logic_and(has_t > 0.5, _within(tg, POS_MAX))
     v0s = _sat_norm(_sel(_within(v0, STATE_BOUND), v0, zero(2)), opt.v_max)
     s0 = ca.vertcat(0.0, _sel(has, 1.0, 0.0), _sel(has, tg, zero(2)), zero(3), zero(3), zero(3), zero(3),
-                    zero(2), v0s, 0.0, 0.0, *([0.0, zero(2)] if plan is not None else []), z0)
+                    zero(2), v0s, 0.0, 0.0, *([0.0, zero(2)] if plan is not None else []),
+                    *([zero(6 + 4 * lat), zero(2)] if kalman else []), z0)
     init = ca.Function(f"{prefix}_init", [tg, has_t, v0], [s0], ["target", "has_target", "v0"], ["state"])
     return step, init, layout, nx
 
@@ -710,7 +831,8 @@ def state_names(spec: StepSpec) -> list[str]:
     return out
 
 
-__all__ = ["BUILTIN", "ESTIMATORS", "LAW_STATUS_CODES", "PLANNED", "PLAN_FIELDS", "STATUS_PLAN",
+__all__ = ["BUILTIN", "ESTIMATORS", "KALMAN_FIELDS", "rule_kalman", "LAW_STATUS_CODES", "PLANNED", "PLAN_FIELDS",
+           "STATUS_PLAN",
            "STATUS_PLAN_SKIPPED", "STATUS_QP_REINIT", "default_options",
            "LawSpec", "PlanSpec", "plan_for", "StepOptions", "StepSpec", "build_step", "lqr_law",
            "law_for", "reduced_state_function", "state_layout", "state_names", "STATUS_CODES", "STATUS_QP_FAILED",

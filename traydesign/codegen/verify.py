@@ -50,7 +50,10 @@ def random_cases(spec: stepmod.StepSpec, n: int, seed: int = 0, repeats: int = 1
     [0.005, 0.2] s, yaw in [-pi, pi]; states with random phase 0/1/2, set or unset target,
     velocity estimates up to 2 m/s, integrals up to the clamp (and 20 % beyond, to exercise
     it), commands up to 1.2 v_max (clamped on entry), small gaps; a planned controller's
-    plan not started, anywhere in it, or over (some skipped).
+    plan not started, anywhere in it, or over (some skipped); a Kalman estimator's state near the
+    tray's offset from the pivot (rest offsets ~1 cm, rates up to 2 m/s), its pivot history
+    within a few cm of the pivot and accelerations up to 2 m/s^2, and the previous command near
+    the current one.
     """
     if int(repeats) != repeats or repeats < 1:
         raise ValueError(f"repeats must be a positive integer, got {repeats}")
@@ -93,6 +96,15 @@ def random_cases(spec: stepmod.StepSpec, n: int, seed: int = 0, repeats: int = 1
         none = (kind < 0.2) | (kind > 0.95)
         put("plan_time", np.where((kind >= 0.2) & (kind < 0.8) & (t_plan == 0.0), T / 2, t_plan))
         put("plan_dir", np.where(none[:, None], 0.0, unit))
+    if "kalman" in spec.layout:  # swing offsets and rates as the tray hangs, small rest offsets
+        lat = spec.options.kalman.latency  # and the pivot's recent positions and accelerations
+        d = rt[:, :2] - rp[:, :2]
+        b = rng.normal(0, 0.01, (n, 2))
+        hist = [rp[:, :2] - rng.normal(0, 0.03, (n, 2)) for _ in range(lat)]
+        hist += [rng.normal(0, 0.5, (n, 2)).clip(-2, 2) for _ in range(lat)]
+        put("kalman", np.hstack([d - b + rng.normal(0, 0.005, (n, 2)), rng.normal(0, 0.5, (n, 2)).clip(-2, 2), b,
+                                 *hist]))
+        put("v_ref", S[:, spec.layout["v_cmd"][0]:spec.layout["v_cmd"][0] + 2] + rng.normal(0, 0.04, (n, 2)))
     nz = spec.layout["z"][1]
     if nz:
         put("z", np.tile(np.asarray(spec.law.z0, float), (n, 1)) + rng.normal(0, 0.01, (n, nz)))

@@ -36,13 +36,17 @@ from .. import study as study_mod
 from ..io import atomic_write_json, dumps, jsonable
 from . import figures as F
 from .cache import CachedResult, StudyCache, cache_key, code_hash
-from .numbers import fmt, fmt_fixed, fmt_time, fmt_value
-from .render import Block, Fig, Heading, Note, Para, Pre, Table, to_html, to_markdown
+from .numbers import fmt, fmt_fixed, fmt_time
+from . import claims as CL
+from .render import Block, Bullets, Fig, Heading, Note, Para, Pre, Table, to_html, to_markdown
 from .sections_mujoco import SECTIONS as ENGINE_SECTIONS
+from .summary import Summary, build_summary, runner_up
 from .timings import split_timings
 
-#: the paper's studies in the order the report shows their figures (Sec. VI, then VII-A)
-PAPER_STUDIES = ("swing-attenuation", "param-variation", "integral-term", "pump-failure", "hardware-profiles")
+#: the paper's Sec. VI studies in the order the report shows them (each its own section)
+SEC_VI_STUDIES = ("swing-attenuation", "param-variation", "integral-term", "pump-failure")
+#: the paper's studies on the rigid-body simulator: Sec. VI, then the Sec. VII-A motion profiles
+PAPER_STUDIES = SEC_VI_STUDIES + ("hardware-profiles",)
 #: the controller comparison
 SCOREBOARD = "controllers"
 #: the robot waiter's end-to-end demo (its own section)
@@ -56,11 +60,19 @@ CACHE_DIRNAME = ".cache"
 PACKAGES = ("traydesign", "numpy", "scipy", "casadi", "clarabel", "cvxpy", "control", "matplotlib", "ruckig",
             "tqdm", "mujoco")
 TITLE = "traydesign report: the hanging-tray paper's simulations, reproduced"
+#: the paper, as the report cites it
+PAPER = ("A. Heins and A. P. Schoellig, \u201cRobotic Nonprehensile Object Transportation with a Hanging "
+         "Tray\u201d")
+#: the Sec. VII-A studies on the second engine (in the Sec. VII-A section, after the motion profiles)
+ENGINE_PAPER_STUDIES = ("hardware-slip", "liquid-handling")
+#: headings of the other studies the report knows
+OTHER_TITLES = {"mujoco-crosscheck": "Cross-check on a second physics engine (MuJoCo)",
+                "fastest-transport": "Fastest non-sliding transport: hanging vs static tray"}
 
 
 @dataclass
 class StudyRun:
-    """How one study's result was obtained in this build."""
+    """How one study's result was obtained for the report."""
 
     name: str
     title: str
@@ -89,13 +101,10 @@ def collect_claims(summaries: Mapping[str, Mapping[str, Any]]) -> list[dict[str,
     ``{"claim", "paper", "measured", "holds"}`` rows in ``summary["claims"]``; the report only
     gathers them and names the study.
     """
-    order = ("param-variation", "swing-attenuation", "integral-term", "pump-failure", "hardware-profiles")
+    order = ("param-variation", "swing-attenuation", "integral-term", "pump-failure", "hardware-profiles",
+             "hardware-slip", "liquid-handling")
     return [{"study": name, **{k: c.get(k) for k in ("claim", "paper", "measured", "holds")}}
             for name in order if name in summaries for c in summaries[name].get("claims") or []]
-
-def holds_text(h: Any) -> str:
-    return "n/a" if h is None else ("yes ✓" if h else "NO ✗")
-
 
 def _check_out(out: Path) -> None:
     """``out`` must be new, empty, or an earlier report: the swap replaces it wholesale."""
@@ -286,12 +295,13 @@ class Doc:
             self.add(Note(msg, "warn"))
             return
         rf = F.render(fig, stem, title, caption)
+        self.warnings += [f"figure {stem}: {p}" for p in rf.problems]
         self.figures.append(rf)
         self.add(Fig(rf, len(self.figures)))
 
 
 def _not_built(doc: Doc, name: str) -> None:
-    doc.add(Note(f"Not built: the study `{name}` is not available in this build "
+    doc.add(Note(f"Not built: the study `{name}` is not available "
                  f"(no module in `studies/` defines NAME = \"{name}\")."))
 
 
@@ -303,7 +313,8 @@ def sec_swing(doc: Doc, r: CachedResult) -> None:
     s = r.summary
     doc.figure(lambda: F.swing_attenuation(s, r.series), "swing_attenuation",
                "Pivot and tray velocities with and without LQR swing attenuation",
-               f"Nominal run; the LQR starts at the dashed line (t = {fmt(s.get('t_stabilize'))} s). "
+               "As the paper's Fig. 4 (simulated pivot and tray velocities, with and without LQR-based swing "
+               f"attenuation). Nominal run; the LQR starts at the dashed line (t = {fmt(s.get('t_stabilize'))} s). "
                "Dashed coloured lines: no stabilizer, solid: LQR.")
     speed, settle = s.get("tray_speed_final") or {}, s.get("settling_time") or {}
     delay = s.get("settling_delay") or {}
@@ -319,6 +330,7 @@ def sec_param(doc: Doc, r: CachedResult) -> None:
     mu_g = s.get("mu_g")
     doc.figure(lambda: F.param_variation(s, r.series, mu_g=mu_g), "param_variation",
                "Friction constraint margin s_min vs a, h and l for every tray variant",
+               "As the paper's Fig. 5 (friction constraint margin). "
                "s_min is the smallest friction margin s* along the trajectory (trapezoid a for 2 s, cruise 2 s, "
                "-a for 2 s; LQR variants stabilize from t = 8 s for 8 s). Below zero no feasible contact forces "
                "exist: the object slides.")
@@ -337,6 +349,7 @@ def sec_integral(doc: Doc, r: CachedResult) -> None:
     s = r.summary
     doc.figure(lambda: F.integral_term(s, r.series), "integral_term",
                "Pivot position error vs time for each object CoM offset, with and without γ",
+               "As the paper's Fig. 6 (effect of the integral term γ on the pivot position error). "
                "The controller measures the tray's centre, not the combined CoM, so an off-centre object is a "
                "model error; the integral (absement) state γ removes the steady-state error it causes.")
     rows = [[fmt(100 * float(o), 3, "cm"), fmt_fixed(None if a is None else 1e3 * a, 2, "mm"),
@@ -355,7 +368,7 @@ def sec_pump(doc: Doc, r: CachedResult) -> None:
                "The pivot accelerates at a = 0.5 m/s² for 2 s, then follows eq. (11) with the same magnitude; "
                "the hanging run stops at the first violation (s* < 0). The static tray under the same |a| stays "
                "feasible.")
-    doc.add(Table(["quantity", "this build", "paper"],
+    doc.add(Table(["quantity", "simulated", "paper"],
                   [["failure time t_fail", fmt(s.get("t_fail"), 4, "s"), fmt(s.get("paper_t_fail", 4.69), 3, "s")],
                    ["static tray s_min", fmt_fixed(s.get("static_s_min"), 4, "N", signed=True), "≥ 0 (no sliding)"]]),
             _data_link(r.name))
@@ -366,6 +379,7 @@ def sec_hardware(doc: Doc, r: CachedResult) -> None:
     t_stab = s.get("t_stabilize") or {}
     doc.figure(lambda: F.hardware_profiles(s, r.series), "hardware_profiles",
                "Velocity response of the base and the hanging tray for the slow and fast profiles",
+               "As the paper's Fig. 7 (velocity response of the mobile base and hanging tray). "
                "Slow: 0.5 m/s² for 2 s then -0.5 m/s² for 2 s; fast: 1 m/s² for 1 s, 1 m/s for 2 s, -1 m/s² for 1 s. "
                "25 Hz control loop, acceleration integrated into a base velocity command; the LQR starts 1 s "
                "after the base stops (dashed line: "
@@ -384,7 +398,7 @@ def sec_hardware(doc: Doc, r: CachedResult) -> None:
     doc.add(_data_link(r.name))
 
 
-def sec_scoreboard(doc: Doc, r: CachedResult) -> None:
+def sec_scoreboard(doc: Doc, r: CachedResult, runner_up: str | None = None) -> None:
     s = r.summary
     res = s.get("results") or {}
     cands = list(s.get("candidates") or res)
@@ -397,10 +411,13 @@ def sec_scoreboard(doc: Doc, r: CachedResult) -> None:
                "1.0 is the minimum-time bound of the same task with the true parameters.")
 
     if F._runs_scenarios(s, r.series):
-        doc.figure(lambda: F.controller_runs(s, r.series), "controller_runs",
-                   "Pivot and tray velocities of every candidate on the nominal transport",
-                   "Each candidate moves the pivot 1 m (and 3 m) from rest to rest on the full simulator; the dotted "
-                   "line is the minimum-time bound of the task (the tray at rest at arrival).")
+        shown = tuple(c for c in dict.fromkeys((s.get("winner"), runner_up, "lqr")) if c)
+        doc.figure(lambda: F.controller_runs(s, r.series, highlight=shown), "controller_runs",
+                   "Pivot and tray velocities on the nominal transport: winner, runner-up and LQR highlighted",
+                   "Each candidate moves the pivot 1 m (and 3 m) from rest to rest on the full simulator; "
+                   + ", ".join(f"`{c}`" for c in shown) + " in colour, every other candidate in grey; the dotted "
+                   "line, labelled with its value, is the minimum-time bound of the task (the tray at rest at "
+                   "arrival).")
 
     def metric(c, sc, m):
         return ((res.get(c) or {}).get(sc) or {}).get(m)
@@ -416,24 +433,27 @@ def sec_scoreboard(doc: Doc, r: CachedResult) -> None:
         feas = all(x is not None and x >= 0 for x in smins)
         err_ok = all(x is not None and x < 0.01 for x in errs)
         largest = max((x for x in errs if x is not None), default=None)
+        swing = max((x for x in (metric(c, sc, "peak_swing_deg") for sc in scens) if x is not None), default=None)
+        smallest = min((x for x in smins if x is not None), default=None)
         rows.append([c + (" (winner)" if c == s.get("winner") else ""), fmt_fixed(worst, 2),
-                     "yes" if feas else "no", fmt_fixed(None if largest is None else 1e3 * largest, 2, "mm"),
-                     "yes" if err_ok else "no"])
+                     fmt_fixed(smallest, 4, "N", signed=True), "yes" if feas else "no",
+                     fmt_fixed(None if largest is None else 1e3 * largest, 2, "mm"),
+                     "yes" if err_ok else "no", fmt_fixed(swing, 1, "°")])
         if us:
             doc.timing(f"scoreboard: median controller compute per step, {c}", 1e-6 * us[len(us) // 2])
-    doc.add(Table(["candidate", "worst ratio to bound", "s_min ≥ 0 everywhere", "largest final error",
-                   "final error < 1 cm everywhere"], rows,
-                  row_cls=["pass" if c == s.get("winner") else "" for c in cands]))
+    doc.add(Table(["candidate", "worst ratio to bound", "smallest s_min", "s_min ≥ 0 everywhere",
+                   "largest final error", "final error < 1 cm everywhere", "largest peak swing"], rows,
+                  row_cls=["pass" if c == s.get("winner") else "" for c in cands],
+                  caption="Each candidate over every scenario (per-scenario values of every metric in "
+                          "`data/controllers.json`)"))
     bounds = s.get("bounds") or {}
-    # (metric, caption, scale to the shown unit, unit, decimals)
-    for m, label, scale, unit, dec in (("task_time", "task time", 1, "s", 2), ("s_min", "s_min", 1, "N", 4),
-                                       ("peak_swing_deg", "peak swing", 1, "°", 1),
-                                       ("final_pivot_error", "final pivot error", 1e3, "mm", 2)):
-        rows = [[c] + [fmt_fixed(None if metric(c, sc, m) is None else scale * metric(c, sc, m), dec)
-                       for sc in scens] for c in cands]
-        if m == "task_time" and bounds:
-            rows.insert(0, ["minimum-time bound"] + [fmt_fixed(bounds.get(sc), 3) for sc in scens])
-        doc.add(Table(["candidate"] + scens, rows, caption=f"{label} ({unit}) per scenario"))
+    for dist, cols in F.by_distance(scens).items():
+        rows = [["minimum-time bound"] + [fmt_fixed(bounds.get(sc), 2) for sc in cols]] if bounds else []
+        rows += [[c] + [fmt_fixed(metric(c, sc, "task_time"), 2) for sc in cols] for c in cands]
+        suffix = f"-{dist}" if dist else ""
+        doc.add(Table(["candidate"] + [sc.removesuffix(suffix) for sc in cols], rows,
+                      caption=f"Task time (s) per scenario{f', {dist} transport' if dist else ''} ('–': never "
+                              "settled)"))
     doc.add(_data_link(r.name))
 
 
@@ -460,10 +480,14 @@ def sec_codegen(doc: Doc, summary: Mapping[str, Any]) -> None:
             ["heap allocation", str(summary.get("heap_allocation", "–"))],
             ["library", str(summary.get("library"))]]
     doc.add(Table(["quantity", "value"], rows))
-    files = summary.get("files")
+    files = [f for f in summary.get("files") or [] if not f.endswith(".o")]  # object files are build output
     if files:
-        doc.add(Para("Generated files: " + ", ".join(f"`{Path(f).name}`" for f in files) + ". To get them: "
-                     f"`traydesign codegen --controller {summary.get('controller')} --out DIR`."))
+        top = [f for f in files if "/" not in f]
+        vendored = sorted({f.split("/", 1)[0] for f in files if "/" in f})
+        doc.add(Para("Generated: " + ", ".join(f"`{f}`" for f in top)
+                     + (" and the sources of the bundled QP solver (" + ", ".join(f"`{d}/`" for d in vendored) + ")"
+                        if vendored else "")
+                     + f". To get them: `traydesign codegen --controller {summary.get('controller')} --out DIR`."))
     doc.add(_data_link("codegen"))
 
 
@@ -479,7 +503,7 @@ def sec_waiter(doc: Doc, r: CachedResult, winner: str | None = None) -> None:
 
         law = PLANNED.get(winner, winner)
         if law != s.get("controller"):
-            doc.add(Note(f"The scoreboard's winner in this build is `{winner}` (law `{law}`); the waiter ran "
+            doc.add(Note(f"The scoreboard's winner is `{winner}` (law `{law}`); the waiter ran "
                          f"`{s.get('controller')}`.", "warn"))
     doc.figure(lambda: F.waiter_path(s, r.series), "waiter_path", "The waiter's path through the room",
                "Base centre, coloured by the state machine's state; people in pink, stars where SERVE began.")
@@ -487,14 +511,15 @@ def sec_waiter(doc: Doc, r: CachedResult, winner: str | None = None) -> None:
                "Swing: angle of the pivot-to-tray line from straight down; triangles mark the end of each SERVE. "
                "The paper's machine damps only in SERVE, so swing started by RETREAT persists at HOME.")
     doc.figure(lambda: F.waiter_camera(s, r.series), "waiter_camera", "The end-effector camera while following",
-               "Synthetic RGB-D view (640 x 480) midway through the first FOLLOW, drawn as in the paper's Fig. 10.")
+               "Synthetic RGB-D view (640 x 480) midway through the first FOLLOW, drawn as the camera view (bottom "
+               "left) of the paper's Fig. 11, the interactive robot waiter.")
     rows = [[x["person"], fmt(x["t_hand_up"], 4, "s"), fmt(x["t_follow"], 4, "s"), fmt(x["t_arrive"], 4, "s"),
              fmt(x["t_done"], 4, "s"), fmt(x["distance_at_serve_m"], 3, "m"), fmt(x["swing_deg_at_arrive"], 3, "°"),
              fmt(x["swing_deg_at_done"], 3, "°"), fmt(x["s_min"], 4, "N")] for x in s.get("serves") or []]
     doc.add(Table(["person", "hand up", "follow", "arrive", "done", "distance at serve", "swing at arrival",
                    "swing at done", "s_min"], rows))
     checks = s.get("checks") or {}
-    doc.add(Table(["check", "holds?"], [[c, holds_text(ok)] for c, ok in checks.items()],
+    doc.add(Table(["check", "holds?"], [[CL.pretty(c), CL.holds_text(ok)] for c, ok in checks.items()],
                   row_cls=["pass" if ok else "fail" for ok in checks.values()]))
     doc.add(Para(f"s_min over the demo {fmt(s.get('s_min'), 4, 'N')}; path {fmt(s.get('path_length_m'), 3, 'm')}; "
                  f"largest swing {fmt(s.get('swing_deg_max'), 3, '°')}, at the end {fmt(s.get('swing_deg_final'), 3, '°')}."))
@@ -508,8 +533,9 @@ def sec_fastest(doc: Doc, r: CachedResult) -> None:
     rows = [[t["preset"], fmt(t["distance_m"], 3, "m"), fmt(t["a_max"], 3, "m/s²"), fmt(t["t_hanging_s"], 4, "s"),
              fmt(t["t_static_s"], 4, "s"), fmt(t["ratio_static_hanging"], 3), fmt(t["a_friction_static"], 3, "m/s²")]
             for t in s.get("table", [])]
-    doc.add(Table(["preset", "D", "a_max", "t_min hanging", "t_min static", "static / hanging",
-                   "static friction limit"], rows, caption="Fastest non-sliding rest-to-rest move, re-simulated"))
+    doc.add(Table(["preset", "distance", "acceleration limit a_max", "t_min hanging", "t_min static",
+                   "static / hanging", "static tray's friction limit μ|g|"], rows,
+                  caption="Fastest non-sliding rest-to-rest move, re-simulated"))
     doc.figure(lambda: F.fastest_transport(s, r.series), "fastest_transport",
                "Fastest non-sliding transport: t_min vs a_max, rope length, robust plan s*(t)",
                f"Every plan keeps the friction margin {fmt(s.get('margin_N'), 3, 'N')} at every contact in the OCP "
@@ -531,28 +557,86 @@ SECTIONS = {
     "param-variation": ("Robustness to parameter variation (Sec. VI-A)", sec_param),
     "integral-term": ("The integral term γ and an off-centre object (Sec. VI-B)", sec_integral),
     "pump-failure": ("A failure case: energy pumping (Sec. VI-C)", sec_pump),
-    "hardware-profiles": ("Hardware motion profiles, simulated (Sec. VII-A)", sec_hardware),
+    "hardware-profiles": ("Motion profiles: velocity response and friction margin", sec_hardware),
 }
+#: Sec. VII-A in one section: the motion profiles, the object error and the liquid, each a subsection
+HARDWARE_PARTS = (("hardware-profiles", "Motion profiles: velocity response and friction margin"),
+                  ("hardware-slip", "Object error on a lagging, vibrating base (MuJoCo)"),
+                  ("liquid-handling", "Liquid handling: slosh and spill"))
+
+
+def hardware_section(doc: Doc, runs: Mapping[str, StudyRun]) -> None:
+    """The paper's hardware experiments (Sec. VII-A), simulated: one section, three parts."""
+    doc.add(Heading(2, "Hardware experiments, simulated (Sec. VII-A)", "hardware"))
+    for name, title in HARDWARE_PARTS:
+        run = runs.get(name)
+        if run is None:
+            continue
+        doc.add(Heading(3, title, name))
+        if run.result is None:
+            _not_built(doc, name)
+        elif name in SECTIONS:
+            SECTIONS[name][1](doc, run.result)
+        else:
+            ENGINE_SECTIONS[name](doc, run.result)
 
 
 def claims_section(doc: Doc, claims: list[dict[str, Any]], runs: Mapping[str, StudyRun]) -> None:
-    doc.add(Heading(2, "Paper claims vs this build", "claims"))
-    missing = [n for n in PAPER_STUDIES if runs[n].result is None]
+    """The paper's claims of Sec. VI and VII-A, with units, and one sentence of why for each that
+    does not hold (from the study's measured data, :func:`.claims.why_not`)."""
+    doc.add(Heading(2, "The paper's claims, checked", "claims"))
+    missing = [n for n in PAPER_STUDIES + ENGINE_PAPER_STUDIES if n in runs and runs[n].result is None]
     if claims:
         ok = sum(c["holds"] is True for c in claims)
         bad = sum(c["holds"] is False for c in claims)
-        doc.add(Para(f"{ok} of {len(claims)} claims hold, {bad} do not, {len(claims) - ok - bad} cannot be checked "
-                     "on this build's grid. Numbers come from running the simulations; a claim that does not "
-                     "reproduce shows the measured value."))
-        rows = [[c.get("claim", ""), fmt_value(c.get("paper")), fmt_value(c.get("measured")),
-                 holds_text(c.get("holds")),
-                 c.get("study", "")]
-                for c in claims]
+        doc.add(Para(f"{ok} of {len(claims)} claims of the paper's Sec. VI and VII-A hold, {bad} do not, "
+                     f"{len(claims) - ok - bad} cannot be checked on the grids used. Numbers come from running the "
+                     "simulations; a claim that does not reproduce shows the measured value, and the list after the "
+                     "table says why."))
+        rows, whys = [], []
+        for c in claims:
+            text, how = CL.statement(c.get("claim", ""))
+            unit = CL.unit_of(c.get("claim", ""))
+            rows.append([text + (f" (measured: {how.removeprefix('measured: ').removeprefix('measured ')})"
+                                 if how else ""),
+                         CL.value_cell(c.get("paper"), unit),
+                         "none found" if c.get("measured") is None else CL.value_cell(c.get("measured"), unit),
+                         CL.holds_text(c.get("holds")), "Sec.\u00a0" + CL.SECTION_OF.get(c.get("study", ""), "?")])
+            if c.get("holds") is False:
+                summary = runs[c["study"]].result.summary if runs.get(c["study"]) and runs[c["study"]].result else {}
+                whys.append(f"**{text}** ({CL.SECTION_OF.get(c['study'], '?')}): "
+                            + CL.why_not(c["study"], c, summary))
         cls = ["unknown" if c.get("holds") is None else ("pass" if c["holds"] else "fail") for c in claims]
-        doc.add(Table(["paper claim", "paper", "value in this build", "holds?", "study"], rows, cls="claims",
-                      row_cls=cls))
+        doc.add(Table(["paper claim", "paper", "measured", "holds?", "section"], rows, cls="claims", row_cls=cls))
+        if whys:
+            doc.add(Para("**Why the claims that do not hold do not:**"), Bullets(whys))
     if missing:
-        doc.add(Note("Claims of studies not built are missing: " + ", ".join(f"`{n}`" for n in missing) + "."))
+        doc.add(Note("Claims of studies not built are missing: "
+                     + ", ".join(runs[n].title if runs[n].title != n else n for n in missing) + "."))
+    doc.add(Para("Numbers: " + ", ".join(f"`data/{n}.json`" for n in PAPER_STUDIES + ENGINE_PAPER_STUDIES
+                                         if n in runs and runs[n].result is not None) + "."))
+
+
+def summary_section(doc: Doc, summ: "Summary") -> None:
+    doc.add(Heading(2, "Summary: what to deploy, and does the paper hold", "summary"))
+    for t in summ.deploy:
+        doc.add(Para(t))
+    for t in summ.verdict:
+        doc.add(Para(t))
+    doc.add(Para("Numbers: `data/summary.json` (each with the file and keys it comes from), "
+                 "`data/controllers.json`, `data/robustness.json`, `data/codegen.json`, `data/build.json`."))
+
+
+#: how the report names the studies that have no section of that name
+_TITLES = {"controllers": "Controller scoreboard", "codegen": "Code generation of the controller",
+           "conventions": "Effect of each of the authors' sampling choices", "waiter": "The interactive robot waiter",
+           "robustness": "Robustness under uncertainty (Monte Carlo)"}
+
+
+def study_title(name: str, run: StudyRun | None = None) -> str:
+    """The report's name for a study: its section's heading, else the study's own title."""
+    known = {**{n: t for n, (t, _) in SECTIONS.items()}, **dict(HARDWARE_PARTS), **OTHER_TITLES, **_TITLES}
+    return known.get(name) or CL.pretty(run.title if run is not None else name)
 
 
 def build_section(doc: Doc, runs: Mapping[str, StudyRun], env: Mapping[str, Any], quick: bool) -> None:
@@ -566,18 +650,20 @@ def build_section(doc: Doc, runs: Mapping[str, StudyRun], env: Mapping[str, Any]
     doc.add(Heading(2, "How this report was built", "build"))
     doc.add(Para(f"Command: `traydesign report{' --quick' if quick else ''}` (traydesign {__version__}). "
                  "A study runs again only when its configuration, the package version or the code it depends on "
-                 "changes; otherwise its cached result is used, so the wall times below are those of the run "
-                 "that computed each result. Times depend on the machine and its load: they are all in this "
-                 "table (and in `data/build.json`, with when each result was computed and its cache key); every "
-                 "other number of the report is a deterministic result of the simulations."))
-    rows, total = [], 0.0
-    for n, run in runs.items():
-        if run.result is None:
-            rows.append([f"{n}: computing its result", "not built"])
-            continue
-        w = run.result.meta.get("wall_s")
+                 "changes; otherwise its stored result is reused, so the wall times below are those of the run "
+                 "that computed each result (for a Sec. VI study, both its runs: the exact and the paper-code "
+                 "sampling). Times depend on the machine and its load: they are all in this "
+                 "table (and in `data/build.json`, with when each result was computed); every other number of "
+                 "the report is a deterministic result of the simulations."))
+    rows, total, merged = [], 0.0, {}
+    for n, run in runs.items():  # a study and its run under the paper's sampling: one row
+        title = study_title(n.split(".", 1)[0], run)
+        w = None if run.result is None else (run.result.meta.get("wall_s") or 0.0)
+        prev = merged.get(title)
+        merged[title] = w if prev is None else (prev if w is None else prev + w)
+    for title, w in merged.items():
+        rows.append([f"{title}: computing its results", "not built" if w is None else fmt_time(w, "s")])
         total += w or 0.0
-        rows.append([f"{n}: computing its result", fmt_time(w, "s")])
     rows.append(["all results", fmt_time(total, "s")])
     rows += [[what, fmt_time(sec, unit)] for what, sec, unit in doc.timings]
     doc.add(Table(["measured", "time"], rows, cls="timings", caption="Timings (machine-dependent)"))
@@ -646,16 +732,23 @@ def build_report(out: str | Path = "reports", quick: bool = False, force: bool =
 
     doc = Doc()
     doc.add(Heading(1, TITLE, "top"))
-    doc.add(Para("Each number, table and figure below comes from running the simulations of this package "
-                 f"(traydesign {__version__}) for the paper's Sec. VI experiments (and the Sec. VII-A motion "
-                 "profiles). `index.html` is self-contained; `README.md` shows the same content with the figures "
-                 "in `figures/`; `data/` holds each study's JSON summary."))
+    doc.add(Para(f"{PAPER}, reproduced in simulation and extended: a controller scoreboard, code generation, "
+                 "Monte Carlo robustness and a cross-check on a second physics engine. Each number, table and "
+                 f"figure below comes from running the simulations of traydesign {__version__}. `index.html` is "
+                 "self-contained; `README.md` shows the same content with the figures in `figures/`; `data/` "
+                 "holds each study's JSON summary."))
     if quick:
         doc.add(Note("Quick build (`--quick`): reduced grids for tests and smoke runs. Some claims cannot be "
                      "checked on a reduced grid; run `traydesign report` (or `make report`) for the full one.",
                      "warn"))
+    board_mod = available.get(SCOREBOARD)
+    summ = build_summary({n: split_timings(sm)[0] for n, sm in {**summaries, "codegen": cg_summary}.items()
+                          if sm is not None},
+                         {"timings": {"measured": _measured_timings(summaries, cg_summary)}, "claims": claims},
+                         claims, board_mod)
+    summary_section(doc, summ)
     claims_section(doc, claims, runs)
-    for name in PAPER_STUDIES:
+    for name in SEC_VI_STUDIES:
         title, fn = SECTIONS[name]
         doc.add(Heading(2, title, name))
         run = runs[name]
@@ -663,12 +756,14 @@ def build_report(out: str | Path = "reports", quick: bool = False, force: bool =
             _not_built(doc, name)
         else:
             fn(doc, run.result)
+    hardware_section(doc, runs)
     comparison.section(doc, runs, paper_code)
     doc.add(Heading(2, "Controller scoreboard", "scoreboard"))
     if runs[SCOREBOARD].result is None:
         _not_built(doc, SCOREBOARD)
     else:
-        sec_scoreboard(doc, runs[SCOREBOARD].result)
+        second, _ = runner_up(board_mod, runs[SCOREBOARD].result.summary)
+        sec_scoreboard(doc, runs[SCOREBOARD].result, second)
     doc.add(Heading(2, "Code generation of the controller", "codegen"))
     if cg_summary is not None:
         sec_codegen(doc, cg_summary)
@@ -676,7 +771,7 @@ def build_report(out: str | Path = "reports", quick: bool = False, force: bool =
         if cg_failed:
             doc.warnings.append(cg_note)
         doc.add(Note(("" if cg_failed else "Not built: ") + (cg_note or "`traydesign.codegen` is not part of this "
-                                                              "build."), "warn" if cg_failed else "info"))
+                                                              "report."), "warn" if cg_failed else "info"))
     if WAITER in runs:
         doc.add(Heading(2, "The interactive robot waiter (Sec. V, VII-B)", WAITER))
         if runs[WAITER].result is None:
@@ -689,22 +784,23 @@ def build_report(out: str | Path = "reports", quick: bool = False, force: bool =
 
         doc.add(Heading(2, "Robustness under uncertainty (Monte Carlo)", ROBUSTNESS))
         sec_robustness(doc, rob.result)
-    others = [n for n in order if n not in PAPER_STUDIES and n not in (SCOREBOARD, WAITER, ROBUSTNESS,
-                                                                   comparison.EFFECTS)]
+    others = [n for n in order if n not in PAPER_STUDIES + ENGINE_PAPER_STUDIES
+              and n not in (SCOREBOARD, WAITER, ROBUSTNESS, comparison.EFFECTS)]
     if others:
         doc.add(Heading(2, "Other studies", "other"))
         for n in others:
             run = runs[n]
-            doc.add(Heading(3, f"{n}: {run.title}", n))
+            doc.add(Heading(3, study_title(n, run), n))
             if n in ENGINE_SECTIONS:
                 ENGINE_SECTIONS[n](doc, run.result)
                 continue
-            try:
-                doc.add(Pre(available[n].table(run.result.summary)))
-            except Exception as exc:  # a table is a courtesy; the JSON is in data/
-                doc.add(Note(f"table not available ({type(exc).__name__}: {exc})", "warn"))
             if n in OTHER_SECTIONS and run.result is not None:
                 OTHER_SECTIONS[n](doc, run.result)
+            else:  # a study the report has no section for: its own table (the JSON is in data/)
+                try:
+                    doc.add(Pre(available[n].table(run.result.summary)))
+                except Exception as exc:
+                    doc.add(Note(f"table not available ({type(exc).__name__}: {exc})", "warn"))
             doc.add(_data_link(n))
     env = environment()
     all_runs = {**runs, **paper_code, **({"codegen": cg_run} if cg_run is not None else {})}
@@ -712,9 +808,7 @@ def build_report(out: str | Path = "reports", quick: bool = False, force: bool =
 
     build_info = {"version": __version__, "quick": quick, "environment": env,
                   "timings": {"shown": [{"what": w, "seconds": t} for w, t, _ in doc.timings],
-                              "measured": {n: t for n, t in ((n, split_timings(sm)[1]) for n, sm in
-                                                             {**summaries, "codegen": cg_summary or {}}.items())
-                                           if t is not None}},
+                              "measured": _measured_timings(summaries, cg_summary)},
                   "studies": {n: (None if r.result is None else
                                   {"created": r.result.meta.get("created"), "wall_s": r.result.meta.get("wall_s"),
                                    "key": r.result.meta.get("key"), "config": r.result.config})
@@ -723,7 +817,7 @@ def build_report(out: str | Path = "reports", quick: bool = False, force: bool =
                                       if r.result is not None),
                   "claims": claims}
     data = {**summaries, **{n: r.result.summary for n, r in paper_code.items()}}
-    _write_and_swap(out, cache_root, doc, data, cg_summary, build_info)
+    _write_and_swap(out, cache_root, doc, data, cg_summary, build_info, summ)
     for w in doc.warnings:
         log(f"warning: {w}")
     log(f"report written to {out} ({len(doc.figures)} figures, {len(claims)} claims, "
@@ -732,8 +826,14 @@ def build_report(out: str | Path = "reports", quick: bool = False, force: bool =
                        doc.warnings)
 
 
+def _measured_timings(summaries: Mapping[str, Any], cg_summary: Mapping[str, Any] | None) -> dict[str, Any]:
+    """Every measured time of the studies' summaries (what ``data/build.json`` holds)."""
+    return {n: t for n, t in ((n, split_timings(sm)[1]) for n, sm in
+                              {**summaries, "codegen": cg_summary or {}}.items()) if t is not None}
+
+
 def _write_and_swap(out: Path, cache_root: Path, doc: Doc, summaries: Mapping[str, Any],
-                    cg_summary: Mapping[str, Any] | None, build_info: Mapping[str, Any]) -> None:
+                    cg_summary: Mapping[str, Any] | None, build_info: Mapping[str, Any], summ: Summary) -> None:
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.build-"))
     umask = os.umask(0)
@@ -751,6 +851,9 @@ def _write_and_swap(out: Path, cache_root: Path, doc: Doc, summaries: Mapping[st
         if cg_summary is not None:
             (tmp / "data" / "codegen.json").write_text(dumps(split_timings(cg_summary)[0]) + "\n")
         (tmp / "data" / "build.json").write_text(dumps(jsonable(build_info)) + "\n")
+        (tmp / "data" / "summary.json").write_text(dumps(jsonable(
+            {"facts": [{"key": f.key, "value": f.value, "source": f.source, "path": list(f.path)}
+                       for f in summ.facts], "text": summ.deploy + summ.verdict})) + "\n")
         (tmp / "index.html").write_text(to_html(TITLE, doc.blocks), encoding="utf-8")
         (tmp / "README.md").write_text(to_markdown(doc.blocks), encoding="utf-8")
         (tmp / ".gitignore").write_text(f"{CACHE_DIRNAME}/\n")

@@ -29,6 +29,8 @@ from ..io import atomic_write_json, jsonable
 
 #: subpackages of traydesign whose code cannot change a study's numbers
 _NOT_RESULT_CODE = ("report", "cli", "codegen")
+#: modules of traydesign that no study imports: the benchmarks and the package's entry point
+_NOT_RESULT_FILES = ("bench.py", "__main__.py")
 #: how many results to keep per study (e.g. a quick and a full one, plus a spare)
 KEEP_PER_STUDY = 3
 
@@ -41,7 +43,7 @@ def code_hash(module: ModuleType) -> str:
     """Hash of the code a study's result depends on.
 
     The study's own source, the shared helpers of the ``studies`` package (files starting with
-    ``_``) and every module of ``traydesign`` except the report, CLI and code generation.
+    ``_``) and every module of ``traydesign`` except the report, CLI, code generation and benchmarks.
     """
     import traydesign
 
@@ -54,7 +56,7 @@ def code_hash(module: ModuleType) -> str:
     root = Path(traydesign.__file__).parent
     for p in sorted(root.rglob("*.py")):
         rel = p.relative_to(root)
-        if rel.parts[0] in _NOT_RESULT_CODE or rel.name == "__main__.py":
+        if rel.parts[0] in _NOT_RESULT_CODE or str(rel) in _NOT_RESULT_FILES:
             continue
         files.append(p)
     h = hashlib.sha256()

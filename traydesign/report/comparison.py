@@ -16,8 +16,9 @@ from __future__ import annotations
 from typing import Any, Callable, Mapping
 
 from ..conventions import DESCRIPTIONS, PAPER_CODE, label as flag_label
+from . import claims as CL
 from . import figures as F
-from .build import Doc, StudyRun, collect_claims, fmt, fmt_value, holds_text, obtain
+from .build import Doc, StudyRun, collect_claims, fmt, obtain
 from .cache import StudyCache
 from .render import Heading, Note, Para, Table
 
@@ -75,7 +76,7 @@ def _param(doc: Doc, ex: Mapping, pc: Mapping) -> None:
         rows = [[fmt(float(k), 3, unit)] + [_cell(a[k].get(v), (b.get(k) or {}).get(v)) for v in variants]
                 for k in sorted(a, key=float)]
         doc.add(Table([label] + [F.LABELS[v] for v in variants], rows,
-                      caption=f"param-variation: s_min (N) vs {label}, others nominal: exact → {OTHER} "
+                      caption=f"Parameter variation: s_min (N) vs {label}, others nominal: exact → {OTHER} "
                               f"(Δ = {OTHER} − exact)"))
 
 
@@ -94,7 +95,7 @@ def _swing(doc: Doc, ex: Mapping, pc: Mapping) -> None:
             ("final pivot error, LQR", ("pivot_error_final", "lqr"), "mm", 1e3),
             ("peak relative tray speed before t_stab", ("swing_amplitude", "none", "before"), "mm/s", 1e3)):
         rows.append([label] + _three(g(ex, *path), g(pc, *path), unit=unit, scale=scale, signed=unit == "N"))
-    doc.add(Table(["swing-attenuation"] + BOTH, rows, caption="swing-attenuation: the nominal run"))
+    doc.add(Table(["swing attenuation, nominal run"] + BOTH, rows, caption="Swing attenuation: the nominal run"))
 
 
 def _integral(doc: Doc, ex: Mapping, pc: Mapping) -> None:
@@ -107,7 +108,7 @@ def _integral(doc: Doc, ex: Mapping, pc: Mapping) -> None:
             row += _three(a, b, unit="mm", scale=1e3)
         rows.append(row)
     head = ["object x-offset"] + [f"with γ: {c}" for c in BOTH] + [f"without γ: {c}" for c in BOTH]
-    doc.add(Table(head, rows, caption="integral-term: final pivot error"))
+    doc.add(Table(head, rows, caption="Integral term: final pivot error"))
 
 
 def _pump(doc: Doc, ex: Mapping, pc: Mapping) -> None:
@@ -117,7 +118,7 @@ def _pump(doc: Doc, ex: Mapping, pc: Mapping) -> None:
                                                       signed=True) + ["< 0"],
             ["static tray s_min, same input"] + _three(ex.get("static_s_min"), pc.get("static_s_min"), unit="N",
                                                        signed=True) + ["≥ 0"]]
-    doc.add(Table(["pump-failure"] + BOTH + ["paper"], rows, caption="pump-failure: energy pumping"))
+    doc.add(Table(["energy pumping"] + BOTH + ["paper"], rows, caption="A failure case: energy pumping"))
 
 
 TABLES = {"param-variation": _param, "swing-attenuation": _swing, "integral-term": _integral, "pump-failure": _pump}
@@ -129,13 +130,15 @@ def _claims(doc: Doc, exact: Mapping[str, Mapping], paper: Mapping[str, Mapping]
     for c in collect_claims(exact):
         o = pc.get((c["study"], c["claim"])) or {}
         changed += o.get("holds") != c.get("holds")
-        rows.append([c["claim"], c["study"], fmt_value(c.get("measured")), holds_text(c.get("holds")),
-                     fmt_value(o.get("measured")), holds_text(o.get("holds"))])
+        unit = CL.unit_of(c["claim"])
+        rows.append([CL.statement(c["claim"])[0], "Sec. " + CL.SECTION_OF.get(c["study"], "?"),
+                     CL.value_cell(c.get("measured"), unit), CL.holds_text(c.get("holds")),
+                     CL.value_cell(o.get("measured"), unit), CL.holds_text(o.get("holds"))])
     n_ex = sum(r[3].startswith("yes") for r in rows)
     n_pc = sum(r[5].startswith("yes") for r in rows)
     doc.add(Para(f"The paper's claims under both conventions: {n_ex} of {len(rows)} hold with the exact sampling, "
                  f"{n_pc} with the paper-code sampling; {changed} change their verdict."))
-    doc.add(Table(["paper claim", "study", "exact", "holds?", OTHER, "holds?"], rows))
+    doc.add(Table(["paper claim", "section", "exact", "holds?", OTHER, "holds?"], rows))
 
 
 #: |change of s_min| below which a choice counts as negligible (N)
@@ -161,7 +164,7 @@ def _round_off(x: float, tol: float = 1e-9) -> float:
 def _effects(doc: Doc, eff: StudyRun | None) -> None:
     s = None if eff is None or eff.result is None else eff.result.summary
     if not s:
-        doc.add(Note(f"The per-choice measurements (study `{EFFECTS}`) are not built."))
+        doc.add(Note("The per-choice measurements are not built."))
         return
     runs, flags, t_stab = s["runs"], s["flags"], s["t_stabilize"]
     accs = list(runs)
@@ -216,7 +219,7 @@ def _effects(doc: Doc, eff: StudyRun | None) -> None:
                            f"it {fmt(100 * pn['pivot_error_final'], 2, 'cm')}")
         closed_txt += "."
     doc.add(Para(
-        "**What each choice changes**, measured on the hanging tray with the LQR (study `" + EFFECTS + "`): "
+        "**What each choice changes**, measured on the hanging tray with the LQR: "
         + "; ".join(per_acc) + ". \"Alone\": the choice on top of the exact sampling, minus exact; \"removed\": "
         "paper-code minus paper-code without the choice. The choices interact, so both are shown." + quiet_txt
         + closed_txt))
@@ -248,15 +251,14 @@ def section(doc: Doc, runs: Mapping[str, StudyRun], paper: Mapping[str, StudyRun
     exact = {n: runs[n].result.summary for n in built}
     other = {n: paper[slot(n)].result.summary for n in built}
     if not built:
-        doc.add(Note("Not built: none of the compared paper studies is available in this build."))
+        doc.add(Note("Not built: none of the compared paper studies is available."))
         return
     doc.add(Para(
-        "The authors' own simulation script samples time differently from this build (the five choices below, "
-        f"switched on together by `--conventions {OTHER}` on `traydesign simulate` and `traydesign study`). Each "
-        "number is given under the exact sampling (this build's default) and under the paper-code sampling, with "
-        f"the difference. The {OTHER} runs are the same studies with `conventions = \"{OTHER}\"` in their config "
-        f"(their own cache keys; numbers in `data/NAME.{OTHER}.json`; their computing times are in the timings "
-        "table)."))
+        "The authors' own simulation script samples time differently from the exact simulation used everywhere "
+        f"else in this report (the five choices below, switched on together by `--conventions {OTHER}` on "
+        "`traydesign simulate` and `traydesign study`). Each number is given under the exact sampling (the "
+        "default) and under the paper-code sampling, with the difference. Numbers: "
+        + ", ".join(f"`data/{n}.{OTHER}.json`" for n in built) + f", `data/{EFFECTS}.json`."))
     for n in built:
         TABLES[n](doc, exact[n], other[n])
     _claims(doc, exact, other)

@@ -21,6 +21,8 @@ matplotlib.use("Agg")  # no display, no network; must precede pyplot
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from .figcheck import MIN_TEXT_PX, legend_overlaps, place_legends, png_width, smallest_text_px  # noqa: E402
+
 #: colour of each variant, the same in every figure (Okabe-Ito, colour-blind safe)
 PALETTE: dict[str, str] = {
     "static": "#D55E00",       # static tray (held rigidly by the end effector)
@@ -50,7 +52,7 @@ VARIANTS = ("static", "hanging", "hanging_lqr", "point_mass")
 MARKERS = {"static": "s", "hanging": "o", "hanging_lqr": "^", "point_mass": "D"}
 
 STYLE = {
-    "font.size": 10, "axes.titlesize": 10.5, "axes.labelsize": 10, "legend.fontsize": 8.5,
+    "font.size": 10, "axes.titlesize": 10.5, "axes.labelsize": 10, "legend.fontsize": 9.5,
     "xtick.labelsize": 9, "ytick.labelsize": 9, "figure.titlesize": 11.5,
     "axes.grid": True, "grid.alpha": 0.35, "grid.linewidth": 0.6, "lines.linewidth": 1.6,
     "axes.spines.top": False, "axes.spines.right": False, "legend.framealpha": 0.9,
@@ -78,10 +80,18 @@ class RenderedFigure:
     caption: str
     png: bytes
     svg: bytes
+    #: what :mod:`.figcheck` found wrong at save time (a legend over data, text below 9 px shown)
+    problems: tuple[str, ...] = ()
 
 
 def render(fig, stem: str, title: str, caption: str) -> RenderedFigure:
-    """PNG (``PNG_DPI``) and SVG bytes of ``fig``, without timestamps so a rebuild is identical."""
+    """PNG (``PNG_DPI``) and SVG bytes of ``fig``, without timestamps so a rebuild is identical.
+
+    Before saving, a legend that covers plotted data is moved (:func:`.figcheck.place_legends`);
+    what still covers data, and text smaller than :data:`.figcheck.MIN_TEXT_PX` at the size the
+    report shows the PNG, are listed in ``problems``."""
+    place_legends(fig)
+    problems = legend_overlaps(fig)
     with plt.rc_context({"svg.hashsalt": stem}):
         buf = io.BytesIO()
         fig.savefig(buf, format="png", dpi=PNG_DPI, bbox_inches="tight", metadata={"Software": None})
@@ -89,8 +99,11 @@ def render(fig, stem: str, title: str, caption: str) -> RenderedFigure:
         buf = io.BytesIO()
         fig.savefig(buf, format="svg", bbox_inches="tight", metadata={"Date": None, "Creator": None})
         svg = buf.getvalue()
+    px, text = smallest_text_px(fig, PNG_DPI, png_width(png))
+    if px < MIN_TEXT_PX:
+        problems.append(f"text {text!r} shows at {px:.1f} px (< {MIN_TEXT_PX:g} px) in the report")
     plt.close(fig)
-    return RenderedFigure(stem, title, caption, png, svg)
+    return RenderedFigure(stem, title, caption, png, svg, tuple(problems))
 
 
 def _styled(fn):
@@ -228,20 +241,45 @@ def integral_term(summary: Mapping[str, Any], series: Mapping[str, np.ndarray]):
 
 
 # --------------------------------------------------------------------------- Sec. VI-C
+def _pump_zoom(ax, series: Mapping[str, np.ndarray], t_fail: float, paper: float) -> None:
+    """The last tenths of a second before the failure: the simulated and the paper's failure
+    times (a hundredth of a second apart, one line at the full run's scale), each labelled."""
+    lo, hi = min(t_fail, paper), max(t_fail, paper)
+    t, s = np.asarray(series["t"]), np.asarray(series["s_star"])
+    win = (t >= lo - 0.25) & (t <= hi + 0.1)
+    ax.plot(t[win], s[win], color=PALETTE["hanging"])
+    ax.axvline(t_fail, color=PALETTE["hanging_lqr"], linestyle="--", linewidth=1.3)
+    ax.axvline(paper, color=PALETTE["reference"], linestyle=":", linewidth=1.6)
+    ax.axhline(0.0, color="black", linewidth=0.9)
+    ax.set_xlim(lo - 0.25, hi + 0.1)
+    tr = ax.get_xaxis_transform()
+    ax.text(t_fail, 0.97, f"simulated {t_fail:.2f} s ", transform=tr, rotation=90, ha="right", va="top",
+            color=PALETTE["hanging_lqr"])
+    ax.text(paper, 0.97, f" paper {paper:.2f} s", transform=tr, rotation=90, ha="left", va="top",
+            color=PALETTE["reference"])
+    ax.set_xlabel("time t (s), zoomed")
+    ax.set_ylabel("friction margin s* (N)")
+    ax.set_title("Around the failure")
+
+
 @_styled
 def pump_failure(summary: Mapping[str, Any], series: Mapping[str, np.ndarray], *, t_push: float | None = None):
-    """s*(t) of the energy-pumping run (hanging tray) and of the static tray, failure time marked."""
-    fig, ax = plt.subplots(figsize=(8.0, 3.9))
+    """s*(t) of the energy-pumping run (hanging tray) and of the static tray, failure time marked;
+    on the right, the last tenths of a second before the failure."""
+    t_fail = summary.get("t_fail")
+    paper = summary.get("paper_t_fail", 4.69)
+    zoom = t_fail is not None and paper is not None
+    fig, axes = plt.subplots(1, 2 if zoom else 1, figsize=(10.0 if zoom else 8.0, 4.4), squeeze=False,
+                             gridspec_kw={"width_ratios": [2.6, 1.0]} if zoom else None)
+    ax = axes[0][0]
     ax.plot(series["t"], series["s_star"], color=PALETTE["hanging"], label="hanging tray, eq. (11) pumping")
     if "t_static" in series and "s_star_static" in series:
         ax.plot(series["t_static"], series["s_star_static"], color=PALETTE["static"],
                 label="static tray, same |a|", linestyle="--")
     _zero(ax)
-    t_fail = summary.get("t_fail")
     if t_fail is not None:
-        _vline(ax, float(t_fail), f"first violation, this build: t = {float(t_fail):.2f} s",
+        _vline(ax, float(t_fail), f"first violation, simulated: t = {float(t_fail):.2f} s",
                color=PALETTE["hanging_lqr"])
-    paper = summary.get("paper_t_fail", 4.69)
     if paper is not None:
         _vline(ax, float(paper), f"paper: t = {float(paper):.2f} s", style=":")
     if t_push is not None:
@@ -250,9 +288,12 @@ def pump_failure(summary: Mapping[str, Any], series: Mapping[str, np.ndarray], *
     ax.set_xlim(float(series["t"][0]), max(ends) + 0.04 * max(ends))
     ax.set_xlabel("time t (s)")
     ax.set_ylabel("friction margin s* (N)")
-    ax.set_title("Failure case: energy pumping (a = 0.5 m/s², μ = 0.1) until the object slides")
-    ax.legend(loc="lower left")
-    fig.tight_layout()
+    ax.set_title("Energy pumping (a = 0.5 m/s², μ = 0.1) until the object slides")
+    if zoom:
+        _pump_zoom(axes[0][1], series, float(t_fail), float(paper))
+    handles, labels = ax.get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=3, frameon=False)
+    fig.tight_layout(rect=(0, 0.13, 1, 1))
     return fig
 
 
@@ -308,15 +349,21 @@ SCOREBOARD_WIDTH_IN = 10.0
 SCOREBOARD_MAX_COLUMNS = 8
 
 
-def _scoreboard_panels(scens: list[str]) -> list[list[str]]:
-    """Scenarios split into panels: one per task distance (the ``-1m`` / ``-3m`` suffix), then
-    chunks of at most :data:`SCOREBOARD_MAX_COLUMNS`."""
+def by_distance(scens: list[str]) -> dict[str, list[str]]:
+    """Scenarios grouped by their task distance (the ``-1m`` / ``-3m`` suffix; '' without one), in order."""
     import re
 
     groups: dict[str, list[str]] = {}
     for sc in scens:
         m = re.search(r"-(\d+(?:\.\d+)?m)$", sc)
         groups.setdefault(m.group(1) if m else "", []).append(sc)
+    return groups
+
+
+def _scoreboard_panels(scens: list[str]) -> list[list[str]]:
+    """Scenarios split into panels: one per task distance (:func:`by_distance`), then chunks of
+    at most :data:`SCOREBOARD_MAX_COLUMNS`."""
+    groups = by_distance(scens)
     if len(groups) > 1 and any(len(g) < 2 for g in groups.values()):
         groups = {"": list(scens)}  # no distance structure worth splitting by
     n = SCOREBOARD_MAX_COLUMNS
@@ -380,34 +427,55 @@ def _runs_scenarios(summary: Mapping[str, Any], series: Mapping[str, np.ndarray]
     return [s for s in scens if any(k.endswith(f"__{s}__v_tray") for k in series)]
 
 
+def _family_style(c: str) -> str:
+    """Line style of a candidate's family: feedback solid, planned moves dashed, planned + feedback dash-dot."""
+    return "-." if "+" in c else ("--" if c.startswith(("ruckig", "mintime")) else "-")
+
+
+#: colour of the candidates a controller-runs figure does not highlight
+MUTED = "#BBBBBB"
+
+
+def _label_bound(ax, b: float) -> None:
+    """A minimum-time bound as a dotted line with its value written next to it, at the top."""
+    _vline(ax, b, None, style=":")
+    ax.text(b, 0.97, f" bound {b:.2f} s", transform=ax.get_xaxis_transform(), ha="left", va="top",
+            color=PALETTE["reference"])
+
+
 @_styled
-def controller_runs(summary: Mapping[str, Any], series: Mapping[str, np.ndarray]):
-    """Pivot (top) and tray (bottom) x-velocity of every candidate in the scenarios with series
-    (the nominal ones), the minimum-time bound marked."""
+def controller_runs(summary: Mapping[str, Any], series: Mapping[str, np.ndarray],
+                    highlight: tuple[str, ...] = ()):
+    """Pivot (top) and tray (bottom) x-velocity in the scenarios with series (the nominal ones):
+    the ``highlight`` candidates (default: the winner and the LQR) in colour, every other candidate
+    as a thin grey line, and each scenario's minimum-time bound dotted and labelled with its value."""
     scens = _runs_scenarios(summary, series)
     if not scens:
         raise KeyError("<candidate>__<scenario>__v_tray")
     cands = [c for c in (summary.get("candidates") or []) if any(k.startswith(f"{c}__") for k in series)]
+    shown = [c for c in dict.fromkeys(highlight or (summary.get("winner"), "lqr")) if c in cands]
+    muted = [c for c in cands if c not in shown]
     others = tuple(sorted(c for c in cands if c not in PALETTE))
     fig, axes = plt.subplots(2, len(scens), figsize=(max(8.0, 5.5 * len(scens)), 6.4), sharex="col",
                              squeeze=False)
     bounds = summary.get("bounds") or {}
     for j, sc in enumerate(scens):
-        for c in cands:
+        for c in muted + shown:  # highlighted curves drawn last, on top
             k = f"{c}__{sc}"
             if f"{k}__t" not in series:
                 continue
             t = series[f"{k}__t"]
-            # families by line style (feedback solid, planned moves dashed, planned + LQR dash-dot)
-            ls = "-." if "+" in c else ("--" if c.startswith("ruckig") else "-")
+            hi = c in shown
+            label = c if hi else (f"other candidates ({len(muted)})" if c == muted[0] else "_nolegend_")
             for i, sig in enumerate(("v_pivot", "v_tray")):
-                axes[i][j].plot(t, series[f"{k}__{sig}"], color=color(c, others), label=c, linewidth=1.3,
-                                linestyle=ls)
+                axes[i][j].plot(t, series[f"{k}__{sig}"], color=color(c, others) if hi else MUTED, label=label,
+                                linewidth=1.8 if hi else 0.9, zorder=3 if hi else 2,
+                                linestyle=_family_style(c) if hi else "-")
         for i in range(2):
             if bounds.get(sc) is not None:
                 b = float(bounds[sc])
-                _vline(axes[i][j], b, f"minimum-time bound ({b:.2f} s)", style=":")
                 axes[i][j].set_xlim(0.0, min(float(axes[i][j].get_xlim()[1]), 2.5 * b + 2.0))
+                _label_bound(axes[i][j], b)
             _zero(axes[i][j])
         axes[0][j].set_title(f"{sc}: pivot x-velocity")
         axes[1][j].set_title(f"{sc}: tray CoM x-velocity")
@@ -415,10 +483,9 @@ def controller_runs(summary: Mapping[str, Any], series: Mapping[str, np.ndarray]
         axes[0][j].set_ylabel("pivot velocity (m/s)")
         axes[1][j].set_ylabel("tray CoM velocity (m/s)")
     handles, labels = axes[0][0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 5), frameon=False)
-    fig.suptitle("Controller candidates on the same rest-to-rest transport (nominal scenarios; the minimum-time "
-                 "bound dotted)")
-    fig.tight_layout(rect=(0, 0.1, 1, 1))
+    fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 4), frameon=False)
+    fig.suptitle("Controller candidates on the same rest-to-rest transport (nominal scenarios)")
+    fig.tight_layout(rect=(0, 0.07, 1, 1))
     return fig
 
 
@@ -521,7 +588,7 @@ def fastest_transport(summary: Mapping[str, Any], series: Mapping[str, np.ndarra
     sweep, and the robust plan's planned vs simulated s*(t)."""
     rows = summary["table"]
     has_robust = "robust__t_sim" in series
-    fig, axes = plt.subplots(1, 3 if has_robust else 2, figsize=(13 if has_robust else 9, 3.6))
+    fig, axes = plt.subplots(1, 3 if has_robust else 2, figsize=(13 if has_robust else 9, 5.0))
     ax = axes[0]
     keys = sorted({(r["preset"], r["distance_m"]) for r in rows})
     for i, (p, d) in enumerate(keys):
@@ -530,27 +597,38 @@ def fastest_transport(summary: Mapping[str, Any], series: Mapping[str, np.ndarra
         c = f"C{i % 10}"
         ax.plot(a, [r["t_hanging_s"] for r in sel], "o-", color=c, label=f"{p}, {d:g} m hanging")
         ax.plot(a, [r["t_static_s"] for r in sel], "s--", color=c, label=f"{p}, {d:g} m static")
-    ax.set_xlabel("a_max (m/s²)")
-    ax.set_ylabel("t_min (s)")
-    ax.legend(fontsize=7, ncol=1)
+    ax.set_xlabel("acceleration limit a_max (m/s²)")
+    ax.set_ylabel("shortest transport time t_min (s)")
+    ax.set_title("t_min vs a_max")
+    handles, labels = ax.get_legend_handles_labels()
     ax = axes[1]
     sw = [r for r in summary["length_sweep"] if r["t_min_s"] is not None]
     ax.plot([r["length_m"] for r in sw], [r["t_min_s"] for r in sw], "o-", color=PALETTE["reference"])
     ax.set_xlabel("rope length l (m)")
     ax.set_ylabel("t_min (s), paper preset, hanging")
+    ax.set_title("t_min vs rope length")
     if has_robust:
         ax = axes[2]
-        ax.plot(series["robust__t_sim"], series["robust__s_sim"], label="simulated (dt = 0.01 s), nominal object")
+        nom, worst = PALETTE["hanging_lqr"], PALETTE["mpc"]
+        ax.plot(series["robust__t_sim"], series["robust__s_sim"], color=nom,
+                label="simulated (dt = 0.01 s), nominal object")
         tp = series["robust__t_planned"]
         order = np.argsort(tp)
-        ax.plot(tp[order], series["robust__s_planned_nominal"][order], ".", ms=4, label="planned, nominal object")
-        ax.plot(tp[order], series["robust__s_planned"][order], "x", ms=4, label="planned, least-margin model")
+        ax.plot(tp[order], series["robust__s_planned_nominal"][order], "o", ms=3.5, color="black",
+                label="planned, nominal object")
+        ax.plot(tp[order], series["robust__s_planned"][order], "x", ms=4.5, color="black",
+                label="planned, least-margin model")
         if "robust__t_sim_worst" in series:
-            ax.plot(series["robust__t_sim_worst"], series["robust__s_sim_worst"],
+            ax.plot(series["robust__t_sim_worst"], series["robust__s_sim_worst"], color=worst,
                     label="simulated, least-margin model")
         _zero(ax)
-        ax.set_xlabel("t (s)")
-        ax.set_ylabel("s* (N)")
-        ax.legend(fontsize=7)
-    fig.tight_layout()
+        ax.set_xlabel("time t (s)")
+        ax.set_ylabel("friction margin s* (N)")
+        ax.set_title("Robust plan: planned vs simulated s*")
+        h2, l2 = ax.get_legend_handles_labels()
+        fig.legend(h2, l2, loc="lower right", bbox_to_anchor=(0.99, 0.0), frameon=False)
+    # the presets' legend under the first two panels, the robust plan's under the third
+    fig.legend(handles, labels, loc="lower left", bbox_to_anchor=(0.03, 0.0), ncol=3, frameon=False)
+    rows_of_legend = -(-len(labels) // 3)
+    fig.tight_layout(rect=(0, min(0.45, 0.05 * rows_of_legend + 0.02), 1, 1))
     return fig

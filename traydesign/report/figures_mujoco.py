@@ -10,14 +10,23 @@ from typing import Any, Mapping
 import matplotlib.pyplot as plt
 import numpy as np
 
-from .figures import PALETTE, _styled
+from .figures import LABELS, PALETTE, _styled
 
 _FLOOR_MM = 1e-5  #: mm, where bars of (numerically) zero slip are drawn on the log axis
+#: legend text of the mark on a run whose object left the tray (its distance is then a fall, not an error)
+LEFT_TRAY = "object left the tray"
+
+
+def _mark_left(ax, x, y_mm) -> None:
+    """A black cross on each run (``x``, ``y_mm``) whose object left the tray; one legend entry."""
+    if len(x):
+        ax.scatter(x, y_mm, marker="x", s=60, color="black", linewidths=1.6, zorder=6, label=LEFT_TRAY)
 
 
 @_styled
 def crosscheck(summary: Mapping[str, Any], series: Mapping[str, np.ndarray]):
-    """MuJoCo's largest object displacement vs traydesign's s_min, one marker per grid point."""
+    """Object slip vs traydesign's s_min, one marker per grid point: MuJoCo (filled) and the
+    Coulomb block driven by the rigid model's contact forces (open)."""
     pts = summary["points"]
     fig, ax = plt.subplots(figsize=(7.5, 4.4))
     for var, marker in (("static", "s"), ("hanging", "o"), ("hanging_lqr", "^")):
@@ -25,22 +34,24 @@ def crosscheck(summary: Mapping[str, Any], series: Mapping[str, np.ndarray]):
         if not sel:
             continue
         x = [p["s_min"] for p in sel]
-        y = [max(p["slip_max_m"] * 1e3, _FLOOR_MM) for p in sel]
-        ax.scatter(x, y, marker=marker, color=PALETTE[var], label=var.replace("_", " + ").replace("lqr", "LQR"),
-                   zorder=3)
-        bad = [(xi, yi) for xi, yi, p in zip(x, y, sel) if p["agree"] is False]
-        if bad:
-            ax.scatter(*zip(*bad), marker="o", s=160, facecolors="none", edgecolors="black", zorder=4)
-    ax.scatter([], [], marker="o", s=160, facecolors="none", edgecolors="black", label="disagree")
-    ax.axhline(summary["creep_tolerance_m"] * 1e3, color=PALETTE["reference"], linestyle="--",
-               label="creep tolerance")
+        ax.scatter(x, [max(p["slip_max_m"] * 1e3, _FLOOR_MM) for p in sel], marker=marker, color=PALETTE[var],
+                   label=f"{LABELS[var]} (MuJoCo)", zorder=3)
+        ax.scatter(x, [max(p["slip_coulomb_m"] * 1e3, _FLOOR_MM) for p in sel], marker=marker, s=70,
+                   facecolors="none", edgecolors=PALETTE[var], zorder=4)
+    ax.scatter([], [], marker="o", s=70, facecolors="none", edgecolors="black", label="Coulomb block")
+    left = [p for p in pts if p.get("left_tray")]
+    _mark_left(ax, [p["s_min"] for p in left], [max(p["slip_max_m"] * 1e3, _FLOOR_MM) for p in left])
+    bounds = [p["creep_bound_m"] for p in pts if p.get("creep_bound_m")]
+    if bounds:
+        ax.axhline(min(bounds) * 1e3, color=PALETTE["reference"], linestyle=":", label="elastic creep bound")
     ax.axvline(0.0, color="black", linewidth=0.9)
     ax.set_yscale("log")
-    ax.set_xlabel("traydesign friction margin s_min (N)")
-    ax.set_ylabel("MuJoCo max object displacement (mm)")
-    agr = summary.get("agreement")
-    ax.set_title("Friction margin vs MuJoCo slip" + (f" (agreement {agr:.2f})" if agr is not None else ""))
-    ax.legend(loc="upper right")
+    ax.set_xlabel("rigid model's friction margin s_min (N)")
+    ax.set_ylabel("max object displacement on the tray (mm)")
+    conv = summary.get("convergence") or {}
+    ax.set_title("Friction margin vs object slip"
+                 + (f" (MuJoCo step {conv['timestep_s'] * 1e3:g} ms)" if conv.get("timestep_s") else ""))
+    ax.legend(loc="center left")
     fig.tight_layout()
     return fig
 
@@ -55,18 +66,24 @@ def object_error(summary: Mapping[str, Any], series: Mapping[str, np.ndarray]):
     fig, ax = plt.subplots(figsize=(max(8.0, 1.3 * len(combos)), 4.6))
     width = 0.8 / n
     cmap = plt.get_cmap("viridis")
+    left_x, left_y = [], []
     for j, lab in enumerate(labels):
         vals = []
-        for p, o, t in combos:
+        x = np.arange(len(combos)) + (j - (n - 1) / 2) * width
+        for k, (p, o, t) in enumerate(combos):
             cell = res[p][o][t]
             v = cell.get("ideal_slip_m") if j == 0 else cell["slip_max_m"][j - 1]
             vals.append(max((v or 0.0) * 1e3, _FLOOR_MM))
-        ax.bar(np.arange(len(combos)) + (j - (n - 1) / 2) * width, vals, width,
-               color="#BBBBBB" if j == 0 else cmap(j / max(1, n - 1)), label=lab, edgecolor="black", linewidth=0.4)
+            if j > 0 and (cell.get("left_tray") or [False] * len(sig))[j - 1]:
+                left_x.append(x[k])
+                left_y.append(vals[-1])
+        ax.bar(x, vals, width, color="#BBBBBB" if j == 0 else cmap(j / max(1, n - 1)), label=lab,
+               edgecolor="black", linewidth=0.4)
+    _mark_left(ax, left_x, left_y)
     ax.axhline(summary["static_min_m"] * 1e3, color=PALETTE["static"], linestyle="--", label="paper: static > 20 mm")
     ax.axhline(summary["hanging_max_m"] * 1e3, color=PALETTE["hanging_lqr"], linestyle=":",
                label="paper: hanging ≤ 3 mm")
-    ax.set_xticks(np.arange(len(combos)), [f"{p}\n{o}\n{t}" for p, o, t in combos])
+    ax.set_xticks(np.arange(len(combos)), [f"{p}\n{o}\n{t} tray" for p, o, t in combos])
     ax.set_yscale("log")
     ax.set_ylabel("max object error (mm)")
     m = summary.get("sigma_match")
@@ -102,13 +119,18 @@ def object_error_vs_sigma(summary: Mapping[str, Any], series: Mapping[str, np.nd
     fig, ax = plt.subplots(figsize=(7.5, 4.4))
     cmap = plt.get_cmap("tab10")
     combos = [(p, o) for p, objs in res.items() for o in objs]
+    left_x, left_y = [], []
     for i, (p, o) in enumerate(combos):
         for tray, style in (("static", "-"), ("hanging", "--")):
             cell = res[p][o].get(tray)
             if cell is None:
                 continue
             y = np.maximum(np.asarray(cell["slip_max_m"], dtype=float) * 1e3, _FLOOR_MM)
-            ax.plot(sig, y, style, marker="o", markersize=3, color=cmap(i), label=f"{p} {o} {tray}")
+            ax.plot(sig, y, style, marker="o", markersize=3, color=cmap(i), label=f"{p}, {o}, {tray} tray")
+            gone = np.asarray(cell.get("left_tray") or [False] * len(sig), dtype=bool)
+            left_x += list(sig[gone])
+            left_y += list(y[gone])
+    _mark_left(ax, left_x, left_y)
     ax.axhline(summary["static_min_m"] * 1e3, color=PALETTE["static"], linestyle=":", linewidth=1.1)
     ax.axhline(summary["hanging_max_m"] * 1e3, color=PALETTE["hanging_lqr"], linestyle=":", linewidth=1.1)
     ax.set_yscale("log")

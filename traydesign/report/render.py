@@ -53,12 +53,66 @@ class Table:
 
 
 @dataclass(frozen=True)
+class Bullets:
+    """A list of short paragraphs (the reasons a claim does not hold)."""
+
+    items: Sequence[str]
+
+
+@dataclass(frozen=True)
 class Fig:
     fig: RenderedFigure
     number: int
 
 
-Block = Union[Heading, Para, Note, Pre, Table, Fig]
+Block = Union[Heading, Para, Note, Pre, Table, Fig, Bullets]
+
+#: width of the page's column (CSS px): no table or figure is wider
+COLUMN_PX = 1100
+#: estimated CSS px per character of table text (0.92 em of a 16 px sans-serif font, generous)
+_CHAR_PX = 8.0
+#: horizontal padding and border of one cell (CSS px)
+_CELL_PAD_PX = 20.0
+
+
+def _col_px(header: str, cells: Sequence[str]) -> float:
+    """Estimated width of one column: a header wraps between words, a number never, text at 28 characters."""
+    widest = max((len(w) for w in header.split()), default=1)
+    for c in cells:
+        widest = max(widest, len(c) if _looks_numeric(c) else min(len(c), 28, max((len(w) for w in c.split()),
+                                                                                  default=0) + 12))
+    return widest * _CHAR_PX + _CELL_PAD_PX
+
+
+def split_wide(t: Table, width_px: float = COLUMN_PX) -> list[Table]:
+    """``t`` as one or more tables that each fit ``width_px``: the leading text columns (the row's
+    name) are repeated in every part and the other columns are dealt out in order."""
+    cols = list(zip(*t.rows)) if t.rows else [()] * len(t.header)
+    widths = [_col_px(h, c) for h, c in zip(t.header, cols)]
+    if sum(widths) <= width_px or len(t.header) < 3:
+        return [t]
+    keys = 0  # the row's name: leading columns of short words
+    while keys < len(t.header) - 1 and not any(_looks_numeric(c) or len(c) > 16 for c in cols[keys]):
+        keys += 1
+    keys = max(1, min(keys, len(t.header) - 2))
+    room = width_px - sum(widths[:keys])
+    parts, cur, used = [], [], 0.0
+    for j in range(keys, len(t.header)):
+        if cur and used + widths[j] > room:
+            parts.append(cur)
+            cur, used = [], 0.0
+        cur.append(j)
+        used += widths[j]
+    parts.append(cur)
+    if len(parts) == 1:
+        return [t]
+    out = []
+    for k, part in enumerate(parts):
+        idx = list(range(keys)) + part
+        cap = (t.caption + " " if t.caption else "") + f"(part {k + 1} of {len(parts)})"
+        out.append(Table([t.header[i] for i in idx], [[row[i] for i in idx] for row in t.rows], t.cls, t.row_cls,
+                         cap))
+    return out
 
 CSS = """
 body{font-family:-apple-system,"Segoe UI",Helvetica,Arial,sans-serif;max-width:1100px;margin:2em auto;
@@ -74,7 +128,8 @@ tr.fail td.holds{background:#fbe0dc;font-weight:bold}tr.unknown td.holds{backgro
 td.num{text-align:right;font-variant-numeric:tabular-nums;white-space:nowrap}
 code{overflow-wrap:anywhere}.nw{white-space:nowrap}p,li,td{overflow-wrap:break-word}
 figure{margin:1.2em 0;page-break-inside:avoid;break-inside:avoid}
-figure img{max-width:100%;height:auto;border:1px solid #ddd}
+figure img{max-width:100%;height:auto;border:1px solid #ddd;box-sizing:border-box}
+ul.why li{margin:.35em 0}
 figcaption{font-size:.92em;color:#333;margin-top:.3em}
 .note{border-left:4px solid #0072B2;background:#eef5fb;padding:.5em .8em;margin:.8em 0}
 .note.warn{border-left-color:#D55E00;background:#fdf0e8}
@@ -150,7 +205,9 @@ def to_html(title: str, blocks: Sequence[Block]) -> str:
         elif isinstance(b, Pre):
             body.append(f"<pre>{html.escape(b.text)}</pre>")
         elif isinstance(b, Table):
-            body.append(_html_table(b))
+            body.extend(_html_table(p) for p in split_wide(b))
+        elif isinstance(b, Bullets):
+            body.append('<ul class="why">' + "".join(f"<li>{_inline(i)}</li>" for i in b.items) + "</ul>")
         elif isinstance(b, Fig):
             f = b.fig
             data = base64.b64encode(f.png).decode("ascii")
@@ -181,6 +238,8 @@ def to_markdown(blocks: Sequence[Block]) -> str:
             out.append("> " + ("**Note:** " if b.kind == "info" else "**Warning:** ") + b.text)
         elif isinstance(b, Pre):
             out.append("```\n" + b.text.rstrip("\n") + "\n```")
+        elif isinstance(b, Bullets):
+            out.append("\n".join(f"- {i}" for i in b.items))
         elif isinstance(b, Table):
             lines = []
             if b.caption:

@@ -11,6 +11,19 @@ import numpy as np
 
 from . import figures as F
 
+#: what each uncertain parameter is, with its unit (for axis labels and tables)
+PARAM_LABELS = {"mu": "friction coefficient μ", "noise_sigma": "measurement noise σ (m)",
+                "object_mass": "object mass (kg)", "object_height": "object height (m)",
+                "length_ratio": "rope length / nominal", "com_offset_x": "CoM offset x (m)",
+                "com_offset_y": "CoM offset y (m)", "latency_periods": "latency (control periods)",
+                "swing_angle_deg": "initial swing (°)", "swing_direction_deg": "initial swing direction (°)",
+                "a_max": "acceleration limit a_max (m/s²)"}
+
+
+def param_label(name: str) -> str:
+    return PARAM_LABELS.get(name, name.replace("_", " "))
+
+
 RATES = (("p_slide", "P(slide): s_min < 0", "o"), ("p_unsettled", "P(unsettled)", "s"),
          ("p_fail", "P(fail the pass rule)", "D"))
 
@@ -85,12 +98,38 @@ def s_min_vs_parameter(summary: Mapping[str, Any], series: Mapping[str, np.ndarr
         ax.scatter(P[:, names.index(par)], np.where(np.isfinite(s), s, np.nan), s=9,
                    color=F.color(c, tuple(sorted(cands))), alpha=0.75)
         F._zero(ax)
-        ax.set_xlabel(par)
+        ax.set_xlabel(param_label(par))
         ax.set_title(f"{c}: Spearman ρ = {rho:+.2f}", fontsize=9.5)
     axes[0][0].set_ylabel("s_min (N)")
     fig.suptitle("Friction margin against the most influential uncertain parameter")
     fig.tight_layout()
     return fig
+
+
+def ties(summary: Mapping[str, Any], series: Mapping[str, np.ndarray]) -> str:
+    """A sentence for each group of candidates with the same P(slide), P(unsettled) and P(fail):
+    whether they fail in the same samples, and what separates them (median task time, the 5th
+    percentile of s_min)."""
+    from .numbers import fmt
+
+    groups: dict[tuple, list[str]] = {}
+    for c in _cands(summary):
+        res = summary["results"][c]
+        groups.setdefault(tuple(res[k] for k, _, _ in RATES), []).append(c)
+    out = []
+    for key, cs in groups.items():
+        if len(cs) < 2:
+            continue
+        fails = [series.get(f"{c}__fail") for c in cs]
+        same = all(f is not None for f in fails) and all(np.array_equal(fails[0], f) for f in fails[1:])
+        res = {c: summary["results"][c] for c in cs}
+        p50 = ", ".join(f"`{c}` {fmt(res[c]['task_time_s'].get('p50'), 3, 's')}" for c in cs)
+        s05 = ", ".join(f"`{c}` {fmt(res[c].get('s_min_p05'), 3, 'N')}" for c in cs)
+        out.append(f"{', '.join(f'`{c}`' for c in cs)} tie: the same P(slide), P(unsettled) and P(fail)"
+                   + (" (they fail in the very same samples)" if same else "")
+                   + f". What separates them is how fast and how safely they carry when they succeed: median task "
+                   f"time {p50}; 5th percentile of s_min {s05}.")
+    return " ".join(out)
 
 
 def section(doc, r) -> None:
@@ -106,8 +145,8 @@ def section(doc, r) -> None:
                  "tray-object simulator. The controllers are designed for the nominal system; every sampled value "
                  "is unknown to them. Intervals: Wilson 95 %. Sensitivity: Spearman rank correlation of s_min, "
                  "and of the failure indicator, with each parameter. More samples: "
-                 "`traydesign study robustness --samples 2000` (locally or "
-                 "on a Dask cluster with `--executor dask --scheduler tcp://HOST:8786`)."))
+                 "`traydesign study robustness --samples 2000`, locally or on a Dask cluster "
+                 "(`--executor dask`)."))
     doc.figure(lambda: rates(s, r.series), "robustness_rates",
                "P(slide), P(unsettled) and P(fail) per candidate with Wilson 95 % intervals",
                "Fraction of the sampled situations in which the object slides (s_min < 0), the tray never settles "
@@ -131,10 +170,13 @@ def section(doc, r) -> None:
         infl = []
         for key, tab in (("most_influential", "sensitivity"), ("most_influential_fail", "sensitivity_fail")):
             mi = res.get(key)
-            infl.append("–" if mi is None else f"{mi} ({s[tab][c][mi]:+.2f})")
+            infl.append("–" if mi is None else f"{param_label(mi).split(' (')[0]} (ρ = {s[tab][c][mi]:+.2f})")
         rows.append([c, pc("p_slide"), pc("p_unsettled"), pc("p_fail"), fmt(t["p50"], 3, "s"), fmt(t["p95"], 3, "s"),
-                     fmt(res["final_error_m"]["p95"], 3, "m"), *infl])
+                     fmt(1e3 * res["final_error_m"]["p95"], 3, "mm"), "; ".join(infl)])
     doc.add(Table(["candidate", "P(slide) [95 %]", "P(unsettled) [95 %]", "P(fail) [95 %]", "task time p50",
-                   "task time p95", "final error p95", "drives s_min most (ρ)", "drives failing most (ρ)"], rows,
+                   "task time p95", "final error p95", "drives s_min most; failing most"], rows,
                   caption="Monte Carlo robustness per candidate (a '–' percentile falls on an unsettled sample)"))
+    tie = ties(s, r.series)
+    if tie:
+        doc.add(Para(tie))
     doc.add(_data_link(r.name))

@@ -27,17 +27,29 @@ SUFFIXES = (".gif", ".mp4")
 
 def check_target(path: str | Path) -> Path:
     """The animation's file name, checked before any work: .gif or .mp4 (with ffmpeg), and a
-    writable folder."""
+    regular file (or nothing) in a folder that can be written (:func:`traydesign.io.check_writable`)."""
+    from ..io import check_writable
+
     p = Path(path)
     if p.suffix.lower() not in SUFFIXES:
         raise ValueError(f"animate: file must end in .gif or .mp4, got {str(p)!r}")
     if p.suffix.lower() == ".mp4" and shutil.which("ffmpeg") is None:
         raise ValueError("animate: .mp4 needs ffmpeg on the PATH (use .gif)")
-    if p.is_dir():
-        raise ValueError(f"animate: {p} is a folder")
-    if p.parent.exists() and not p.parent.is_dir():
-        raise ValueError(f"animate: {p.parent} is not a folder")
-    return p
+    return check_writable("animate", path, folder=False)
+
+
+def still_path(path: str | Path) -> Path:
+    """The camera still written beside the animation ``path``: ``x.gif`` -> ``x-camera.png``."""
+    p = Path(path)
+    return p.with_name(p.stem + "-camera.png")
+
+
+def check_targets(path: str | Path) -> tuple[Path, Path]:
+    """The animation and its camera still (:func:`still_path`), both checked before any work
+    (``ValueError`` naming ``animate`` and the file): neither is written unless both can be."""
+    from ..io import check_writable
+
+    return check_target(path), check_writable("animate", still_path(path), folder=False)
 
 
 def _mpl():
@@ -68,13 +80,22 @@ def draw_room(ax, res) -> None:
 
 def animate(res, path: str | Path) -> Path:
     """Write the top-down animation of ``res`` (:class:`~traydesign.waiter.demo.DemoResult`)."""
+    from ..io import atomic_write_bytes
+
+    p = check_target(path)
+    atomic_write_bytes(p, animation_bytes(res, p.suffix.lower()))
+    return p
+
+
+def animation_bytes(res, suffix: str = ".gif") -> bytes:
+    """The top-down animation of ``res`` as the bytes of a ``.gif`` or ``.mp4`` file (rendered
+    in a private temporary folder: nothing is written beside the target)."""
+    import tempfile
+
     from matplotlib import animation
     from matplotlib.patches import Circle, Polygon
 
-    from ..io import _atomic
-
     plt = _mpl()
-    p = check_target(path)
     sc, sim = res.scene, res.sim
     dt = float(sim.meta["dt"])
     step = max(1, int(round(FRAME_STEP / dt)), int(math.ceil(len(sim.t) / MAX_FRAMES)))
@@ -122,20 +143,14 @@ def animate(res, path: str | Path) -> Path:
         return heads + [path_line, body, cone, tray_line, tray_dot, text]
 
     anim = animation.FuncAnimation(fig, draw, frames=ks, blit=False)
-    if p.suffix.lower() == ".gif":
-        writer = animation.PillowWriter(fps=FPS)
-    else:
-        writer = animation.FFMpegWriter(fps=FPS)
-    tmp = p.with_name(f".{p.stem}.partial{p.suffix}")
+    writer = animation.PillowWriter(fps=FPS) if suffix == ".gif" else animation.FFMpegWriter(fps=FPS)
     try:
-        p.parent.mkdir(parents=True, exist_ok=True)
-        anim.save(str(tmp), writer=writer)
-        _atomic(p, lambda fh: fh.write(tmp.read_bytes()))
+        with tempfile.TemporaryDirectory(prefix="traydesign-animate-") as tmp:
+            f = Path(tmp) / f"animation{suffix}"
+            anim.save(str(f), writer=writer)
+            return f.read_bytes()
     finally:
         plt.close(fig)
-        if tmp.exists():
-            tmp.unlink()
-    return p
 
 
 def still_step(res) -> int:
@@ -182,19 +197,37 @@ def draw_camera(ax, img: np.ndarray, target: np.ndarray, t: float) -> None:
 
 def camera_still(res, path: str | Path) -> Path:
     """Write the camera still (PNG) of ``res``."""
-    from ..io import _atomic
+    from ..io import atomic_write_bytes, check_writable
+
+    p = check_writable("camera still", path, folder=False)
+    atomic_write_bytes(p, camera_still_bytes(res))
+    return p
+
+
+def camera_still_bytes(res) -> bytes:
+    """The camera still (:func:`camera_picture`) as the bytes of a PNG file."""
+    import io
 
     plt = _mpl()
-    p = Path(path)
     fig, ax = plt.subplots(figsize=(6.4, 4.8), dpi=100)
     try:
         draw_camera(ax, *camera_picture(res))
         fig.tight_layout()
-        import io
-
         buf = io.BytesIO()
         fig.savefig(buf, format="png")
-        _atomic(p, lambda fh: fh.write(buf.getvalue()))
+        return buf.getvalue()
     finally:
         plt.close(fig)
-    return p
+
+
+def write_pictures(res, path: str | Path) -> tuple[Path, Path]:
+    """Write the animation ``path`` and its camera still (:func:`still_path`); both are checked
+    (:func:`check_targets`) and rendered before either is written."""
+    from ..io import atomic_write_bytes
+
+    anim, still = check_targets(path)
+    gif, png = animation_bytes(res, anim.suffix.lower()), camera_still_bytes(res)
+    check_targets(path)  # again, after the rendering: refuse before writing either
+    atomic_write_bytes(still, png)
+    atomic_write_bytes(anim, gif)
+    return anim, still

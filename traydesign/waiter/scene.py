@@ -23,19 +23,23 @@ robot retreats from the first).  Tables and keys (SI units, world frame z up; ya
               facing (yaw, rad; default towards the base's home)
 
 Unknown keys and bad values raise a one-line ``ValueError`` naming the field
-(``person[1].hand_up: ...``).  Limits, checked before any work: a scene file of at most
-:data:`MAX_SCENE_BYTES` (1 MiB), :data:`MAX_PEOPLE` people with :data:`MAX_INTERVALS` hand-up
-intervals each, :data:`MAX_DURATION` s, a room of :data:`MAX_ROOM` m a side.
+(``person[1].hand_up: ...``).  Limits, checked when the scene is loaded, before any work: a
+scene file of at most :data:`MAX_SCENE_BYTES` (1 MiB, a regular file), :data:`MAX_PEOPLE` people
+with :data:`MAX_INTERVALS` hand-up intervals each, and for every numeric key a lower and an upper
+bound with its reason (:data:`BOUNDS`: :data:`MAX_DURATION` s, a room of :data:`MAX_ROOM` m a
+side, a focal length of 50 to 5,000 px, a base acceleration of 0.01 to 10 m/s^2, ...); integer
+keys take integers only.
 """
 
 from __future__ import annotations
 
 import json
 import math
-import tomllib
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
+
+from ..params import parse_toml, read_text_file
 
 #: limits that bound the work before it starts
 MAX_PEOPLE = 16
@@ -166,47 +170,103 @@ hand_up = [[18.0, 80.0]]
 
 
 # --- validation ------------------------------------------------------------------------------------
-def _num(name: str, v: Any, lo: float | None = 0.0, strict: bool = True, hi: float | None = None) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+@dataclass(frozen=True)
+class Bound:
+    """The range ``[lo, hi]`` of a numeric scene key (``lo_open``: ``lo`` itself excluded) and why."""
+
+    lo: float
+    hi: float
+    why: str
+    lo_open: bool = False
+
+
+TURNS = 2  #: angles (yaw, facing) within this many turns either way
+MAX_HAND_TIME = 10 * MAX_DURATION  #: s, latest hand-up time
+#: every numeric key of every table: its bounds and the reason for them (checked when a scene is loaded)
+BOUNDS: dict[str, Bound] = {
+    "duration": Bound(0.0, MAX_DURATION, "a demo of at most 30 min (180,000 simulator steps)", lo_open=True),
+    "room.size": Bound(1.0, MAX_ROOM, "a room the base fits in, at most 100 m a side"),
+    "base.home.xy": Bound(0.0, MAX_ROOM, "inside the room"),
+    "angle": Bound(-TURNS * 2 * math.pi, TURNS * 2 * math.pi, "an angle (rad); two turns either way write any"),
+    "base.pivot_offset": Bound(-2.0, 2.0, "the end effector within an arm's reach (2 m) of the base centre"),
+    "base.pivot_height": Bound(0.1, 5.0, "the tray hangs between the floor and a 5 m ceiling"),
+    "base.max_accel": Bound(0.01, 10.0, "a mobile base: from 1 cm/s^2 (slower never arrives) to about 1 g"),
+    "base.max_angular_accel": Bound(0.01, 20.0, "from 0.01 rad/s^2 (slower never turns) to 20 rad/s^2"),
+    "base.max_omega": Bound(0.01, 10.0, "from 0.01 rad/s (slower never turns) to 10 rad/s (about 1.6 turns/s)"),
+    "base.period": Bound(0.01, 1.0, "from one 0.01 s simulator step to 1 s (a loop that slow cannot serve)"),
+    "camera.fx": Bound(50.0, 5000.0, "a horizontal field of view from 7 to 162 deg on the 640 px image"),
+    "camera.fy": Bound(50.0, 5000.0, "a vertical field of view from 5.5 to 157 deg on the 480 px image"),
+    "camera.cx": Bound(0.0, IMAGE_WIDTH - 1.0, "the principal point lies on the 640 px image"),
+    "camera.cy": Bound(0.0, IMAGE_HEIGHT - 1.0, "the principal point lies on the 480 px image"),
+    "camera.offset": Bound(-1.0, 1.0, "the camera mounted within 1 m of the pivot"),
+    "camera.depth_noise_std": Bound(0.0, 1.0, "a depth noise beyond 1 m is no measurement"),
+    "camera.min_pixels": Bound(1, IMAGE_WIDTH * IMAGE_HEIGHT, "at most the whole 640 x 480 image"),
+    "camera.min_hand_pixels": Bound(1, IMAGE_WIDTH * IMAGE_HEIGHT, "at most the whole 640 x 480 image"),
+    "servo.v_bar": Bound(0.01, 2.0, "from 1 cm/s (slower never arrives) to 2 m/s, beyond a serving robot"),
+    "servo.k_omega": Bound(0.01, 10.0, "the yaw rate at the image edge, from 0.01 to 10 rad/s"),
+    "servo.serve_distance": Bound(0.1, 10.0, "the depth camera's range: 0.1 to 10 m"),
+    "servo.track_gate": Bound(0.01, 2.0, "a jump of the target's normalised image offset (-1..1) between "
+                              "frames, from 0.01 to the whole image"),
+    "serve.wait": Bound(0.0, MAX_DURATION, "at most the longest demo", lo_open=True),
+    "serve.hand_down_delay": Bound(0.0, MAX_DURATION, "at most the longest demo"),
+    "retreat.speed": Bound(0.01, 2.0, "from 1 cm/s (slower never returns) to 2 m/s"),
+    "retreat.k_heading": Bound(0.01, 20.0, "a heading gain from 0.01 to 20 1/s (beyond it one base period "
+                               "overshoots)"),
+    "retreat.position_tol": Bound(1e-3, 1.0, "from 1 mm to 1 m"),
+    "retreat.yaw_tol": Bound(1e-3, math.pi, "from 1 mrad to half a turn"),
+    "person.position": Bound(0.0, MAX_ROOM, "inside the room"),
+    "person.hand_up": Bound(0.0, MAX_HAND_TIME, "times from the start to ten times the longest demo"),
+}
+
+
+def _num(name: str, v: Any, bound: str | None = None) -> float:
+    """A finite number within ``BOUNDS[bound]`` (default: the key ``name`` itself)."""
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not (isinstance(v, int) or math.isfinite(v)):
         raise ValueError(f"{name}: must be a finite number, got {v!r}")
-    v = float(v)
-    if lo is not None and (v < lo or (strict and v == lo)):
-        raise ValueError(f"{name}: must be {'>' if strict else '>='} {lo:g}, got {v:g}")
-    if hi is not None and v > hi:
-        raise ValueError(f"{name}: must be at most {hi:g}, got {v:g}")
-    return v
+    b = BOUNDS[name if bound is None else bound]
+    if v < b.lo or (b.lo_open and v == b.lo) or v > b.hi:
+        lo = "(" if b.lo_open else "["
+        got = f"{v:g}" if isinstance(v, float) else _short(v)
+        raise ValueError(f"{name}: must be in {lo}{b.lo:g}, {b.hi:g}] ({b.why}), got {got}")
+    return float(v)
 
 
-def _vec(name: str, v: Any, n: int) -> tuple[float, ...]:
+def _vec(name: str, v: Any, n: int, bound: str | None = None) -> tuple[float, ...]:
     if not isinstance(v, list) or len(v) != n:
-        raise ValueError(f"{name}: must be a list of {n} numbers, got {v!r}")
-    return tuple(_num(f"{name}[{i}]", x, lo=None) for i, x in enumerate(v))
+        raise ValueError(f"{name}: must be a list of {n} numbers, got {_short(v)}")
+    return tuple(_num(f"{name}[{i}]", x, bound or name) for i, x in enumerate(v))
 
 
-def _int(name: str, v: Any, lo: int = 0) -> int:
-    if isinstance(v, bool) or not isinstance(v, int) or v < lo:
-        raise ValueError(f"{name}: must be an integer >= {lo}, got {v!r}")
+def _short(v: Any) -> str:
+    text = repr(v)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _int(name: str, v: Any) -> int:
+    b = BOUNDS[name]
+    if isinstance(v, bool) or not isinstance(v, int) or not b.lo <= v <= b.hi:
+        raise ValueError(f"{name}: must be an integer in [{b.lo:g}, {b.hi:g}] ({b.why}), got {_short(v)}")
     return v
+
+
+def _home(name: str, v: Any) -> tuple[float, float, float]:
+    """``[x, y, yaw]``: a position in the room (m) and an angle (rad)."""
+    if not isinstance(v, list) or len(v) != 3:
+        raise ValueError(f"{name}: must be a list of 3 numbers, got {_short(v)}")
+    return (*_vec(name, v[:2], 2, "base.home.xy"), _num(f"{name}[2]", v[2], "angle"))
 
 
 #: per table: key -> parser(name, value)
 _SCHEMA = {
-    "room": {"size": lambda n, v: tuple(_num(f"{n}[{i}]", x, hi=MAX_ROOM) for i, x in enumerate(_vec(n, v, 2)))},
-    "base": {"home": lambda n, v: _vec(n, v, 3), "pivot_offset": lambda n, v: _vec(n, v, 2),
-             "pivot_height": lambda n, v: _num(n, v, hi=5.0),
-             "max_accel": _num, "max_angular_accel": _num, "max_omega": _num,
-             "period": lambda n, v: _num(n, v, hi=1.0)},
-    "camera": {"fx": _num, "fy": _num, "cx": lambda n, v: _num(n, v, hi=IMAGE_WIDTH - 1.0),
-               "cy": lambda n, v: _num(n, v, hi=IMAGE_HEIGHT - 1.0), "offset": lambda n, v: _vec(n, v, 3),
-               "depth_noise_std": lambda n, v: _num(n, v, strict=False, hi=1.0),
-               "min_pixels": lambda n, v: _int(n, v, 1), "min_hand_pixels": lambda n, v: _int(n, v, 1)},
-    "servo": {"v_bar": lambda n, v: _num(n, v, hi=2.0), "k_omega": lambda n, v: _num(n, v, hi=10.0),
-              "serve_distance": _num, "target_rule": lambda n, v: _choice(n, v, TARGET_RULES),
-              "track_gate": lambda n, v: _num(n, v, hi=2.0)},
-    "serve": {"wait": lambda n, v: _num(n, v, hi=MAX_DURATION),
-              "hand_down_delay": lambda n, v: _num(n, v, strict=False, hi=MAX_DURATION)},
-    "retreat": {"speed": lambda n, v: _num(n, v, hi=2.0), "k_heading": _num, "position_tol": _num,
-                "yaw_tol": _num},
+    "room": {"size": lambda n, v: _vec(n, v, 2)},
+    "base": {"home": _home, "pivot_offset": lambda n, v: _vec(n, v, 2), "pivot_height": _num, "max_accel": _num,
+             "max_angular_accel": _num, "max_omega": _num, "period": _num},
+    "camera": {"fx": _num, "fy": _num, "cx": _num, "cy": _num, "offset": lambda n, v: _vec(n, v, 3),
+               "depth_noise_std": _num, "min_pixels": _int, "min_hand_pixels": _int},
+    "servo": {"v_bar": _num, "k_omega": _num, "serve_distance": _num,
+              "target_rule": lambda n, v: _choice(n, v, TARGET_RULES), "track_gate": _num},
+    "serve": {"wait": _num, "hand_down_delay": _num},
+    "retreat": {"speed": _num, "k_heading": _num, "position_tol": _num, "yaw_tol": _num},
 }
 _CLASSES = {"room": Room, "base": BaseConfig, "camera": CameraConfig, "servo": ServoConfig,
             "serve": ServeConfig, "retreat": RetreatConfig}
@@ -214,7 +274,7 @@ _CLASSES = {"room": Room, "base": BaseConfig, "camera": CameraConfig, "servo": S
 
 def _choice(name: str, v: Any, choices) -> str:
     if v not in choices:
-        raise ValueError(f"{name}: must be one of {', '.join(choices)}, got {v!r}")
+        raise ValueError(f"{name}: must be one of {', '.join(choices)}, got {_short(v)}")
     return v
 
 
@@ -231,18 +291,18 @@ def _person(i: int, d: Any, seen: set) -> Person:
             raise ValueError(f"{n}.{k}: missing")
     pid = d["id"]
     if not isinstance(pid, str) or not pid.strip() or len(pid) > 64:
-        raise ValueError(f"{n}.id: must be a non-empty string of at most 64 characters, got {pid!r}")
+        raise ValueError(f"{n}.id: must be a non-empty string of at most 64 characters, got {_short(pid)}")
     if pid in seen:
         raise ValueError(f"{n}.id: duplicate id {pid!r}")
     seen.add(pid)
-    pos = _vec(f"{n}.position", d["position"], 2)
+    pos = _vec(f"{n}.position", d["position"], 2, "person.position")
     posture = _choice(f"{n}.posture", d.get("posture", "seated"), POSTURES)
     raw = d.get("hand_up", [])
     if not isinstance(raw, list) or len(raw) > MAX_INTERVALS:
         raise ValueError(f"{n}.hand_up: must be a list of at most {MAX_INTERVALS} [t_start, t_end] pairs")
     iv = []
     for j, pair in enumerate(raw):
-        a, b = _vec(f"{n}.hand_up[{j}]", pair, 2)
+        a, b = _vec(f"{n}.hand_up[{j}]", pair, 2, "person.hand_up")
         if not 0 <= a < b:
             raise ValueError(f"{n}.hand_up[{j}]: need 0 <= t_start < t_end, got [{a:g}, {b:g}]")
         if iv and a < iv[-1][1]:
@@ -250,9 +310,9 @@ def _person(i: int, d: Any, seen: set) -> Person:
         iv.append((a, b))
     lowers = d.get("lowers_hand", True)
     if not isinstance(lowers, bool):
-        raise ValueError(f"{n}.lowers_hand: must be true or false, got {lowers!r}")
+        raise ValueError(f"{n}.lowers_hand: must be true or false, got {_short(lowers)}")
     facing = d.get("facing")
-    facing = None if facing is None else _num(f"{n}.facing", facing, lo=None)
+    facing = None if facing is None else _num(f"{n}.facing", facing, "angle")
     return Person(pid, pos, posture, tuple(iv), lowers, facing)
 
 
@@ -263,7 +323,7 @@ def from_dict(data: dict) -> Scene:
     kwargs: dict[str, Any] = {}
     for key, val in data.items():
         if key == "duration":
-            kwargs["duration"] = _num("duration", val, hi=MAX_DURATION)
+            kwargs["duration"] = _num("duration", val)
         elif key == "person":
             if not isinstance(val, list) or len(val) > MAX_PEOPLE:
                 raise ValueError(f"person: must be an array of at most {MAX_PEOPLE} [[person]] tables")
@@ -300,25 +360,18 @@ def _check_geometry(scene: Scene) -> None:
 
 
 def loads(text: str) -> Scene:
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ValueError(f"scene: malformed TOML: {str(exc).splitlines()[0]}") from None
-    return from_dict(data)
+    return from_dict(parse_toml(text, "scene"))
 
 
 def load(path: str | Path) -> Scene:
-    """The scene in the TOML file ``path``; ``ValueError`` if missing or invalid."""
-    p = Path(path)
-    if not p.is_file():
-        raise ValueError(f"scene: no such file {str(p)!r}")
-    if p.stat().st_size > MAX_SCENE_BYTES:
-        raise ValueError(f"scene: {str(p)!r} is larger than {MAX_SCENE_BYTES} bytes")
+    """The scene in the TOML file ``path``; ``ValueError`` naming ``scene`` (and the field) if it
+    is missing, not a regular file, too large or invalid."""
+    text = read_text_file("scene", path, MAX_SCENE_BYTES)
     try:
-        text = p.read_text(encoding="utf-8")
-    except UnicodeDecodeError as exc:
-        raise ValueError(f"scene: {str(p)!r} is not UTF-8 text ({exc.reason} at byte {exc.start})") from None
-    return loads(text)
+        return loads(text)
+    except ValueError as exc:
+        msg = str(exc)
+        raise ValueError(msg if msg.startswith("scene: ") else f"scene: {msg}") from None
 
 
 def default_scene() -> Scene:
@@ -326,7 +379,7 @@ def default_scene() -> Scene:
 
 
 def with_duration(scene: Scene, duration: float | None) -> Scene:
-    return scene if duration is None else replace(scene, duration=_num("duration", duration, hi=MAX_DURATION))
+    return scene if duration is None else replace(scene, duration=_num("duration", duration))
 
 
 def to_dict(scene: Scene) -> dict:

@@ -1,0 +1,150 @@
+"""The block-structured planner NLP (traydesign.planner): derivatives, forces in generator form,
+the shared pendulum interval, the grid search's verdicts, and the same answers as the facet path."""
+
+from __future__ import annotations
+
+import math
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from traydesign import fastest as F
+from traydesign.params import preset
+from traydesign.planner import problem as PR
+from traydesign.planner import solve as S
+from traydesign.planner.blocks import BlockNLP
+from traydesign.planner.model import step_fn
+
+PAPER = preset("paper")
+STATIC = preset("paper", tray="static")
+
+
+def test_block_derivatives_match_casadi_on_the_whole_nlp():
+    """The assembled Jacobian and upper-triangle Hessian of the Lagrangian equal CasADi's
+    derivatives of the same NLP written as one SX expression."""
+    prob = PR.TransportNLP([PAPER, F.displaced(PAPER, 0.02, 0.0)], "hanging", 0.5, np.array([1.0, 0.0]), 6,
+                           1.0, 5.0, 1.0, None, {"ipopt.print_level": 0, "print_time": False})
+    nlp, jac_g, hess = prob.nlp.functions()
+    rng = np.random.default_rng(3)
+    x = rng.normal(size=prob.layout.n_x)
+    lam_g = rng.normal(size=prob.nlp.n_g)
+    lam_f = 0.7
+    xs = ca.SX.sym("x", prob.layout.n_x)
+    g_sx = ca.Function("g", [nlp["x"]], [nlp["g"]]).expand()(xs)
+    f_sx = ca.Function("f", [nlp["x"]], [nlp["f"]]).expand()(xs)
+    J_ref = ca.Function("J", [xs], [ca.jacobian(g_sx, xs)])(x)
+    H_ref = ca.Function("H", [xs], [ca.hessian(lam_f * f_sx + ca.dot(ca.DM(lam_g), g_sx), xs)[0]])(x)
+    g_val, J = jac_g(x, [])
+    H = hess(x, [], lam_f, lam_g)
+    np.testing.assert_allclose(np.asarray(ca.densify(J)), np.asarray(ca.densify(J_ref)), rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(np.asarray(ca.densify(H)), np.triu(np.asarray(ca.densify(H_ref))), rtol=1e-12,
+                               atol=1e-12)
+
+
+def test_a_small_block_nlp_solves_like_plain_casadi():
+    n = 8
+    z = ca.SX.sym("z", 2)
+    fn = ca.Function("step", [z], [z[1] - z[0] - 0.1 * ca.sin(z[0]) * z[1] ** 2 - 0.2])
+    nlp = BlockNLP(n)
+    nlp.add(fn, np.column_stack([np.arange(n - 1), np.arange(1, n)]))
+    nlp.c[0] = -2.0
+    nlp.add_quadratic(np.arange(n), np.arange(n), np.ones(n))
+    nlp.add_quadratic([0], [3], [0.5])
+    opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes"}
+    x = np.asarray(nlp.solver(opts)(x0=np.zeros(n), lbg=0, ubg=0)["x"]).ravel()
+    X = ca.SX.sym("x", n)
+    g = ca.vertcat(*[fn(ca.vertcat(X[i], X[i + 1])) for i in range(n - 1)])
+    f = -2 * X[0] + ca.sumsqr(X) + 0.5 * X[0] * X[3]
+    ref = ca.nlpsol("ref", "ipopt", {"x": X, "f": f, "g": g}, opts)(x0=np.zeros(n), lbg=0, ubg=0)["x"]
+    np.testing.assert_allclose(x, np.asarray(ref).ravel(), atol=1e-9)
+
+
+def test_the_shared_interval_function_is_the_models_rk4():
+    m = PAPER.with_(offset_x=0.03, offset_y=-0.02)
+    d3, n = np.array([0.6, 0.8, 0.0]), 37
+    fn, q = PR.dynamics_fn(), PR.dynamics_params(m, d3, n)
+    step = step_fn(m, PR.SUBSTEPS)
+    rng = np.random.default_rng(0)
+    for _ in range(3):
+        z0, z1, a, T = rng.normal(size=12), rng.normal(size=12), rng.normal(), 2.0
+        ref = z1 - np.asarray(step(z0, a * d3, T / n)).ravel()
+        np.testing.assert_allclose(np.asarray(fn(np.concatenate([z0, z1, [a, T]]), q)).ravel(), ref, atol=1e-13)
+
+
+def test_generator_weights_rebuild_forces_inside_the_pyramid():
+    """Weights >= 0 on the edges plus the margin's shift give back any force of the shifted
+    pyramid, and every such force keeps the cone margin (mu f_z - |f_xy| >= s_req)."""
+    mu, angle, s_req, k = 0.4, 0.3, 0.01, PR.FACETS
+    E = PR.edges(mu, angle)
+    rng = np.random.default_rng(7)
+    lam = rng.exponential(size=(200, k)) * (rng.uniform(size=(200, k)) < 0.6)
+    f = lam @ E.T + np.array([0.0, 0.0, s_req / mu])
+    assert np.all(mu * f[:, 2] - np.hypot(f[:, 0], f[:, 1]) >= s_req - 1e-12)
+    w = PR.force_weights(f, mu, angle, s_req, 1)
+    assert np.all(w >= 0)
+    np.testing.assert_allclose(w @ E.T + np.array([0.0, 0.0, s_req / mu]), f, atol=1e-12)
+
+
+@pytest.mark.parametrize("case", ["nominal", "static", "robust"])
+def test_same_minimum_time_as_the_facet_path(case):
+    """T within 1e-3 s of the facet-form NLP with MX derivatives (its rest conditions are
+    equalities, here a band of < 1 mm/s of residual swing), and the plan replays safely."""
+    kw = {"nominal": dict(system=PAPER, distance=0.5, tray="hanging", a_max=2.0, n=20),
+          "static": dict(system=STATIC, distance=0.5, tray="static", a_max=0.5, n=12),
+          "robust": dict(system=PAPER, distance=0.5, tray="hanging", a_max=1.0, n=16, robust_offset=0.02,
+                         directions=2)}[case]
+    new = F.plan_fastest(**kw, solver=F.Solver.BLOCKS)
+    old = F.plan_fastest(**kw, solver=F.Solver.FACETS, accept=False)
+    assert old.status == "optimal" and new.accepted
+    assert abs(new.T - old.T) < 1e-3
+    assert all(c["s_min"] >= 0 for c in new.checks)
+
+
+def test_grid_attempts_are_infeasible_only_on_a_certificate(monkeypatch):
+    """A grid size that ends on an iteration cap is 'not established' (the search goes on, one
+    interval at a time); one with IPOPT's infeasibility certificate is 'infeasible'."""
+    seen = []
+
+    def fake(what, models, tray, distance, d, n, a_max, j_max, v_max, margin, period, accel, T, max_iter):
+        seen.append((what, n))
+        status = {"nominal": "Solve_Succeeded", "robust": "Solve_Succeeded", "grid 50": S.INFEASIBLE,
+                  "grid 51": "Maximum_Iterations_Exceeded"}.get(what, "Solve_Succeeded")
+        T_sol = 1.97 if period is None else n * period
+        return {"T": T_sol, "accel": np.zeros(n), "states": []}, S.Attempt(what, n, T_sol, status, 5, 0.0, 0.0)
+
+    monkeypatch.setattr(S, "_solve", fake)
+    out = S.solve([PAPER, PAPER], S.TrayKind.HANGING, 1.0, np.array([1.0, 0.0]), 40, 1.0, 5.0, 1.0,
+                  F.DEFAULT_MARGIN, 0.04, 100, 400)
+    assert [w for w, _ in seen] == ["nominal", "robust", "grid 50", "grid 51", "grid 52"]
+    assert out.ok and len(out.accel) == 52 and out.interval == 0.04
+    assert out.notes == ["50 intervals: infeasible (IPOPT's certificate)",
+                         "51 intervals: not established (Maximum_Iterations_Exceeded)"]
+    assert out.iterations == 25
+
+
+def test_a_first_grid_size_that_works_is_followed_down(monkeypatch):
+    """Feasible at the first size: shorter grids are tried from the found input until one fails."""
+    seen = []
+
+    def fake(what, models, tray, distance, d, n, a_max, j_max, v_max, margin, period, accel, T, max_iter):
+        seen.append(what)
+        ok = period is None or n >= 48
+        T_sol = 2.0 if period is None else n * period
+        return ({"T": T_sol, "accel": np.zeros(n), "states": []},
+                S.Attempt(what, n, T_sol, "Solve_Succeeded" if ok else S.INFEASIBLE, 5, 0.0, 0.0))
+
+    monkeypatch.setattr(S, "_solve", fake)
+    out = S.solve([PAPER], S.TrayKind.HANGING, 1.0, np.array([1.0, 0.0]), 40, 1.0, 5.0, 1.0, F.DEFAULT_MARGIN,
+                  0.04, 100, 400)
+    assert seen == ["nominal", "grid 50", "grid 49", "grid 48", "grid 47"]
+    assert out.ok and len(out.accel) == 48 and out.notes == ["47 intervals: infeasible (IPOPT's certificate)"]
+
+
+def test_seed_move_is_a_rest_to_rest_move_over_the_distance():
+    for tray in (S.TrayKind.HANGING, S.TrayKind.STATIC):
+        sys_ = PAPER if tray == S.TrayKind.HANGING else STATIC
+        accel, T = S.seed_move(sys_, tray, 1.3, 1.0, None, 40, np.array([1.0, 0.0]), F.DEFAULT_MARGIN)
+        p, v = F.pivot_end(accel, T / 40)
+        assert abs(v) < 1e-9 and p == pytest.approx(1.3, rel=1e-9)
+        assert math.isfinite(T) and T >= F.bang_bang_time(1.3, 1.0) * 0.999

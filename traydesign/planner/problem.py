@@ -1,0 +1,329 @@
+"""The minimum-time non-sliding transport as a block-structured NLP (generator form).
+
+Decision variables (one input shared by every model, every model with its own state):
+
+* ``T`` (s; fixed by its bounds on a control grid), the required margin ``s_req`` (N; fixed by its
+  bounds, so a continuation on it re-solves the same NLP), a constant zero (the input before
+  and after the move, for the jerk rows);
+* the pivot acceleration ``a_k`` along ``d`` (m/s^2, world frame) on ``n`` intervals, the
+  pivot position and speed along ``d`` at the ``n + 1`` nodes;
+* per model: the pendulum state ``z = [vec(C), omega]`` (body frame) at the nodes and, at each
+  of the ``2 n`` evaluation points (both ends of every interval, with that interval's input),
+  the contact forces in **generator form**: ``f_i = sum_j lambda_ij e_j + (s_req / mu) e_z``
+  with ``e_j = (mu cos phi_j, mu sin phi_j, 1)`` (body frame) the edges of the inscribed
+  ``K``-sided friction pyramid (a vertex along the move) and ``lambda_ij >= 0``, and the rope
+  tensions ``>= 0``.  ``mu f_z - ||f_xy|| >= s_req`` holds for every such force (the pyramid
+  lies inside the cone), and every force in the shifted pyramid has such weights: the same
+  feasible set as the pyramid's facet rows, without their degenerate apex (an unloaded contact
+  activates all ``K`` facets at once; here it is ``K`` simple bounds).
+
+Constraints, each a stage-sized SX function (:mod:`traydesign.planner.blocks`): the pivot's
+exact kinematics per interval, RK4 (2 steps) of the combined pendulum per interval and model,
+the object's Newton-Euler wrench and the rope balance per evaluation point and model, the jerk
+rows ``|a_{k+1} - a_k| <= j_max T / n`` (from and to zero), and the tray at rest on arrival in
+the plane of the move.  Objective: ``T`` (free time) or the squared input increments (grid),
+plus ``FORCE_WEIGHT`` times the squared weights (one force distribution out of the flat set).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from ..models import contact_demand, inverse_inertia
+from ..params import G_WORLD, TraySystem
+from .blocks import BlockNLP
+from .model import TrayKind, geometry, hanging_rotation
+
+FACETS = 8  #: sides of the inscribed friction pyramid (edges of its generator form)
+FORCE_WEIGHT = 1e-6  #: objective weight of the squared generator weights (s/N^2, or (m/s^2)^2/N^2 on a grid)
+SUBSTEPS = 2  #: RK4 steps per interval
+#: on arrival, for a model with the object off the line of the move (an offset across it):
+#: |d . C c| (m) and |(z x d) . C omega| (rad/s) at most these.  Such a model swings along the move
+#: almost exactly like the nominal one, so equalities would make nearly dependent rows, on which
+#: IPOPT stalls at a constraint violation of ~1e-7 (the 4-direction plan: 500 iterations, no
+#: answer); this band leaves < 1 mm/s of residual speed of the tray's CoM (0.3 m below the pivot,
+#: 5.7 rad/s).  The other models keep equalities: a band on all of them buys speed from the slack
+#: (0.5 m, 2 cm along the move: 1.735 s instead of 1.833 s), which is not the same problem
+REST_TOL = np.array([1e-4, 1e-3])
+
+
+@dataclass(frozen=True)
+class Layout:
+    """Where each variable group sits in ``x`` (index arrays)."""
+
+    T: int
+    s_req: int
+    zero: int
+    A: np.ndarray        #: (n,)
+    P: np.ndarray        #: (n + 1,)
+    V: np.ndarray        #: (n + 1,)
+    Z: list              #: per model (n + 1, 12) or None (static)
+    W: list              #: per model (2 n, n_w)
+    n_x: int
+
+
+def _kinematics_fn(n: int) -> ca.Function:
+    y = ca.SX.sym("y", 6)  # p_k, p_k1, v_k, v_k1, a_k, T
+    h = y[5] / n
+    return ca.Function("kinematics", [y], [ca.vertcat(y[1] - y[0] - h * y[2] - 0.5 * h * h * y[4],
+                                                      y[3] - y[2] - h * y[4])])
+
+
+#: parameters of the dynamics block: direction d (3, world), 1 / n, first moment m c (3, body,
+#: kg m), inertia about the pivot (9, column-major, kg m^2) and its (pseudo-)inverse (9)
+N_DYN_PARAMS = 25
+
+
+def _pendulum_rhs(z, u, q):
+    """``z_dot`` of the combined pendulum (as :func:`traydesign.models.pendulum3d`) with its
+    inertial parameters ``q = [m c (3), I (9), I^-1 (9)]`` as symbols."""
+    C, w = ca.reshape(z[:9], 3, 3), z[9:12]
+    h, inertia, inv = q[:3], ca.reshape(q[3:12], 3, 3), ca.reshape(q[12:21], 3, 3)
+    w_dot = inv @ (ca.cross(h, C.T @ (ca.DM(G_WORLD) - u)) - ca.cross(w, inertia @ w))
+    return ca.vertcat(ca.reshape(C @ ca.skew(w), 9, 1), w_dot)
+
+
+def dynamics_fn() -> ca.Function:
+    """``[z_k (12), z_k1 (12), a_k, T], params -> z_k1 - RK4(z_k)`` over ``T / n`` with the input
+    ``a_k d``: every system and grid share it (their numbers are the parameters)."""
+    y, q = ca.SX.sym("y", 26), ca.SX.sym("q", N_DYN_PARAMS)
+    qq = q[4:]
+    dt = y[25] * q[3] / SUBSTEPS
+    u = y[24] * q[:3]
+    z = y[:12]
+    for _ in range(SUBSTEPS):
+        k1 = _pendulum_rhs(z, u, qq)
+        k2 = _pendulum_rhs(z + dt / 2 * k1, u, qq)
+        k3 = _pendulum_rhs(z + dt / 2 * k2, u, qq)
+        k4 = _pendulum_rhs(z + dt * k3, u, qq)
+        z = z + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return ca.Function("pendulum_interval", [y, q], [y[12:24] - z])
+
+
+def dynamics_params(m: TraySystem, d3: np.ndarray, n: int) -> np.ndarray:
+    body = m.combined_body
+    inertia = body.inertia_pivot
+    return np.concatenate([d3, [1.0 / n], body.h, inertia.ravel(order="F"),
+                           inverse_inertia(inertia).ravel(order="F")])
+
+
+def edges(mu: float, angle: float, k: int = FACETS) -> np.ndarray:
+    """(3, k) edges ``(mu cos phi_j, mu sin phi_j, 1)`` of the inscribed pyramid, ``phi_j = angle
+    + 2 pi j / k`` (body frame; a vertex at ``angle``, the move's direction)."""
+    phi = angle + 2 * math.pi * np.arange(k) / k
+    return np.vstack([mu * np.cos(phi), mu * np.sin(phi), np.ones(k)])
+
+
+def _contact_fn(m: TraySystem, tray: TrayKind, d3: np.ndarray, angle: float) -> tuple[ca.Function, int]:
+    """``[z (12; hanging only), v, a, s_req, weights] -> wrench residuals`` (6 object rows, N m / N;
+    3 rope rows on a hanging tray) and the number of weights."""
+    geom = geometry(m, tray)
+    nc, na = geom.n_c, geom.n_a
+    static = tray == TrayKind.STATIC
+    E = edges(m.mu, angle)
+    nw = FACETS * nc + na
+    nz = 0 if static else 12
+    y = ca.SX.sym("y", nz + 3 + nw)
+    v, a, s = y[nz], y[nz + 1], y[nz + 2]
+    lam = y[nz + 3:nz + 3 + FACETS * nc]
+    C = ca.SX.eye(3) if static else ca.reshape(y[:9], 3, 3)
+    w = ca.SX.zeros(3) if static else y[9:12]
+    fn = contact_demand(m.tray_body, m.object_body, rigidly_held=static)
+    _, _, w_obj, w_tot = fn(C, w, C.T @ (v * ca.DM(d3)), a * ca.DM(d3))
+    shift = ca.DM([0.0, 0.0, 1.0 / m.mu])
+    fc = ca.vertcat(*[ca.DM(E) @ lam[FACETS * i:FACETS * (i + 1)] + s * shift for i in range(nc)])
+    rows = [ca.DM(geom.contact_map) @ fc - w_obj]
+    if na:
+        rows.append(ca.DM(geom.rope_directions) @ y[nz + 3 + FACETS * nc:] - w_tot[3:6])
+    return ca.Function("contact", [y], [ca.vertcat(*rows)]), nw
+
+
+def _jerk_fn(j_max: float, n: int) -> ca.Function:
+    y = ca.SX.sym("y", 3)  # a_prev, a_next, T
+    da, lim = y[1] - y[0], j_max * y[2] / n
+    return ca.Function("jerk", [y], [ca.vertcat(da - lim, da + lim)])
+
+
+def _rest_fn(m: TraySystem, d3: np.ndarray) -> ca.Function:
+    """On arrival, in the plane of the move: the combined CoM below the pivot along ``d`` and no
+    swing rate about ``z x d``.  (Across the move the straight-line input cannot steer the swing:
+    constraining it too would make the constraints dependent; the replay checks it.)"""
+    z = ca.SX.sym("z", 12)
+    C = ca.reshape(z[:9], 3, 3)
+    c = ca.DM(m.combined_body.c)
+    across = ca.DM([-d3[1], d3[0], 0.0])
+    return ca.Function("rest", [z], [ca.vertcat(ca.dot(ca.DM(d3), C @ c), ca.dot(across, C @ z[9:12]))])
+
+
+def _mirrors(models: list[TraySystem], direction: np.ndarray) -> list[bool]:
+    """Whether each model gets the rest rows: the mirror image of an earlier model across the
+    line of the move swings exactly like it along the move (its rows would repeat that model's)."""
+    seen, out = [], []
+    for m in models:
+        off = np.array([m.obj.offset_x, m.obj.offset_y])
+        mirror = float(off @ direction) * np.asarray(direction) * 2 - off
+        out.append(not any(np.allclose(mirror, o, atol=1e-12) for o in seen))
+        seen.append(off)
+    return out
+
+
+class TransportNLP:
+    """The NLP for ``models`` sharing one input on ``n`` intervals: free final time, or a fixed
+    ``period`` (the smoothest input on that grid).  Built once; :meth:`solve` may be called
+    again with other margins, bounds on ``T`` and warm starts."""
+
+    def __init__(self, models: list[TraySystem], tray: TrayKind, distance: float, direction: np.ndarray, n: int,
+                 a_max: float, j_max: float | None, v_max: float | None, period: float | None,
+                 ipopt: dict | None = None):
+        tray = TrayKind(tray)
+        self.models, self.tray, self.n, self.period = models, tray, n, period
+        self.distance, self.direction = float(distance), np.asarray(direction, float)
+        d3 = np.array([direction[0], direction[1], 0.0])
+        angle = math.atan2(direction[1], direction[0])
+        static = tray == TrayKind.STATIC
+        # layout
+        k = 3
+        A = np.arange(k, k + n); k += n
+        P = np.arange(k, k + n + 1); k += n + 1
+        V = np.arange(k, k + n + 1); k += n + 1
+        Zs, Ws, cfns = [], [], []
+        for m in models:
+            cfn, nw = _contact_fn(m, tray, d3, angle)
+            cfns.append(cfn)
+            if static:
+                Zs.append(None)
+            else:
+                Zs.append(np.arange(k, k + 12 * (n + 1)).reshape(n + 1, 12)); k += 12 * (n + 1)
+            Ws.append(np.arange(k, k + nw * 2 * n).reshape(2 * n, nw)); k += nw * 2 * n
+        L = self.layout = Layout(0, 1, 2, A, P, V, Zs, Ws, k)
+        nlp = self.nlp = BlockNLP(k)
+        Tcol = np.full(n, L.T)
+        nlp.add(_kinematics_fn(n), np.column_stack([P[:-1], P[1:], V[:-1], V[1:], A, Tcol]))
+        # evaluation points: interval starts (state k, speed k), then ends (state k + 1, speed k + 1)
+        node = np.concatenate([np.arange(n), np.arange(1, n + 1)])
+        inp = np.concatenate([np.arange(n), np.arange(n)])
+        self.rest_rows: list[slice] = []
+        dyn = dynamics_fn()
+        for m, Z, W, cfn, rest in zip(models, Zs, Ws, cfns, _mirrors(models, self.direction)):
+            if Z is not None:
+                nlp.add(dyn, np.column_stack([Z[:-1], Z[1:], A, Tcol]), dynamics_params(m, d3, n), compiled=True)
+            cols = ([] if Z is None else [Z[node]]) + [V[node][:, None], A[inp][:, None],
+                                                         np.full((2 * n, 1), L.s_req), W]
+            nlp.add(cfn, np.hstack(cols))
+            if Z is not None and rest:
+                rows = nlp.add(_rest_fn(m, d3), Z[-1][None, :])
+                off = np.array([m.obj.offset_x - models[0].obj.offset_x, m.obj.offset_y - models[0].obj.offset_y])
+                if abs(float(off @ np.array([-self.direction[1], self.direction[0]]))) > 1e-12:
+                    self.rest_rows.append(rows)
+        self.jerk_rows = None
+        if j_max is not None:
+            ext = np.concatenate([[L.zero], A, [L.zero]])
+            self.jerk_rows = nlp.add(_jerk_fn(j_max, n), np.column_stack([ext[:-1], ext[1:], np.full(n + 1, L.T)]))
+        # objective
+        if period is None:
+            nlp.c[L.T] = 1.0
+        else:
+            ext = np.concatenate([[L.zero], A, [L.zero]])
+            # sum of (a_{k+1} - a_k)^2: every a twice on the diagonal (the zero pads are fixed), -2 a_k a_{k+1}
+            nlp.add_quadratic(ext, ext, np.full(n + 2, 2.0))
+            nlp.add_quadratic(ext[:-1], ext[1:], np.full(n + 1, -2.0))
+        allw = np.concatenate([W.ravel() for W in Ws])
+        nlp.add_quadratic(allw, allw, np.full(len(allw), FORCE_WEIGHT))
+        self.static = static
+        # bounds
+        inf = np.inf
+        lbx, ubx = np.full(k, -inf), np.full(k, inf)
+        lbx[A], ubx[A] = -a_max, a_max
+        if v_max is not None:
+            lbx[V], ubx[V] = -v_max, v_max
+        lbx[L.zero] = ubx[L.zero] = 0.0
+        lbx[[P[0], V[0], V[-1]]] = ubx[[P[0], V[0], V[-1]]] = 0.0
+        lbx[P[-1]] = ubx[P[-1]] = self.distance
+        for m, Z, W in zip(models, Zs, Ws):
+            lbx[W.ravel()] = 0.0
+            if Z is not None:
+                z0 = np.concatenate([hanging_rotation(m).ravel(order="F"), np.zeros(3)])
+                lbx[Z[0]] = ubx[Z[0]] = z0
+        self.lbx, self.ubx = lbx, ubx
+        lbg, ubg = np.zeros(nlp.n_g), np.zeros(nlp.n_g)
+        if self.jerk_rows is not None:
+            r = np.arange(self.jerk_rows.start, self.jerk_rows.stop)
+            lbg[r[0::2]], ubg[r[1::2]] = -inf, inf
+        for r in self.rest_rows:
+            lbg[r], ubg[r] = -REST_TOL, REST_TOL
+        self.lbg, self.ubg = lbg, ubg
+        self.solver = nlp.solver(ipopt or {})
+
+    def bounds(self, margin: float, T_range: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
+        lbx, ubx = self.lbx.copy(), self.ubx.copy()
+        lbx[self.layout.s_req] = ubx[self.layout.s_req] = margin
+        lbx[self.layout.T], ubx[self.layout.T] = T_range
+        return lbx, ubx
+
+    def solve(self, x0: np.ndarray, margin: float, T_range: tuple[float, float], lam_g0=None, lam_x0=None):
+        """One IPOPT solve from ``x0`` (and the multipliers, if given); returns the solver's output
+        dict and its stats."""
+        lbx, ubx = self.bounds(margin, T_range)
+        args = {"x0": np.clip(x0, lbx, ubx), "lbx": lbx, "ubx": ubx, "lbg": self.lbg, "ubg": self.ubg}
+        if lam_g0 is not None:
+            args.update(lam_g0=lam_g0, lam_x0=lam_x0)
+        out = self.solver(**args)
+        return {key: np.asarray(val).ravel() for key, val in out.items()}, self.solver.stats()
+
+    def initial_point(self, accel: np.ndarray, T: float, states: list, forces: list, margin: float) -> np.ndarray:
+        """``x0`` from an input ``accel`` (n,) of duration ``T``, each model's simulated nodes
+        ``states`` ((n + 1, 12) or None) and contact forces ``forces`` ((2 n, 3 n_c + n_a), body
+        frame, N, e.g. the contact SOCP's at the evaluation points), turned into generator weights."""
+        L, n = self.layout, self.n
+        x = np.zeros(self.layout.n_x)
+        h = T / n
+        accel = np.asarray(accel, float)
+        v = np.concatenate([[0.0], np.cumsum(accel) * h])
+        p = np.concatenate([[0.0], np.cumsum(v[:-1] * h + 0.5 * accel * h * h)])
+        x[L.T], x[L.s_req], x[L.A], x[L.P], x[L.V] = T, margin, accel, p, v
+        angle = math.atan2(self.direction[1], self.direction[0])
+        for m, Z, W, zs, F in zip(self.models, L.Z, L.W, states, forces):
+            if Z is not None:
+                x[Z] = zs
+            x[W] = force_weights(F, m.mu, angle, margin, geometry(m, self.tray).n_c)
+        return x
+
+    def unpack(self, x: np.ndarray) -> dict:
+        """The solution's pieces: ``T``, ``accel`` (n,), ``states`` per model ((n + 1, 12) or None)."""
+        L = self.layout
+        return {"T": float(x[L.T]), "accel": x[L.A].copy(),
+                "states": [None if Z is None else x[Z] for Z in L.Z]}
+
+
+def force_weights(F: np.ndarray, mu: float, angle: float, margin: float, n_c: int, k: int = FACETS) -> np.ndarray:
+    """Generator weights (points, k n_c + n_a) of the forces ``F`` (points, 3 n_c + n_a; body
+    frame, N): each contact force less the margin's normal shift ``(s / mu) e_z`` as a combination
+    of the pyramid's centre and the two edges around its tangential direction (pulled onto the
+    pyramid if it lies outside it, raised to zero load if it pulls); tensions as they are."""
+    F = np.asarray(F, float)
+    out = np.zeros((len(F), k * n_c + F.shape[1] - 3 * n_c))
+    out[:, k * n_c:] = np.maximum(F[:, 3 * n_c:], 0.0)
+    sector = 2 * math.pi / k
+    for i in range(n_c):
+        f = F[:, 3 * i:3 * i + 3]
+        fz = np.maximum(f[:, 2] - margin / mu, 0.0)
+        t = np.divide(f[:, :2], (mu * fz)[:, None], out=np.zeros((len(F), 2)), where=fz[:, None] > 0)
+        th = np.mod(np.arctan2(t[:, 1], t[:, 0]) - angle, 2 * math.pi)
+        j = np.minimum((th // sector).astype(int), k - 1)
+        a0, a1 = angle + j * sector, angle + (j + 1) * sector
+        det = np.cos(a0) * np.sin(a1) - np.sin(a0) * np.cos(a1)
+        beta = (t[:, 0] * np.sin(a1) - t[:, 1] * np.cos(a1)) / det
+        gamma = (np.cos(a0) * t[:, 1] - np.sin(a0) * t[:, 0]) / det
+        beta, gamma = np.maximum(beta, 0.0), np.maximum(gamma, 0.0)
+        scale = np.maximum(beta + gamma, 1.0)
+        beta, gamma = beta / scale, gamma / scale
+        lam = np.repeat(((1.0 - beta - gamma) / k)[:, None], k, axis=1)
+        rows = np.arange(len(F))
+        lam[rows, j] += beta
+        lam[rows, (j + 1) % k] += gamma
+        out[:, k * i:k * (i + 1)] = lam * fz[:, None]
+    return out
