@@ -111,3 +111,16 @@ def test_atomic_writes_have_ordinary_permissions(tmp_path):
     assert stat.S_IMODE(path.stat().st_mode) == 0o666 & ~umask
     with pytest.raises(ValueError, match="folder"):
         atomic_write_text(tmp_path, "x")
+
+
+def test_help_loads_no_solver_or_engine():
+    """Every command's parser is built without importing a solver or an engine, so `--help`
+    and a refused option answer at once (each parser imports what it runs only when it runs)."""
+    import subprocess
+    import sys
+
+    code = ("import sys\nfrom traydesign.cli import main\n"
+            "try:\n    main(['waiter', 'label-coco', '--help'])\nexcept SystemExit:\n    pass\n"
+            "print(sorted(m for m in ('control', 'mujoco', 'casadi', 'cvxpy', 'scipy.signal') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip().splitlines()[-1] == "[]"
