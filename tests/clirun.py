@@ -48,3 +48,10 @@ def assert_one_line_error(r: Run, *needles: str) -> None:
     assert len(r.err_lines) == 1, r.err
     for n in needles:
         assert n in r.err, (n, r.err)
+
+
+def one_line_error(argv: list[str], *needles: str) -> str:
+    """Run ``argv``, check it was refused as :func:`assert_one_line_error` says; the error line."""
+    r = run_cli(argv)
+    assert_one_line_error(r, *needles)
+    return r.err_lines[0]

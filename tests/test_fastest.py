@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 
+from clirun import one_line_error
 from traydesign import fastest as F
 from traydesign.cli import main
 from traydesign.params import preset
@@ -274,9 +275,9 @@ def test_a_move_beyond_the_interval_limit_is_refused_before_solving(monkeypatch,
     assert F.bang_bang_time(1.0, 1.0, v_max=5.0) == pytest.approx(2.0)
     _no_solve(monkeypatch)
     for a_max in ("1e-6", "1e-4"):
-        err = _one_line(capsys, ["plan", "fastest", "--a-max", a_max])
+        err = one_line_error(["plan", "fastest", "--a-max", a_max])
         assert err.startswith("traydesign plan fastest: error: a-max: ") and "at least" in err
-    err = _one_line(capsys, ["plan", "fastest", "--v-max", "1e-3"])
+    err = one_line_error(["plan", "fastest", "--v-max", "1e-3"])
     assert err.startswith("traydesign plan fastest: error: v-max: ")
     with pytest.raises(ValueError, match="a_max: .* more than 10 intervals"):
         F.plan_fastest(PAPER, 1.0, a_max=0.5, n=10)  # 2.83 s on 10 intervals of at most 0.22 s
@@ -288,16 +289,9 @@ def test_the_nominal_plan_is_no_faster_than_bang_bang(nominal_plan):
     assert nominal_plan.T >= F.bang_bang_time(1.0, 3.0)
 
 
-def _one_line(capsys, argv) -> str:
-    assert _rc(argv) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1
-    return err[0]
-
-
 def test_period_and_intervals_together_are_refused(monkeypatch, capsys):
     _no_solve(monkeypatch)
-    err = _one_line(capsys, ["plan", "fastest", "--period", "0.04", "--intervals", "40"])
+    err = one_line_error(["plan", "fastest", "--period", "0.04", "--intervals", "40"])
     assert err.startswith("traydesign plan fastest: error: intervals: not with --period")
 
 
@@ -306,7 +300,7 @@ def test_save_is_checked_before_solving(monkeypatch, tmp_path, capsys):
     blocker = tmp_path / "file"
     blocker.write_text("x")
     for target in (blocker / "plan.json", tmp_path):
-        err = _one_line(capsys, ["plan", "fastest", "--tray", "static", "--save", str(target)])
+        err = one_line_error(["plan", "fastest", "--tray", "static", "--save", str(target)])
         assert err.startswith("traydesign plan fastest: error: save: ")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["file"]
 
@@ -317,6 +311,6 @@ def test_every_error_of_the_command_names_the_option_one_way(monkeypatch, capsys
     for argv, option in ((["--a-max", "0"], "a-max"), (["--a-max", "1e-6"], "a-max"),
                          (["--a-max", "500"], "a-max"), (["--intervals", "3"], "intervals"),
                          (["--robust-offset", "1"], "robust-offset"), (["--period", "2"], "period")):
-        err = _one_line(capsys, ["plan", "fastest", *argv])
+        err = one_line_error(["plan", "fastest", *argv])
         assert err.startswith(f"traydesign plan fastest: error: {option}"), err
         assert "_" not in err.split("error: ")[1].split()[0], err

@@ -347,7 +347,7 @@ def test_scene_file_must_be_a_regular_file(tmp_path):
 
     fifo = tmp_path / "scene.fifo"
     os.mkfifo(fifo)
-    with pytest.raises(ValueError, match="scene: not a file"):
+    with pytest.raises(ValueError, match="scene: .* not a regular file"):
         S.load(fifo)
     with pytest.raises(ValueError, match="scene: no such file"):
         S.load(tmp_path / "missing.toml")

@@ -9,6 +9,7 @@ import threading
 import numpy as np
 import pytest
 
+from clirun import one_line_error
 from traydesign import fastest as F
 from traydesign.cli import main
 from traydesign.params import preset
@@ -27,13 +28,6 @@ def _write(tmp_path, data, name="bad.json"):
     path = tmp_path / name
     path.write_text(json.dumps(data))
     return path
-
-
-def _one_line_error(capsys, argv) -> str:
-    assert main(argv) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1
-    return err[0]
 
 
 def test_a_saved_plan_round_trips_and_ends_at_rest(tmp_path, plan_data):
@@ -81,19 +75,19 @@ def test_a_binary_plan_file_is_named(tmp_path, capsys):
     path.write_bytes(b'{"format": "\xff\xfe\x00traydesign-plan"}')
     with pytest.raises(ValueError, match=f"plan: '{path}' is not UTF-8"):
         F.load_plan(path)
-    assert str(path) in _one_line_error(capsys, ["simulate", "--plan", str(path)])
+    assert str(path) in one_line_error(["simulate", "--plan", str(path)])
 
 
 def test_a_large_or_deeply_nested_plan_file_is_refused_unparsed(tmp_path, capsys):
     big = tmp_path / "big.json"
     big.write_text(" " * (F.MAX_PLAN_BYTES + 1) + "{}")
-    with pytest.raises(ValueError, match="plan: .* larger than"):
+    with pytest.raises(ValueError, match="plan: .* above the limit"):
         F.load_plan(big)
     deep = tmp_path / "deep.json"
     deep.write_text("[" * 200_000 + "]" * 200_000)
     with pytest.raises(ValueError, match="nested too deeply"):
         F.load_plan(deep)
-    assert "larger than" in _one_line_error(capsys, ["simulate", "--plan", str(big)])
+    assert "above the limit" in one_line_error(["simulate", "--plan", str(big)])
     huge = tmp_path / "huge.json"
     huge.write_text("1" * 5000)  # beyond Python's integer digit limit
     with pytest.raises(ValueError, match=f"plan: {huge}: malformed JSON: .*4300 digits"):
@@ -112,9 +106,9 @@ def test_a_fifo_is_not_read(tmp_path, capsys):
     t = threading.Thread(target=writer, daemon=True)
     t.start()
     try:
-        with pytest.raises(ValueError, match="plan: not a file"):
+        with pytest.raises(ValueError, match="plan: .* not a regular file"):
             F.load_plan(fifo)
-        assert "not a file" in _one_line_error(capsys, ["simulate", "--plan", str(fifo)])
+        assert "not a regular file" in one_line_error(["simulate", "--plan", str(fifo)])
     finally:
         if t.is_alive():  # release the writer's open() if nothing read the FIFO
             fd = os.open(fifo, os.O_RDONLY | os.O_NONBLOCK)

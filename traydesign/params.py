@@ -465,26 +465,16 @@ MAX_CONFIG_BYTES = 1 << 20
 
 
 def read_text_file(name: str, path: str | Path, max_bytes: int = MAX_CONFIG_BYTES) -> str:
-    """The UTF-8 text of the input file ``path``; ``ValueError`` naming ``name`` and the file if
-    the path is empty, missing, not a file, unreadable, larger than ``max_bytes`` or not UTF-8."""
-    if str(path).strip() == "":
-        raise ValueError(f"{name}: empty file name")
-    p = Path(path)
-    if not p.exists():
-        raise ValueError(f"{name}: no such file {str(p)!r}")
-    if not p.is_file():
-        raise ValueError(f"{name}: not a file {str(p)!r}")
-    try:
-        with open(p, "rb") as fh:
-            raw = fh.read(max_bytes + 1)
-    except OSError as exc:
-        raise ValueError(f"{name}: cannot read {str(p)!r}: {exc.strerror or exc}") from None
-    if len(raw) > max_bytes:
-        raise ValueError(f"{name}: {str(p)!r} is larger than {max_bytes // 1024} KiB, too large for this input")
+    """The UTF-8 text of the input file ``path`` (:func:`traydesign.io.read_regular`: a regular
+    file of at most ``max_bytes``); ``ValueError`` naming ``name`` and the file if the path is
+    empty, missing, not a regular file, unreadable, too large or not UTF-8."""
+    from .io import read_regular
+
+    raw = read_regular(name, path, max_bytes, "far above any real input of this kind")
     try:
         return raw.decode("utf-8")
     except UnicodeDecodeError as exc:
-        raise ValueError(f"{name}: {str(p)!r} is not UTF-8 text (byte {exc.start})") from None
+        raise ValueError(f"{name}: {str(path)!r} is not UTF-8 text (byte {exc.start})") from None
 
 
 def load(path: str | Path) -> TraySystem:
