@@ -43,6 +43,14 @@ Sections
     on a 2-worker Dask ``LocalCluster`` (start-up and one warm-up sample per worker reported
     apart), with a check that the three give identical results; and the overhead per task of
     each executor, from no-op tasks (``executors_overhead_ms_per_task_*``).
+``estimator``
+    The tray estimators in the noisy hardware loop: the rule's choice, the previous Holt filter
+    and the best Holt fed the same recorded observations and noise (``estimator_CASE_NAME_*``:
+    velocity RMS error, lag and gain at the swing frequency; for the move, each in the loop, its
+    median settle time and the runs that never settled).
+
+The other sections (``mpc``, ``studies``, ``ocp``, ``blas``, ``fastest``) say what they time in
+their functions' docstrings; ``traydesign bench --help`` lists every section in order.
 """
 
 from __future__ import annotations
@@ -939,7 +947,9 @@ def format_text(res: dict[str, Any]) -> str:
             names = [k[len(pre):-len(tail)] for k in res if k.startswith(pre) and k.endswith(tail)]
             cols = [f"{n} {res[pre + n + tail]:.2f} mm/s, {res[pre + n + '_lag_ms']:.0f} ms, "
                     f"{res[pre + n + '_gain']:.3f}" for n in names]
-            settle = [f"{n} {res[pre + n + '_settle_s']:.2f} s" for n in names if pre + n + "_settle_s" in res]
+            settle = [f"{n} {res[pre + n + '_settle_s']:.2f} s" if pre + n + "_settle_s" in res
+                      else f"{n} never in {res[pre + n + '_unsettled_runs']} run(s)"
+                      for n in names if pre + n + "_unsettled_runs" in res]
             lines.append(f"  {case:11s} " + "; ".join(cols)
                          + f"; holt_previous / rule {res[pre + 'ratio_holt_over_rule_velocity_rms']:.1f}x"
                          + (f"; settled after {', '.join(settle)}" if settle else ""))

@@ -8,10 +8,13 @@ from .common import count_arg, note, print_json
 
 
 def register(sub) -> None:
+    from .. import bench  # numpy only at import: the sections import what they time when they run
+
+    names = ", ".join(n for n, _ in bench.SECTIONS)
     p = sub.add_parser("bench", help="speed: fast vs CVXPY contact path per step, nominal simulation wall time")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--sections", default=None, metavar="A,B",
-                   help="comma-separated sections to run (default all; see traydesign.bench.SECTIONS)")
+                   help=f"comma-separated sections to run, in this order: {names} (default all)")
     p.add_argument("--repeats", type=count_arg("repeats", limits.REPEATS), default=None, metavar="N",
                    help=f"nominal runs of the fast path (default 5, at most {limits.REPEATS.text()}; CVXPY runs: 3, "
                         "or N if smaller)")
