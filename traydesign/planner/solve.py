@@ -1,15 +1,16 @@
 """The solve strategy on the block NLP (:mod:`traydesign.planner.problem`).
 
 1. Seed: a ZV-shaped trapezoid at the acceleration the static friction limit suggests (no
-   solve; today's path solves a spherical-pendulum minimum-time problem for it, 2-6 s).
+   solve; the facet path, Solver.FACETS, solves a spherical-pendulum minimum-time problem for it, 2-6 s).
 2. The nominal free-time problem (with the jerk and speed bounds).
 3. Robust: the free-time problem for every model, from the nominal optimum, else from the seed.
 4. On a control grid: ``N = ceil(T_free / period)`` intervals of exactly ``period`` (the free-time
    optimum with the same bounds, robust if robust), then ``N + 1``, ... .  An attempt counts as
    infeasible only on IPOPT's infeasibility certificate; any other failure (an iteration cap,
    a failed restoration) leaves that ``N`` "not established", and the search goes on.  If the
-   first size works, ``N - 1``, ``N - 2``, ... are tried from the found input until one fails (the
-   free-time optimum can be a local one above the grid's).
+   first size works, ``N - 1``, ``N - 2``, ... are tried from the found input until one is
+   certified infeasible, :data:`GRID_DOWN_MISSES` in a row are not established, or
+   :data:`GRID_DOWN` sizes were tried (the free-time optimum can be a local one above the grid's).
 """
 
 from __future__ import annotations
