@@ -66,7 +66,7 @@ from .planner.model import (DEFAULT_MARGIN, TrayKind, displaced, force_guess as 
                             simulate_model as _simulate_model, static_closed_form, static_friction_limit,
                             step_fn as _step_fn, unit as _unit)
 
-TRAYS = ("hanging", "static")
+TRAYS = tuple(k.value for k in TrayKind)  #: the tray kinds by name (plan files, the API)
 REST_SPEED = 0.01  #: m/s, tray CoM speed relative to the pivot that counts as at rest
 ACCEPT_DT = 0.01  #: s, simulator step of the acceptance replay
 TAIL_S = 1.0  #: s, simulated after arrival to check the tray stays at rest
