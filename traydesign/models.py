@@ -205,3 +205,13 @@ def contact_demand(tray: RigidBody, obj: RigidBody, rigidly_held: bool = False) 
     w_tot = w_obj + newton_euler(tray)(C, xi, xi_dot)
     return ca.Function("contact_demand", [C, w, v, u], [w_dot, v_dot, w_obj, w_tot],
                        ["C", "omega", "v", "u"], ["omega_dot", "v_dot", "w_object", "w_total"])
+
+
+def hanging_rotation(system: TraySystem) -> np.ndarray:
+    """Orientation ``C`` (3, 3, body to world) of the tray at rest: the combined CoM straight
+    below the pivot, no yaw (the shortest rotation taking the CoM direction to world -z)."""
+    from scipy.spatial.transform import Rotation
+
+    c = system.combined_body.c
+    rot, _ = Rotation.align_vectors([[0.0, 0.0, -1.0]], [c / np.linalg.norm(c)])
+    return rot.as_matrix()
