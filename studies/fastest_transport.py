@@ -2,7 +2,7 @@
 
 For every preset, tray, distance and acceleration bound: the minimum time of a rest-to-rest
 move that keeps the friction margin ``s_req`` at every contact
-(:func:`traydesign.fastest.plan_fastest`, re-simulated on the full simulator before it counts),
+(:func:`traydesign.planner.plan`, re-simulated on the full simulator before it counts),
 and the ratio static / hanging.  Then the rope length sweep of the paper preset at the largest
 ``a_max`` (which constraints bind: the acceleration bound or the friction cone), and the plan
 robust to a CoM offset of ``R`` against the nominal one, with the robust plan's planned and
@@ -14,9 +14,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from traydesign import fastest as F
 from traydesign.parallel import pmap
 from traydesign.params import preset
+from traydesign.planner import DEFAULT_MARGIN, PlanRequest, TrayKind, plan
+from traydesign.planner.accept import replay_rigid
+from traydesign.planner.model import displaced, static_closed_form, static_friction_limit
 from traydesign.study import StudyOutput
 
 from ._common import claim, claims_table, format_table
@@ -30,11 +32,11 @@ BIND_TOL = 1e-3  #: N or m/s^2: a constraint within this of its bound counts as 
 
 def config(quick: bool = False) -> dict:
     if quick:
-        return {"presets": ["paper"], "distances": [1.0], "a_max": [1.0, 3.0], "margin": F.DEFAULT_MARGIN,
+        return {"presets": ["paper"], "distances": [1.0], "a_max": [1.0, 3.0], "margin": DEFAULT_MARGIN,
                 "intervals": 24, "lengths": [0.3, 0.6], "sweep_a_max": 3.0, "sweep_distance": 1.0,
                 "robust": None}
     return {"presets": ["paper", "cup", "bottle"], "distances": [1.0, 3.0], "a_max": [1.0, 2.0, 3.0],
-            "margin": F.DEFAULT_MARGIN, "intervals": 40, "lengths": [0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8],
+            "margin": DEFAULT_MARGIN, "intervals": 40, "lengths": [0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8],
             "sweep_a_max": 3.0, "sweep_distance": 1.0,
             "robust": {"preset": "paper", "distance": 1.0, "a_max": 1.0, "intervals": 30,
                        # (offset m, displaced models): 5 cm along the move (the scoreboard's offset), and
@@ -44,29 +46,31 @@ def config(quick: bool = False) -> dict:
 
 def _plan_task(args: tuple) -> dict:
     name, tray, distance, a_max, margin, n, length, robust, dirs = args
+    kind = TrayKind(tray)  # the config names the tray
     system = preset(name, tray=tray)
     if length is not None:
         system = system.with_(length=length)
     try:
-        plan = F.plan_fastest(system, distance, tray, a_max=a_max, margin=margin, n=n, robust_offset=robust,
-                              directions=dirs)
+        answer = plan(PlanRequest(system, distance, kind, a_max=a_max, margin=margin, n=n, robust_offset=robust,
+                                  directions=dirs))
     except ValueError as exc:
         return {"status": "refused", "message": str(exc), "t_min_s": None}
-    out = plan.summary()
-    out["closed_form_s"] = (F.static_closed_form(system, distance, a_max, margin) if tray == "static" else None)
-    out["a_friction_static"] = F.static_friction_limit(preset(name, tray="static").with_(
+    out = answer.summary()
+    out["closed_form_s"] = (static_closed_form(system, distance, a_max, margin) if kind == TrayKind.STATIC else None)
+    out["a_friction_static"] = static_friction_limit(preset(name, tray="static").with_(
         **({} if length is None else {"length": length})), margin)
-    s = plan.s_planned
-    out["accel_bound_fraction"] = float(np.mean(np.abs(plan.accel) >= a_max - BIND_TOL)) if plan.accel.size else None
+    s = answer.s_planned
+    out["accel_bound_fraction"] = (float(np.mean(np.abs(answer.accel) >= a_max - BIND_TOL)) if answer.accel.size
+                                   else None)
     out["friction_bound_fraction"] = float(np.mean(np.min(s, axis=0) <= margin + BIND_TOL)) if s.size else None
     out["series"] = {}
     if robust and s.size:
-        res = F.replay(system, plan.u_world, plan.interval, tray)
+        res = replay_rigid(system, answer.u_world, answer.interval, kind)
         worst = int(np.argmin(np.min(s, axis=1)))  # the model with the least planned margin
-        res_w = F.replay(F.displaced(system, *plan.offsets[worst]), plan.u_world, plan.interval, tray)
-        out["series"] = {"t_planned": plan.t_nodes, "s_planned": s[worst], "s_planned_nominal": s[0],
+        res_w = replay_rigid(displaced(system, *answer.offsets[worst]), answer.u_world, answer.interval, kind)
+        out["series"] = {"t_planned": answer.t_nodes, "s_planned": s[worst], "s_planned_nominal": s[0],
                          "t_sim": res.t, "s_sim": res.s_star, "t_sim_worst": res_w.t, "s_sim_worst": res_w.s_star}
-        out["worst_offset_m"] = list(plan.offsets[worst])
+        out["worst_offset_m"] = list(answer.offsets[worst])
     return out
 
 

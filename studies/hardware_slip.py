@@ -53,7 +53,7 @@ def run_slip(task: dict) -> dict:
                                                          task["tau"], tuple(task["band"]), task["seed"])
     res = simulate_mujoco(system, ctrl, duration=task["duration"], dt=task["dt"], mode=task["tray"])
     every = max(1, int(round(0.02 / task["dt"])))
-    return {"slip_max_m": res.slip_max_m, "yaw_max_rad": res.yaw_max_rad, "swing_deg_max": res.swing_deg_max,
+    return {"slip_max_m": res.slip_max_m, "yaw_max_rad": res.yaw_max_rad, "swing_deg_max": res.tray_tilt_deg_max,
             "left_tray": bool(res.slip_max_m > system.tray.radius), "t": res.t[::every], "slip": res.slip[::every]}
 
 

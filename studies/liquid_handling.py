@@ -31,7 +31,7 @@ from traydesign.controllers.base import Schedule, Trapezoid, VelocityCommandLoop
 from traydesign.controllers.vibration import BASE_TAU, VIBRATION_BAND, RealBase
 from traydesign.parallel import pmap
 from traydesign.params import preset
-from traydesign.sim import simulate, so3_exp
+from traydesign.sim import simulate
 from traydesign.slosh import Cup, cup_specific_force, simulate_slosh
 from traydesign.study import StudyOutput
 
@@ -70,8 +70,7 @@ def run_liquid(task: dict) -> dict:
     res = simulate(system, ctrl, duration=task["duration"], dt=task["dt"], mode=task["tray"])
     cup = Cup(radius=system.obj.radius, height=system.obj.height, fill_ml=task["fill_ml"])
     p = np.array([system.obj.offset_x, system.obj.offset_y, -system.length + cup.depth / 2])
-    C = np.array([so3_exp(v) for v in res.rotvec])
-    f = cup_specific_force(res.t, res.u, C, res.omega, p)
+    f = cup_specific_force(res.t, res.u, res.C, res.omega, p)
     sl = simulate_slosh(cup, res.t, f)
     return {"spilled_ml": sl.spilled_ml, "peak_height_m": sl.peak_height_m, "freeboard_m": cup.freeboard,
             "theta_max_deg": sl.theta_max_deg,

@@ -28,9 +28,9 @@ import numpy as np
 
 from traydesign.params import GRAVITY
 from traydesign.parallel import pmap
-from traydesign.sim import simulate, so3_exp
+from traydesign.sim import simulate
 from traydesign.sim_mujoco import (CONVERGENCE_ABS_M, CONVERGENCE_REL, CREEP_TOLERANCE, NUMERICS, Numerics,
-                                   creep_bound, simulate_mujoco, slip_converged, tilt_angle)
+                                   creep_bound, simulate_mujoco, slip_converged)
 from traydesign.study import StudyOutput
 
 from . import param_variation as pv
@@ -63,13 +63,13 @@ def _numerics(cfg: dict) -> Numerics:
 
 def _cases(cfg: dict) -> list[tuple[str, dict]]:
     pcfg = {**cfg["pv"], "preset": cfg["preset"], "nominal": cfg["nominal"]}
-    points = sorted({pv._point(pcfg, s, v) for s in pv.SWEEPS for v in cfg["grid"].get(s, [])})
+    points = sorted({pv.grid_point(pcfg, s, v) for s in pv.SWEEPS for v in cfg["grid"].get(s, [])})
     num = _numerics(cfg)
     out = []
     for p in points:
         for var in cfg["variants"]:
             label = f"{var} a={p[0]:g} h={p[1]:g} l={p[2]:g}"
-            out.append((label, {**pv._case(pcfg, p, var), "numerics": num}))
+            out.append((label, {**pv.point_case(pcfg, p, var), "numerics": num}))
     return out
 
 
@@ -121,8 +121,8 @@ def run_pair(case: dict) -> dict:
     ctrl, target, _ = build_controller(case, system)
     td = simulate(system, ctrl, target_world=target, **kw)
     mj = _mujoco(case, system, case["numerics"])
-    sw_td = np.degrees(tilt_angle(so3_exp_all(td.rotvec)))
-    sw_mj = np.degrees(mj.swing)
+    sw_td = np.degrees(td.tray_tilt)
+    sw_mj = np.degrees(mj.tray_tilt)
     moved = np.nonzero(mj.slip > CREEP_TOLERANCE)[0]
     upto = moved[0] if moved.size else len(mj.t)
     err = float(np.max(np.abs(sw_td[:upto] - sw_mj[:upto]))) if upto else 0.0
@@ -148,10 +148,6 @@ def run_half_step(case: dict) -> dict:
     mj = _mujoco(case, build_system(case), num)
     return {"slip_max_m": mj.slip_max_m, "yaw_max_rad": mj.yaw_max_rad, "timestep": num.timestep,
             "wall_s": mj.meta["wall_s"]}
-
-
-def so3_exp_all(rotvecs: np.ndarray) -> np.ndarray:
-    return np.array([so3_exp(v) for v in rotvecs]) if len(rotvecs) else np.zeros((0, 3, 3))
 
 
 def regime(s_min: float, s_rest: float, band: float = MARGIN_BAND) -> str:

@@ -46,13 +46,13 @@ def config(quick: bool = False) -> dict:
             "static_duration": 7.0, "dt": 0.01, "a_max": 1.0, "conventions": "exact"}
 
 
-def _point(cfg: dict, sweep: str, value: float) -> tuple[float, float, float]:
+def grid_point(cfg: dict, sweep: str, value: float) -> tuple[float, float, float]:
     p = dict(cfg["nominal"])
     p[sweep] = float(value)
     return p["accel"], p["height"], p["length"]
 
 
-def _case(cfg: dict, point: tuple[float, float, float], variant: str) -> dict:
+def point_case(cfg: dict, point: tuple[float, float, float], variant: str) -> dict:
     accel, height, length = point
     mode, stab = _VARIANT[variant]
     schedule = {"kind": "paper", "accel": accel, "stabilize": stab, "t_acc": cfg["t_acc"],
@@ -66,16 +66,16 @@ def _case(cfg: dict, point: tuple[float, float, float], variant: str) -> dict:
 
 def run(cfg: dict, jobs: int | None = None, progress: bool | None = None) -> StudyOutput:
     # the nominal point is in every sweep: simulate each distinct (point, variant) once
-    points = sorted({_point(cfg, s, v) for s in SWEEPS for v in cfg["grid"][s]})
+    points = sorted({grid_point(cfg, s, v) for s in SWEEPS for v in cfg["grid"][s]})
     tasks = [(p, var) for p in points for var in cfg["variants"]]
-    cases = with_conventions(cfg, [_case(cfg, p, var) for p, var in tasks])
+    cases = with_conventions(cfg, [point_case(cfg, p, var) for p, var in tasks])
     results = pmap(run_case, cases, jobs=jobs, desc=NAME, progress=progress)
     s_min = {task: r["s_min"] for task, r in zip(tasks, results)}
     summary: dict = {}
     series = {}
     for sweep in SWEEPS:
         vals = cfg["grid"][sweep]
-        summary[sweep] = {key(v): {var: s_min[(_point(cfg, sweep, v), var)] for var in cfg["variants"]}
+        summary[sweep] = {key(v): {var: s_min[(grid_point(cfg, sweep, v), var)] for var in cfg["variants"]}
                           for v in vals}
         series[f"{sweep}_values"] = [float(v) for v in vals]
         for var in cfg["variants"]:

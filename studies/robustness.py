@@ -8,7 +8,9 @@ situations (common random numbers: sample ``i`` has the seed :func:`sample_seed`
 which fixes its parameters and its measurement noise), each on the full tray-object simulator in
 the scoreboard's transport task (:mod:`traydesign.studies.controllers`: move ``distance`` m along +x under
 v = 1 m/s, a = 1 m/s^2, j = 5 m/s^3 on the velocity-controlled 25 Hz base with the scoreboard's
-hardware estimator) and judged by its pass rule (settled, ``s_min >= 0``, final error < 1 cm).
+hardware estimator) and judged by its pass rule (:func:`traydesign.scoreboard.qualifies`: settled,
+``s_min >= 0``, final error < 1 cm).  A planned candidate's move is solved once, for the nominal
+belief, and handed to every sample.
 The controllers are designed for the nominal preset: none of the sampled values is known to them.
 
 Per candidate: ``p_slide`` (fraction with ``s_min < 0``; a run without a successful contact
@@ -37,13 +39,14 @@ from typing import Any
 import numpy as np
 
 from traydesign import uncertainty as unc
-from traydesign.controllers.candidates import CANDIDATES, PARTS, ControllerModel, Task, build, wrap_loop
-from traydesign.controllers.shaping import MotionLimits, remember_plan, solve_planned_move
+from traydesign.controllers.shaping import GridMove, MotionLimits
 from traydesign.parallel import current_executor, pmap
+from traydesign.scoreboard import (CANDIDATES, Candidate, ControllerModel, Loop, MoveRequest, Task, board_requests,
+                                   build, calibrated_start, plan_from, qualifies, solve_plan, wrap_loop)
 from traydesign.sim import simulate
 from traydesign.study import StudyOutput
 
-from .controllers import calibrated_start, estimator_of, qualifies, transport_metrics
+from .controllers import estimator_of, task_of, transport_metrics
 
 NAME = "robustness"
 TITLE = "Monte Carlo robustness of the controllers under uncertainty (P(slide), P(unsettled), task time)"
@@ -108,27 +111,34 @@ def config(quick: bool = False, samples: int | None = None, seed: int | None = N
 
 
 # --------------------------------------------------------------------------- one sample
-def _plan_args(cfg: dict) -> tuple:
-    model = ControllerModel(unc.parse(cfg["uncertainty"]).nominal())
-    return cfg["distance"], MotionLimits(**cfg["limits"]), model.period, cfg["control_period"]
+Plans = dict[MoveRequest, GridMove]
 
 
-def run_candidate(cfg: dict, cand: str, sseed: int, values: dict) -> dict:
-    """One candidate in one sampled situation: the scoreboard's transport metrics plus
-    ``passes`` (the pass rule), ``slid`` (``s_min < 0`` or no successful contact solve) and
-    ``unsettled``."""
+def solve_plans(cfg: dict, candidates: list[str]) -> Plans:
+    """The plans the planned ``candidates`` play in every sample: solved now, for the task and
+    the nominal belief of ``cfg`` (:func:`traydesign.scoreboard.solve_plan`)."""
+    nominal = ControllerModel(unc.parse(cfg["uncertainty"]).nominal())
+    requests = board_requests([Candidate.parse(c) for c in candidates], [(task_of(cfg, cfg["distance"]), nominal)])
+    return {r: solve_plan(r) for r in requests}
+
+
+def run_candidate(cfg: dict, cand: str, sseed: int, values: dict, plans: Plans) -> dict:
+    """One candidate in one sampled situation, playing its plan of ``plans`` (:func:`solve_plans`)
+    if it is planned: the scoreboard's transport metrics plus ``passes`` (the pass rule),
+    ``slid`` (``s_min < 0`` or no successful contact solve) and ``unsettled``."""
     model = unc.parse(cfg["uncertainty"])
     sit = model.apply(values)
-    lim = MotionLimits(**cfg["limits"])
-    task = Task(cfg["distance"], lim, cfg["control_period"])
+    task = task_of(cfg, cfg["distance"])
+    lim = task.limits
     # the run starts at the sampled tray's hanging equilibrium (tilted by the sampled
     # disturbance), whose tray offset a calibration at rest measured (as in the scoreboard)
     rotvec, rest_xy = calibrated_start(sit["system"], sit["rotvec"])
-    ctrl, info = build(cand, task, ControllerModel(model.nominal(), tray_rest_xy=rest_xy),
-                       {"horizon": cfg["mpc_horizon"]})
+    candidate, belief = Candidate.parse(cand), ControllerModel(model.nominal(), tray_rest_xy=rest_xy)
+    ctrl, info = build(candidate, task, belief, {"horizon": cfg["mpc_horizon"]},
+                       plan=plan_from(plans, candidate, task, belief))
     # the base's true acceleration limit clamps the loop; the controllers plan with the nominal one
     base_task = Task(cfg["distance"], MotionLimits(lim.v_max, sit["a_max"], lim.j_max), cfg["control_period"])
-    outer, timed = wrap_loop(ctrl, cfg["loop"], base_task, seed=sseed, noise_std=sit["noise_std"],
+    outer, timed = wrap_loop(ctrl, Loop(cfg["loop"]), base_task, seed=sseed, noise_std=sit["noise_std"],
                              estimator=estimator_of(cfg), latency=sit["latency"])
     res = simulate(sit["system"], outer, duration=cfg["duration"], dt=cfg["dt"], mode=cfg["mode"],
                    initial_rotvec=rotvec, target_world=task.target_world)
@@ -142,13 +152,11 @@ def run_candidate(cfg: dict, cand: str, sseed: int, values: dict) -> dict:
     return m
 
 
-def _sample_task(args: tuple) -> dict:
+def sample_task(args: tuple) -> dict:
     cfg, index, sseed, values, plans = args
     if index in cfg.get("raise_in_samples", ()):  # the failure hook (see the module docstring)
         raise RuntimeError(f"raise_in_samples: sample {index} raises as configured")
-    for plan in plans:  # solved once by run(); reused here instead of solving again
-        remember_plan(plan, *_plan_args(cfg))
-    return {c: run_candidate(cfg, c, sseed, values) for c in cfg["candidates"]}
+    return {c: run_candidate(cfg, c, sseed, values, plans) for c in cfg["candidates"]}
 
 
 def sample(cfg: dict, index: int) -> tuple[int, dict]:
@@ -168,8 +176,9 @@ def rerun(cfg: dict, index: int, candidates: list[str] | None = None) -> dict:
         if c not in cfg["candidates"]:
             raise ValueError(f"candidate: {c!r} is not in this study (choose from {', '.join(cfg['candidates'])})")
     sseed, values = sample(cfg, index)
+    plans = solve_plans(cfg, cands)
     return {"index": index, "seed": sseed, "params": values,
-            "results": {c: run_candidate(cfg, c, sseed, values) for c in cands}}
+            "results": {c: run_candidate(cfg, c, sseed, values, plans) for c in cands}}
 
 
 # --------------------------------------------------------------------------- statistics
@@ -256,15 +265,14 @@ def _strongest(sens: dict[str, float | None]) -> str | None:
 
 def run(config: dict, jobs: int | None = None, progress: bool | None = None) -> StudyOutput:
     model = unc.parse(config["uncertainty"])
-    planned = [c for c in config["candidates"] if PARTS[c][0] == "mintime"]
-    plans = [solve_planned_move(*_plan_args(config))] if planned else []
+    plans = solve_plans(config, config["candidates"])  # once, here; each sample gets them as an argument
     seeds, values = zip(*(sample(config, i) for i in range(config["samples"])))
     tasks = [(config, i, s, v, plans) for i, (s, v) in enumerate(zip(seeds, values))]
 
     def describe(t):
-        return f"sample {t[1]}, seed {t[2]}, params {_fmt_params(t[3])}"
+        return f"sample {t[1]}, seed {t[2]}, params {format_params(t[3])}"
 
-    outs = pmap(_sample_task, tasks, jobs=jobs, desc="robustness", progress=progress, describe=describe)
+    outs = pmap(sample_task, tasks, jobs=jobs, desc="robustness", progress=progress, describe=describe)
     results, sensitivity, sensitivity_fail = {}, {}, {}
     series: dict[str, np.ndarray] = {"params": np.array([[_features(v)[p] for p in SENSITIVITY_PARAMS]
                                                           for v in values]),
@@ -284,7 +292,7 @@ def run(config: dict, jobs: int | None = None, progress: bool | None = None) -> 
     return StudyOutput(summary, series)
 
 
-def _fmt_params(values: dict) -> str:
+def format_params(values: dict) -> str:
     return "{" + ", ".join(f"{k}: {v:.4g}" if isinstance(v, float) else f"{k}: {v}" for k, v in values.items()) + "}"
 
 

@@ -21,12 +21,13 @@ from traydesign import params
 from traydesign.cli import main
 from traydesign.codegen import StepOptions, build_step, emit, verify
 from traydesign.codegen.binding import CompiledStep, PythonStep
-from traydesign.codegen.step import (STATUS_BAD_DT, STATUS_BAD_MEASUREMENT, STATUS_BAD_STATE, STATUS_STARTUP,
+from traydesign.codegen.step import (STATE_FIELDS, STATUS_BAD_DT, STATUS_BAD_MEASUREMENT, STATUS_BAD_STATE, STATUS_STARTUP,
                                      default_options,
                                      LawSpec, reduced_state_function)
 from traydesign.controllers.base import Hold, Observation, Schedule, Trapezoid
 from traydesign.controllers.lqr import LQRController, design_lqr
-from traydesign.sim import Plant, simulate
+from traydesign.engine import run
+from traydesign.sim import Plant
 
 HAVE_GCC = shutil.which("gcc") is not None and shutil.which("make") is not None
 needs_gcc = pytest.mark.skipif(not HAVE_GCC, reason="gcc/make not installed")
@@ -190,8 +191,7 @@ def test_closed_loop_compiled_matches_python(compiled, spec):
     assert c_c.log[0]["status"] == STATUS_STARTUP and all(e["status"] == 0 for e in c_c.log[1:])
     assert len(c_c.log) == 100  # 4 s at 25 Hz
     # and it does attenuate the swing: relative tray speed at the end vs no stabilizer
-    res_none = simulate(SYSTEM, Schedule([(0.0, Trapezoid(1.0, 2.0, 2.0)), (8.0, Hold())]), duration=12.0,
-                        plant=plant)
+    res_none = run(plant, Schedule([(0.0, Trapezoid(1.0, 2.0, 2.0)), (8.0, Hold())]), duration=12.0)
     assert res_c.relative_tray_speed()[-1] < 0.05 * res_none.relative_tray_speed()[-50:].max()
     v = np.array([e["v_world"] for e in c_c.log])
     assert np.all(np.linalg.norm(np.diff(v, axis=0), axis=1) <= 1.0 * 0.04 * (1 + 1e-9))
@@ -463,7 +463,7 @@ def test_plugin_controller_with_a_qp_solver_generates_and_matches(monkeypatch, t
     x = np.linspace(-0.3, 0.4, 10)
     u = np.array(spec.law.function(x, ca.DM(0, 1))[0]).ravel()
     np.testing.assert_allclose(u, np.clip(-design_lqr(SYSTEM.length).K @ x, -0.7, 0.7), atol=1e-9)
-    emit.emit(spec, SYSTEM, tmp_path)
+    emit.generate(spec, SYSTEM, tmp_path)
     lib = emit.build(tmp_path)
     assert "malloc(" not in (tmp_path / "traydesign_gen.c").read_text()
     res = verify.compare(CompiledStep(lib), spec, verify.random_cases(spec, 1000, seed=4))
@@ -545,7 +545,7 @@ def test_holt_restart_stores_zero_trend():
 @needs_gcc
 def test_holt_compiled_equals_python(tmp_path):
     spec = build_step("lqr", SYSTEM, HOLT)
-    emit.emit(spec, SYSTEM, tmp_path)
+    emit.generate(spec, SYSTEM, tmp_path)
     lib = emit.build(tmp_path)
     res = verify.compare(CompiledStep(lib), spec, verify.random_cases(spec, 2000, seed=5))
     assert res["max_abs_err"] <= 1e-12 and res["status_mismatches"] == 0
@@ -582,7 +582,7 @@ def test_estimator_cli_errors_are_one_line(capsys):
 
 def test_lqr_default_estimator_is_ema_and_mpc_default_is_the_scoreboards():
     from traydesign.codegen.step import default_options
-    from traydesign.controllers.candidates import hardware_estimator
+    from traydesign.scoreboard import hardware_estimator
 
     lqr = default_options("lqr", SYSTEM)
     assert (lqr.estimator, lqr.tau, lqr.alpha, lqr.beta) == ("ema", 0.02, None, None)
@@ -712,7 +712,7 @@ def test_kalman_compiled_equals_python_on_random_inputs_and_the_recorded_log(tmp
 def test_kalman_with_latency_compiled_equals_python(tmp_path):
     spec = build_step("lqr", SYSTEM, KALMAN_LATE)
     assert spec.layout["kalman"][1] == 6 + 4 * 2
-    emit.emit(spec, SYSTEM, tmp_path)
+    emit.generate(spec, SYSTEM, tmp_path)
     res = verify.compare(CompiledStep(emit.build(tmp_path)), spec, verify.random_cases(spec, 2000, seed=6))
     assert res["max_abs_err"] <= 1e-12 and res["status_mismatches"] == 0
     assert res["status_counts"].get(0, 0) > 100  # the filter ran (not only startups and holds)
@@ -722,3 +722,88 @@ def test_kalman_cli_choice_takes_no_holt_weights(capsys):
     assert main(["codegen", "--estimator", "kalman", "--alpha", "0.4", "--out", "/nonexistent/x"]) == 2
     err = capsys.readouterr().err
     assert "alpha" in err and len(err.strip().splitlines()) == 1
+
+
+# --- the folder's templates, the one state layout, the three stages ------------------------------
+def test_every_template_placeholder_gets_a_value_and_a_missing_one_is_an_error(spec):
+    from traydesign.codegen import templates
+
+    vals = emit.template_values(spec, SYSTEM)
+    assert {n + templates.SUFFIX for n in emit.HAND_WRITTEN} <= set(templates.names())
+    for name in emit.HAND_WRITTEN:
+        assert templates.placeholders(name + templates.SUFFIX) <= set(vals), name
+    header = templates.render("traydesign_ctrl.h.in", vals)
+    assert f"#define TRAYDESIGN_CTRL_NX {spec.nx} " in header and "$" not in header
+    assert "$(CC)" in templates.render("Makefile.in", vals)  # $$ is the Makefile's literal $
+    with pytest.raises(ValueError, match=r"traydesign_ctrl\.h\.in needs a value for \$nx$"):
+        templates.render("traydesign_ctrl.h.in", {k: v for k, v in vals.items() if k != "nx"})
+    with pytest.raises(ValueError, match=r"needs a value for \$alloc \(and \$arena_bytes, \$objects, \$qp_constraints, "):
+        templates.render("README.daqp.md.in", {"casadi_version": "x"})
+    with pytest.raises(ValueError, match="no template"):
+        templates.render("Makefile", vals)
+    for name in templates.names():  # every shipped template parses (no stray $)
+        templates.template(name)
+
+
+def test_the_templates_are_package_data():
+    """Every template file matches a package-data pattern of pyproject.toml, so a wheel (a
+    non-editable install) ships it next to the module that reads it."""
+    import fnmatch
+    import tomllib
+
+    from traydesign.codegen import templates
+
+    patterns = tomllib.loads((Path(__file__).resolve().parents[1] / "pyproject.toml").read_text())[
+        "tool"]["setuptools"]["package-data"]["*"]
+    folder = Path(templates.__file__).parent
+    files = sorted(p.name for p in folder.iterdir() if p.is_file() and p.suffix != ".py")
+    assert files and list(templates.names()) == files  # nothing in the folder is not a template
+    assert [f for f in files if not any(fnmatch.fnmatch(f, pat) for pat in patterns)] == []
+
+
+@pytest.mark.parametrize("options", [OPTIONS, KALMAN_LATE], ids=["ema", "kalman-latency-2"])
+def test_init_and_step_write_the_state_in_its_layout(options):
+    """The state vector of init and of the step is in the layout's order (field by field: what
+    each field must hold after init, and after the first valid step)."""
+    sp = build_step("lqr", SYSTEM, options)
+    assert list(sp.layout) == [fd.name for fd in STATE_FIELDS] + (["kalman", "v_ref"] if options.kalman else []) + ["z"]
+    offsets = [o for o, _ in sp.layout.values()]
+    assert offsets == sorted(offsets) and sum(n for _, n in sp.layout.values()) == sp.nx
+    py = PythonStep(sp)
+    s0 = py.init([0.3, -0.2], [0.1, 0.05])
+    expect = {"target_set": [1.0], "target": [0.3, -0.2], "v_cmd": [0.1, 0.05]}
+    for name, (o, n) in sp.layout.items():
+        np.testing.assert_array_equal(sp.field(s0, name), expect.get(name, np.zeros(n)), err_msg=name)
+    r_t, r_p = np.array([0.01, 0.02, 0.7]), np.array([0.0, 0.0, 1.0])
+    _, _, s1, status = py.step(r_t, r_p, 0.25, 0.04, s0)
+    assert status == STATUS_STARTUP
+    expect = {"phase": [1.0], "target_set": [1.0], "target": [0.3, -0.2], "r_tray_prev": r_t, "r_pivot_prev": r_p,
+              "v_cmd": [0.1, 0.05], "yaw_prev": [0.25]}
+    if options.kalman:  # a (re)start stores the measured offset, e_dot = b = 0, the command in effect
+        expect |= {"kalman": [0.01, 0.02, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0], "v_ref": [0.1, 0.05]}
+    for name, (o, n) in sp.layout.items():
+        np.testing.assert_allclose(sp.field(s1, name), expect.get(name, np.zeros(n)), atol=0, err_msg=name)
+
+
+@needs_gcc
+def test_generate_build_load_one_stage_at_a_time(tmp_path, spec):
+    """generate writes the folder without compiling, build makes the library, load binds it; the
+    bound step is the Python one; a library of another layout is refused."""
+    from traydesign.codegen import build, generate, load
+
+    gen = generate(spec, SYSTEM, tmp_path)
+    assert gen.folder == tmp_path and list(gen.files) == sorted(p.name for p in tmp_path.iterdir())
+    assert emit.LIBRARY not in gen.files and not list(tmp_path.glob("*.o"))
+    assert gen.manifest == json.loads((tmp_path / "controller.json").read_text())
+    lib = build(tmp_path, (emit.LIBRARY,))
+    assert lib == tmp_path / emit.LIBRARY and lib.is_file()
+    compiled, py = load(tmp_path, spec), PythonStep(spec)
+    assert load(lib).nx == spec.nx
+    s_c, s_p = compiled.init(), py.init()
+    for _ in range(3):
+        *out_c, s_c, st_c = compiled.step([0.02, 0.0, 0.7], [0.0, 0.0, 1.0], 0.1, 0.04, s_c)
+        *out_p, s_p, st_p = py.step([0.02, 0.0, 0.7], [0.0, 0.0, 1.0], 0.1, 0.04, s_p)
+        assert st_c == st_p
+        np.testing.assert_array_equal(np.concatenate([*out_c, s_c]), np.concatenate([*out_p, s_p]))
+    with pytest.raises(RuntimeError, match="compiled state size"):
+        load(lib, build_step("lqr", SYSTEM, KALMAN_LATE))

@@ -339,7 +339,7 @@ def toy(tmp_path_factory):
     out = None
     if HAVE_GCC:
         out = tmp_path_factory.mktemp("toyqp")
-        emit.emit(spec, SYSTEM, out)
+        emit.generate(spec, SYSTEM, out)
         emit.build(out)
     return mpc, spec, out
 
@@ -489,7 +489,7 @@ def test_external_includes_are_checked():
 def test_manifest_records_the_scoreboards_estimator(folder):
     """The default MPC folder carries the estimator the rule picks for the scoreboard's hardware
     loop (whichever family that is), in the manifest and the header, and its state fields."""
-    from traydesign.controllers.candidates import hardware_estimator
+    from traydesign.scoreboard import hardware_estimator
     from traydesign.controllers.measurement import estimator_from
 
     out, res = folder

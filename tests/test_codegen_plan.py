@@ -16,7 +16,7 @@ from traydesign.codegen import verify
 from traydesign.codegen.binding import PythonStep
 from traydesign.codegen.step import (PLAN_DISTANCE_TOL, STATUS_BAD_DT, STATUS_BAD_MEASUREMENT, STATUS_BAD_STATE,
                                      STATUS_PLAN, STATUS_PLAN_SKIPPED, StepOptions, build_step)
-from traydesign.controllers.candidates import ControllerModel, Task, build, wrap_loop
+from traydesign.scoreboard import Candidate, ControllerModel, Loop, Task, build_solving_plan, wrap_loop
 from traydesign.params import preset
 from traydesign.sim import simulate
 
@@ -65,9 +65,9 @@ def test_the_step_plays_the_scoreboards_plan_exactly(spec, py_step):
     """Same pivot path as the Python candidate (feedforward at 25 Hz) until arrival, then the
     law with the integral from zero; the task ends at rest at the target."""
     task = Task(1.0)
-    cand, info = build("mintime", task, ControllerModel(SYSTEM))
+    cand, info = build_solving_plan(Candidate.parse("mintime"), task, ControllerModel(SYSTEM))
     assert abs(info["t_arrival"] - spec.plan.duration) < 1e-12
-    outer, _ = wrap_loop(cand, "ideal", task)
+    outer, _ = wrap_loop(cand, Loop.IDEAL, task)
     ref = simulate(SYSTEM, outer, duration=info["t_arrival"] + 0.5, target_world=task.target_world)
     res, ctrl = verify.planned_closed_loop(SYSTEM, py_step, 1.0, duration=8.0)
     n = int(round(info["t_arrival"] / 0.01))
@@ -82,11 +82,11 @@ def test_a_shaped_ruckig_plan_is_played_as_the_scoreboards_feedforward(shape):
     """``ruckig-zv+lqr`` / ``ruckig-zvd+lqr``: the generated step plays the shaped move on the same
     pivot path as the scoreboard's feedforward (to 1e-9 m) until arrival, then the law."""
     task = Task(1.0)
-    cand, info = build(f"ruckig-{shape}", task, ControllerModel(SYSTEM))
+    cand, info = build_solving_plan(Candidate.parse(f"ruckig-{shape}"), task, ControllerModel(SYSTEM))
     spec = build_step(f"ruckig-{shape}+lqr", SYSTEM, StepOptions(), distance=1.0)
     assert abs(info["t_arrival"] - spec.plan.duration) < 1e-12 and spec.plan.velocity[-1] == 0.0
     assert shape.upper() in spec.plan.parameters["kind"]
-    outer, _ = wrap_loop(cand, "ideal", task)
+    outer, _ = wrap_loop(cand, Loop.IDEAL, task)
     ref = simulate(SYSTEM, outer, duration=info["t_arrival"] + 0.5, target_world=task.target_world)
     res, ctrl = verify.planned_closed_loop(SYSTEM, PythonStep(spec), 1.0, duration=6.0)
     n = int(round(info["t_arrival"] / 0.01))
@@ -152,7 +152,7 @@ def test_off_nominal_dt_keeps_the_acceleration_limit_and_the_plans_clock(spec, p
 def test_bad_dt_during_the_plan_costs_nothing(spec):
     """A timing glitch mid-move (dt NaN for three steps) neither stops the plan nor leaves it
     short: it ends where it should, and the task takes as long as without the glitch."""
-    from traydesign.studies.controllers import settle_time
+    from traydesign.scoreboard import settle_time
 
     class Glitch(PythonStep):
         calls = 0
@@ -236,7 +236,7 @@ def test_generated_winner_in_the_loop_matches_the_scoreboards_candidate(name):
     objects in the hardware-like loop) and the generated step (one CasADi Function, its own
     estimator and command integration) with the same 1 mm tray noise: same task time to within
     one control period, both at the target."""
-    from traydesign.studies.controllers import settle_time
+    from traydesign.scoreboard import settle_time
     from traydesign.codegen.binding import StepController
     from traydesign.codegen.step import default_options
 
@@ -247,8 +247,8 @@ def test_generated_winner_in_the_loop_matches_the_scoreboards_candidate(name):
         err = np.linalg.norm(res.r[:, :2] - tgt[:2], axis=1)
         return settle_time(res.t, res.relative_tray_speed(), err)
 
-    cand, _ = build(name, task, ControllerModel(SYSTEM))
-    outer, _ = wrap_loop(cand, "hardware", task, seed=0)
+    cand, _ = build_solving_plan(Candidate.parse(name), task, ControllerModel(SYSTEM))
+    outer, _ = wrap_loop(cand, Loop.HARDWARE, task, seed=0)
     ref = simulate(SYSTEM, outer, duration=5.0, target_world=tgt)
     spec = build_step(name, SYSTEM, default_options(name, SYSTEM), distance=1.0)
     rng = np.random.default_rng(1)

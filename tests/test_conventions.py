@@ -21,7 +21,8 @@ from traydesign.controllers.base import Observation, Schedule, Trapezoid, satura
 from traydesign.controllers.lqr import LQRController, design_lqr, measured_state
 from traydesign.conventions import DESCRIPTIONS, EXACT, PAPER_CODE, Conventions
 from traydesign.params import preset
-from traydesign.sim import Plant, simulate
+from traydesign.engine import run
+from traydesign.sim import Plant
 
 PAPER = preset("paper")
 DT = 0.01
@@ -39,7 +40,7 @@ def lqr_runs(plant):
     out = {}
     for conv in (EXACT, PAPER_CODE):
         ctrl, target, t_stab = paper_schedule(PAPER, 1.0, "lqr", conventions=conv, dt=DT)
-        out[conv.name] = (simulate(PAPER, ctrl, duration=16.0, dt=DT, plant=plant, target_world=target), target,
+        out[conv.name] = (run(plant, ctrl, 16.0, DT, target_world=target), target,
                           t_stab)
     return out
 
@@ -147,7 +148,7 @@ def test_open_loop_paper_code_is_exact_one_step_late_with_one_more_push(plant):
     u = {}
     for conv in (EXACT, PAPER_CODE):
         ctrl, target, _ = paper_schedule(PAPER, 1.0, "none", conventions=conv, dt=DT)
-        res = simulate(PAPER, ctrl, duration=7.0, dt=DT, plant=plant, target_world=target)
+        res = run(plant, ctrl, 7.0, DT, target_world=target)
         u[conv.name], vel = res.u[:, 0], res.r_dot[:, 0]
         k_end = int(round(6.0 / DT)) + 1  # the first sample after the (paper-code) profile
         expect_v = DT * 1.0 if conv is PAPER_CODE else 0.0
@@ -156,7 +157,7 @@ def test_open_loop_paper_code_is_exact_one_step_late_with_one_more_push(plant):
     assert u["paper-code"][0] == 1.0
     # the pumping run: the push lasts while t <= 2 s, eq. (11) only from t > 2 s
     sched = pump_schedule(0.5, 2.0, conventions=PAPER_CODE)
-    res = simulate(PAPER, sched, duration=2.05, dt=DT, plant=plant)
+    res = run(plant, sched, 2.05, DT)
     k2 = int(round(2.0 / DT))
     np.testing.assert_array_equal(res.u[: k2 + 1, 0], 0.5)
     assert res.u[k2 + 1, 0] < 0  # pumping against the tray's backward swing
@@ -164,7 +165,7 @@ def test_open_loop_paper_code_is_exact_one_step_late_with_one_more_push(plant):
 
 def test_replayed_paper_code_input_gives_the_same_margin_through_the_exact_simulator(lqr_runs, plant):
     res, target, _ = lqr_runs["paper-code"]
-    replay = simulate(PAPER, Replay(res.u, DT), duration=16.0, dt=DT, plant=plant, target_world=target)
+    replay = run(plant, Replay(res.u, DT), 16.0, DT, target_world=target)
     assert np.max(np.abs(replay.s_star - res.s_star)) <= 1e-6
     np.testing.assert_allclose(replay.r, res.r, atol=1e-12)
     np.testing.assert_allclose(replay.rotvec, res.rotvec, atol=1e-12)
@@ -235,7 +236,7 @@ def test_run_study_takes_the_setting_by_name():
 
 
 def test_the_report_cache_keeps_the_conventions_apart(tmp_path):
-    from traydesign.report.build import obtain
+    from traydesign.report.runs import obtain
     from traydesign.report.cache import StudyCache
 
     mod, cache, logs = study.get("pump-failure"), StudyCache(tmp_path), []

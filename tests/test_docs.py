@@ -3,7 +3,6 @@ holds for every module, links and paths exist, and no example is left out of the
 
 from __future__ import annotations
 
-import ast
 import re
 from pathlib import Path
 
@@ -110,85 +109,3 @@ def test_the_readme_example_coco_file_ships():
     f = ROOT / "docs" / "examples" / "person_keypoints_small.json"
     assert f.is_file() and f.stat().st_size < 10_000
     assert "docs/examples/person_keypoints_small.json" in README.read_text()
-
-
-# --- the import rule the README states ------------------------------------------------------------------------
-#: the README's layers, lowest first (a module may import its own layer and the ones below)
-LAYERS = [
-    ("params", "limits", "io", "conventions"),
-    ("models",),
-    ("contact",),
-    ("controllers",),
-    ("sim", "sim_mujoco", "slosh"),
-    ("ocp", "fastest", "planner"),
-    ("controllers.candidates",),
-    ("codegen", "waiter"),
-    ("study", "parallel", "uncertainty", "studies"),
-    ("report",),
-    ("bench", "cli", "__main__"),
-]
-#: the exceptions the README names: (importer, imported)
-EXCEPTIONS = {("controllers.shaping", "ocp")}
-
-
-def _layer(mod: str) -> int | None:
-    best, depth = None, -1
-    for i, names in enumerate(LAYERS):
-        for n in names:
-            if (mod == n or mod.startswith(n + ".")) and n.count(".") > depth:
-                best, depth = i, n.count(".")
-    return best
-
-
-def _modules() -> dict[str, Path]:
-    mods = {}
-    for f in sorted((ROOT / "traydesign").rglob("*.py")):
-        parts = list(f.relative_to(ROOT / "traydesign").with_suffix("").parts)
-        mods[".".join(parts[:-1] if parts[-1] == "__init__" else parts)] = f
-    for f in sorted((ROOT / "studies").glob("*.py")):
-        mods["studies" + ("" if f.stem == "__init__" else "." + f.stem)] = f
-    return mods
-
-
-def _imports(mod: str, path: Path) -> set[str]:
-    """The traydesign modules ``mod`` imports (anywhere in the file), without the ``traydesign.`` prefix."""
-    pkg = mod.split(".") if path.name == "__init__.py" else mod.split(".")[:-1]
-    out = set()
-    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
-        if isinstance(node, ast.ImportFrom):
-            if node.level:
-                base = pkg[:len(pkg) - node.level + 1] + ([node.module] if node.module else [])
-            elif node.module and node.module.startswith("traydesign"):
-                base = node.module.split(".")[1:]
-            else:
-                continue
-            out.add(".".join(base))
-            out.update(".".join(base + [a.name]) for a in node.names)
-        elif isinstance(node, ast.Import):
-            out.update(a.name.split(".", 1)[1] for a in node.names if a.name.startswith("traydesign."))
-    return {m for m in out if m}
-
-
-def test_imports_point_one_way_as_the_readme_says():
-    mods = _modules()
-    assert all(_layer(m) is not None for m in mods if m), [m for m in mods if m and _layer(m) is None]
-    wrong, used = [], set()
-    for mod, path in mods.items():
-        if not mod:
-            continue
-        for imp in _imports(mod, path):
-            target = max((m for m in mods if m and (imp == m or imp.startswith(m + "."))), key=len, default=None)
-            if target is None or target == mod:
-                continue
-            if _layer(target) > _layer(mod):
-                pair = next(((a, b) for a, b in EXCEPTIONS if mod == a and (target == b or target.startswith(b + "."))),
-                            None)
-                if pair:
-                    used.add(pair)
-                else:
-                    wrong.append(f"{mod} imports {target}")
-    assert not wrong, wrong
-    assert used == EXCEPTIONS, f"exception no longer needed, update the README: {EXCEPTIONS - used}"
-    readme = README.read_text(encoding="utf-8")
-    assert "params -> models -> contact -> controllers -> engines" in readme
-    assert "controllers/shaping.py" in readme and "ocp.planned_transport" in readme

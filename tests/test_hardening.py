@@ -235,7 +235,7 @@ def test_failed_ipopt_solve_prints_no_casadi_warnings(capfd):
     """A solve whose iterates evaluate to NaN fails quietly (its failure is reported once)."""
     import casadi as ca
 
-    from traydesign import ocp
+    from traydesign.planner import bounds as ocp
 
     opti = ca.Opti()
     x = opti.variable()

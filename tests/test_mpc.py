@@ -10,9 +10,9 @@ from traydesign.controllers.base import Observation, Sampled
 from traydesign.controllers.lqr import design_lqr
 from traydesign.controllers.mpc import (LinearMPC, MPCConfig, default_blocks, discretize, make_safety_filter,
                                         shear_model)
-from traydesign.models import contact_demand
+from traydesign.models import contact_demand, so3_exp
 from traydesign.params import preset
-from traydesign.sim import simulate, so3_exp
+from traydesign.sim import simulate
 
 L = 0.3
 SYSTEM = preset("paper")
@@ -187,7 +187,7 @@ from traydesign.controllers.mpc import (FAST_WEIGHTS, REST_SPEED, TUNED_SLACK_WE
                                         NonlinearMPC, blend_amplitudes, hardware_jitter, linear_settle_time,
                                         unconstrained_gain)
 from traydesign.models import linearize_reduced  # noqa: E402
-from traydesign.ocp import equivalent_length  # noqa: E402
+from traydesign.planner.bounds import equivalent_length  # noqa: E402
 
 L_EQ = equivalent_length(SYSTEM)
 L_T = float(np.linalg.norm(SYSTEM.tray_body.c))

@@ -7,13 +7,15 @@ import pytest
 
 from traydesign.controllers import pump_schedule
 from traydesign.controllers.base import Sampled
-from traydesign.controllers.candidates import ControllerModel, Task, build, wrap_loop
+from traydesign.scoreboard import (Candidate, ControllerModel, Loop, MinTimeRequest, Task, build_solving_plan,
+                                   settle_time, solve_plan, wrap_loop)
 from traydesign.controllers.shaping import MotionLimits, make_move, swing_period
 from traydesign.controllers.shaping import Feedforward, GridMove
-from traydesign.ocp import (equivalent_length, friction_surrogate, min_time_damping, min_time_transport,
-                            planned_transport, simulate_spherical, worst_case_pumping)
 from traydesign.params import preset
-from traydesign.sim import simulate, so3_exp
+from traydesign.planner.bounds import (equivalent_length, friction_surrogate, min_time_damping, min_time_transport,
+                                       planned_transport, simulate_spherical, worst_case_pumping)
+from traydesign.models import so3_exp
+from traydesign.sim import simulate
 
 SYSTEM = preset("paper")
 LIMITS = MotionLimits()
@@ -78,9 +80,9 @@ def test_the_planned_move_leaves_the_true_tray_at_rest(plan_1m):
     """Planar swing of the compound tray + box = the point pendulum of its equivalent length,
     so the plan on the identified period arrives without swing on the full simulator."""
     task = Task(1.0, LIMITS)
-    ctrl, info = build("mintime", task, ControllerModel(SYSTEM))
+    ctrl, info = build_solving_plan(Candidate.parse("mintime"), task, ControllerModel(SYSTEM))
     assert abs(info["t_arrival"] - plan_1m.T) < 1e-9
-    outer, _ = wrap_loop(ctrl, "ideal", task)
+    outer, _ = wrap_loop(ctrl, Loop.IDEAL, task)
     res = simulate(SYSTEM, outer, duration=info["t_arrival"] + 1.0, target_world=task.target_world)
     after = res.t >= info["t_arrival"]
     assert np.max(res.relative_tray_speed()[after]) < 0.01
@@ -89,17 +91,16 @@ def test_the_planned_move_leaves_the_true_tray_at_rest(plan_1m):
 
 def test_no_planned_move_beats_the_bound(transport_1m):
     period = swing_period(SYSTEM)
-    for kind in ("plain", "zv", "zvd", "scurve", "mintime"):
+    for kind in ("plain", "zv", "zvd", "scurve"):
         assert make_move(kind, 1.0, LIMITS, period).duration > transport_1m.T
+    assert solve_plan(MinTimeRequest(1.0, LIMITS, period, 0.04)).duration > transport_1m.T
 
 
 def test_no_candidate_beats_the_bound_in_the_simulator(transport_1m):
-    from traydesign.studies.controllers import settle_time
-
     task = Task(1.0, LIMITS)
     for name in ("lqr", "ruckig-zv", "mintime+mpc"):
-        ctrl, _ = build(name, task, ControllerModel(SYSTEM))
-        outer, _ = wrap_loop(ctrl, "ideal", task)
+        ctrl, _ = build_solving_plan(Candidate.parse(name), task, ControllerModel(SYSTEM))
+        outer, _ = wrap_loop(ctrl, Loop.IDEAL, task)
         res = simulate(SYSTEM, outer, duration=6.0, target_world=task.target_world)
         err = np.linalg.norm(res.r[:, :2] - task.target_world[:2], axis=1)
         ts = settle_time(res.t, res.relative_tray_speed(), err)

@@ -10,9 +10,10 @@ import numpy as np
 import pytest
 
 from clirun import one_line_error
-from traydesign import fastest as F
 from traydesign.cli import main
 from traydesign.params import preset
+from traydesign.planner import PlanRequest, TrayKind, load_plan, pivot_end, plan
+from traydesign.planner.files import MAX_PLAN_BYTES
 
 STATIC = preset("paper", tray="static")
 
@@ -20,7 +21,7 @@ STATIC = preset("paper", tray="static")
 @pytest.fixture(scope="module")
 def plan_data(tmp_path_factory):
     path = tmp_path_factory.mktemp("plan") / "good.json"
-    F.plan_fastest(STATIC, 0.2, "static", a_max=0.5, n=10, accept=False).save(path)
+    plan(PlanRequest(STATIC, 0.2, TrayKind.STATIC, a_max=0.5, n=10, accept=False)).save(path)
     return json.loads(path.read_text())
 
 
@@ -31,12 +32,13 @@ def _write(tmp_path, data, name="bad.json"):
 
 
 def test_a_saved_plan_round_trips_and_ends_at_rest(tmp_path, plan_data):
-    saved = F.load_plan(_write(tmp_path, plan_data, "good.json"))
-    p_end, v_end = F.pivot_end(saved.accel, saved.interval)
+    saved = load_plan(_write(tmp_path, plan_data, "good.json"))
+    assert saved.tray is TrayKind.STATIC and plan_data["tray"] == "static"  # the enum in, the name in the file
+    p_end, v_end = pivot_end(saved.accel, saved.interval)
     assert abs(v_end) < 1e-9 and p_end == pytest.approx(0.2, abs=1e-8)
     # the integration is exact for a piecewise-constant input: bang-bang at a over 2 t_half
     a, h = 0.5, 0.1
-    p, v = F.pivot_end(np.array([a] * 5 + [-a] * 5), h)
+    p, v = pivot_end(np.array([a] * 5 + [-a] * 5), h)
     assert v == pytest.approx(0.0, abs=1e-15) and p == pytest.approx(a * (5 * h) ** 2, rel=1e-12)
 
 
@@ -46,13 +48,13 @@ def test_a_saved_plan_round_trips_and_ends_at_rest(tmp_path, plan_data):
 def test_fields_have_their_json_type(tmp_path, plan_data, key, val):
     path = _write(tmp_path, {**plan_data, key: val})
     with pytest.raises(ValueError, match=f"plan: {path}: {key}"):
-        F.load_plan(path)
+        load_plan(path)
 
 
 def test_accelerations_as_strings_are_refused(tmp_path, plan_data):
     path = _write(tmp_path, {**plan_data, "accel_mps2": [str(a) for a in plan_data["accel_mps2"]]})
     with pytest.raises(ValueError, match=r"accel_mps2\[0\] must be a finite number"):
-        F.load_plan(path)
+        load_plan(path)
 
 
 def test_the_input_must_be_a_rest_to_rest_move_over_distance(tmp_path, plan_data):
@@ -60,38 +62,38 @@ def test_the_input_must_be_a_rest_to_rest_move_over_distance(tmp_path, plan_data
     moving = accel.copy()
     moving[0] += 0.5  # the pivot keeps 0.5 * interval m/s at the end
     with pytest.raises(ValueError, match="does not return the pivot to rest"):
-        F.load_plan(_write(tmp_path, {**plan_data, "accel_mps2": moving.tolist()}))
+        load_plan(_write(tmp_path, {**plan_data, "accel_mps2": moving.tolist()}))
     with pytest.raises(ValueError, match="moves the pivot .* not distance_m"):  # 1 % longer: 2 mm
-        F.load_plan(_write(tmp_path, {**plan_data, "accel_mps2": (1.01 * accel).tolist()}))
+        load_plan(_write(tmp_path, {**plan_data, "accel_mps2": (1.01 * accel).tolist()}))
     with pytest.raises(ValueError, match="not distance_m"):
-        F.load_plan(_write(tmp_path, {**plan_data, "distance_m": 0.25}))
+        load_plan(_write(tmp_path, {**plan_data, "distance_m": 0.25}))
     # a 15 s interval (the same input 150x longer in time) is beyond the planner's control periods
     with pytest.raises(ValueError, match=r"interval_s must be in \(0, 1\] s"):
-        F.load_plan(_write(tmp_path, {**plan_data, "interval_s": 15}))
+        load_plan(_write(tmp_path, {**plan_data, "interval_s": 15}))
 
 
 def test_a_binary_plan_file_is_named(tmp_path, capsys):
     path = tmp_path / "binary.json"
     path.write_bytes(b'{"format": "\xff\xfe\x00traydesign-plan"}')
     with pytest.raises(ValueError, match=f"plan: '{path}' is not UTF-8"):
-        F.load_plan(path)
+        load_plan(path)
     assert str(path) in one_line_error(["simulate", "--plan", str(path)])
 
 
 def test_a_large_or_deeply_nested_plan_file_is_refused_unparsed(tmp_path, capsys):
     big = tmp_path / "big.json"
-    big.write_text(" " * (F.MAX_PLAN_BYTES + 1) + "{}")
+    big.write_text(" " * (MAX_PLAN_BYTES + 1) + "{}")
     with pytest.raises(ValueError, match="plan: .* above the limit"):
-        F.load_plan(big)
+        load_plan(big)
     deep = tmp_path / "deep.json"
     deep.write_text("[" * 200_000 + "]" * 200_000)
     with pytest.raises(ValueError, match="nested too deeply"):
-        F.load_plan(deep)
+        load_plan(deep)
     assert "above the limit" in one_line_error(["simulate", "--plan", str(big)])
     huge = tmp_path / "huge.json"
     huge.write_text("1" * 5000)  # beyond Python's integer digit limit
     with pytest.raises(ValueError, match=f"plan: {huge}: malformed JSON: .*4300 digits"):
-        F.load_plan(huge)
+        load_plan(huge)
 
 
 def test_a_fifo_is_not_read(tmp_path, capsys):
@@ -107,7 +109,7 @@ def test_a_fifo_is_not_read(tmp_path, capsys):
     t.start()
     try:
         with pytest.raises(ValueError, match="plan: .* not a regular file"):
-            F.load_plan(fifo)
+            load_plan(fifo)
         assert "not a regular file" in one_line_error(["simulate", "--plan", str(fifo)])
     finally:
         if t.is_alive():  # release the writer's open() if nothing read the FIFO

@@ -9,12 +9,13 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from traydesign import fastest as F
 from traydesign.params import preset
+from traydesign.planner import DEFAULT_MARGIN, PlanRequest, Solver, TrayKind, pivot_end, plan
 from traydesign.planner import problem as PR
 from traydesign.planner import solve as S
 from traydesign.planner.blocks import BlockNLP
-from traydesign.planner.model import step_fn
+from traydesign.planner.model import displaced, step_fn
+from traydesign.planner.request import bang_bang_time
 
 PAPER = preset("paper")
 STATIC = preset("paper", tray="static")
@@ -23,7 +24,7 @@ STATIC = preset("paper", tray="static")
 def test_block_derivatives_match_casadi_on_the_whole_nlp():
     """The assembled Jacobian and upper-triangle Hessian of the Lagrangian equal CasADi's
     derivatives of the same NLP written as one SX expression."""
-    prob = PR.TransportNLP([PAPER, F.displaced(PAPER, 0.02, 0.0)], "hanging", 0.5, np.array([1.0, 0.0]), 6,
+    prob = PR.TransportNLP([PAPER, displaced(PAPER, 0.02, 0.0)], TrayKind.HANGING, 0.5, np.array([1.0, 0.0]), 6,
                            1.0, 5.0, 1.0, None, {"ipopt.print_level": 0, "print_time": False})
     nlp, jac_g, hess = prob.nlp.functions()
     rng = np.random.default_rng(3)
@@ -90,15 +91,15 @@ def test_generator_weights_rebuild_forces_inside_the_pyramid():
 def test_same_minimum_time_as_the_facet_path(case):
     """T within 1e-3 s of the facet-form NLP with MX derivatives (its rest conditions are
     equalities, here a band of < 1 mm/s of residual swing), and the plan replays safely."""
-    kw = {"nominal": dict(system=PAPER, distance=0.5, tray="hanging", a_max=2.0, n=20),
-          "static": dict(system=STATIC, distance=0.5, tray="static", a_max=0.5, n=12),
-          "robust": dict(system=PAPER, distance=0.5, tray="hanging", a_max=1.0, n=16, robust_offset=0.02,
+    kw = {"nominal": dict(system=PAPER, distance=0.5, tray=TrayKind.HANGING, a_max=2.0, n=20),
+          "static": dict(system=STATIC, distance=0.5, tray=TrayKind.STATIC, a_max=0.5, n=12),
+          "robust": dict(system=PAPER, distance=0.5, tray=TrayKind.HANGING, a_max=1.0, n=16, robust_offset=0.02,
                          directions=2)}[case]
-    new = F.plan_fastest(**kw, solver=F.Solver.BLOCKS)
-    old = F.plan_fastest(**kw, solver=F.Solver.FACETS, accept=False)
+    new = plan(PlanRequest(**kw, solver=Solver.BLOCKS))
+    old = plan(PlanRequest(**kw, solver=Solver.FACETS, accept=False))
     assert old.status == "optimal" and new.accepted
     assert abs(new.T - old.T) < 1e-3
-    assert all(c["s_min"] >= 0 for c in new.checks)
+    assert all(c.s_min >= 0 for c in new.checks)
 
 
 def test_grid_attempts_are_infeasible_only_on_a_certificate(monkeypatch):
@@ -106,17 +107,17 @@ def test_grid_attempts_are_infeasible_only_on_a_certificate(monkeypatch):
     interval at a time); one with IPOPT's infeasibility certificate is 'infeasible'."""
     seen = []
 
-    def fake(what, models, tray, distance, d, n, a_max, j_max, v_max, margin, period, accel, T, max_iter):
+    def fake(what, mv, models, n, period, accel, T, max_iter, cap_s=None, relaxed_rest=False):
         seen.append((what, n))
-        status = {"nominal": "Solve_Succeeded", "robust": "Solve_Succeeded", "grid 50": S.INFEASIBLE,
+        status = {"grid 50": S.INFEASIBLE,
                   "grid 51": "Maximum_Iterations_Exceeded"}.get(what, "Solve_Succeeded")
         T_sol = 1.97 if period is None else n * period
         return {"T": T_sol, "accel": np.zeros(n), "states": []}, S.Attempt(what, n, T_sol, status, 5, 0.0, 0.0)
 
     monkeypatch.setattr(S, "_solve", fake)
-    out = S.solve([PAPER, PAPER], S.TrayKind.HANGING, 1.0, np.array([1.0, 0.0]), 40, 1.0, 5.0, 1.0,
-                  F.DEFAULT_MARGIN, 0.04, 100, 400)
-    assert [w for w, _ in seen] == ["nominal", "robust", "grid 50", "grid 51", "grid 52"]
+    request = PlanRequest(PAPER, 1.0, TrayKind.HANGING, a_max=1.0, j_max=5.0, v_max=1.0, period=0.04, max_iter=100)
+    out = S.solve(request, [PAPER, PAPER], np.array([1.0, 0.0]), 40)
+    assert [w for w, _ in seen] == ["nominal", "robust, rest relaxed", "grid 50", "grid 51", "grid 52"]
     assert out.ok and len(out.accel) == 52 and out.interval == 0.04
     assert out.notes == ["50 intervals: infeasible (IPOPT's certificate)",
                          "51 intervals: not established (Maximum_Iterations_Exceeded)"]
@@ -127,7 +128,7 @@ def test_a_first_grid_size_that_works_is_followed_down(monkeypatch):
     """Feasible at the first size: shorter grids are tried from the found input until one fails."""
     seen = []
 
-    def fake(what, models, tray, distance, d, n, a_max, j_max, v_max, margin, period, accel, T, max_iter):
+    def fake(what, mv, models, n, period, accel, T, max_iter, cap_s=None, relaxed_rest=False):
         seen.append(what)
         ok = period is None or n >= 48
         T_sol = 2.0 if period is None else n * period
@@ -135,16 +136,16 @@ def test_a_first_grid_size_that_works_is_followed_down(monkeypatch):
                 S.Attempt(what, n, T_sol, "Solve_Succeeded" if ok else S.INFEASIBLE, 5, 0.0, 0.0))
 
     monkeypatch.setattr(S, "_solve", fake)
-    out = S.solve([PAPER], S.TrayKind.HANGING, 1.0, np.array([1.0, 0.0]), 40, 1.0, 5.0, 1.0, F.DEFAULT_MARGIN,
-                  0.04, 100, 400)
+    request = PlanRequest(PAPER, 1.0, TrayKind.HANGING, a_max=1.0, j_max=5.0, v_max=1.0, period=0.04, max_iter=100)
+    out = S.solve(request, [PAPER], np.array([1.0, 0.0]), 40)
     assert seen == ["nominal", "grid 50", "grid 49", "grid 48", "grid 47"]
     assert out.ok and len(out.accel) == 48 and out.notes == ["47 intervals: infeasible (IPOPT's certificate)"]
 
 
 def test_seed_move_is_a_rest_to_rest_move_over_the_distance():
-    for tray in (S.TrayKind.HANGING, S.TrayKind.STATIC):
-        sys_ = PAPER if tray == S.TrayKind.HANGING else STATIC
-        accel, T = S.seed_move(sys_, tray, 1.3, 1.0, None, 40, np.array([1.0, 0.0]), F.DEFAULT_MARGIN)
-        p, v = F.pivot_end(accel, T / 40)
+    for tray in (TrayKind.HANGING, TrayKind.STATIC):
+        sys_ = PAPER if tray == TrayKind.HANGING else STATIC
+        accel, T = S.seed_move(sys_, tray, 1.3, 1.0, None, 40, np.array([1.0, 0.0]), DEFAULT_MARGIN)
+        p, v = pivot_end(accel, T / 40)
         assert abs(v) < 1e-9 and p == pytest.approx(1.3, rel=1e-9)
-        assert math.isfinite(T) and T >= F.bang_bang_time(1.3, 1.0) * 0.999
+        assert math.isfinite(T) and T >= bang_bang_time(1.3, 1.0) * 0.999

@@ -13,9 +13,12 @@ import pytest
 
 from traydesign import study
 from traydesign.cli import main
+from traydesign.report import PAPER_STUDIES, SCOREBOARD, build_report, figures as F, output, render
 from traydesign.report import build as B
-from traydesign.report import build_report, figures as F, render
 from traydesign.report.cache import StudyCache, cache_key
+from traydesign.report.document import Doc
+from traydesign.report.runs import StudyRun
+from traydesign.report.timings import split_timings
 
 #: figure stem each paper study draws
 STEMS = {"swing-attenuation": "swing_attenuation", "param-variation": "param_variation",
@@ -104,14 +107,14 @@ class Collect(HTMLParser):
 def test_quick_build_writes_every_file(built):
     out, res = built
     assert (out / "index.html").is_file() and (out / "README.md").is_file()
-    assert (out / B.MARKER).is_file() and ".cache/" in (out / ".gitignore").read_text()
+    assert (out / output.MARKER).is_file() and ".cache/" in (out / ".gitignore").read_text()
     built_studies = [n for n, r in res.runs.items() if r.result is not None]
-    assert set(built_studies) >= set(B.PAPER_STUDIES) & set(study.available())
+    assert set(built_studies) >= set(PAPER_STUDIES) & set(study.available())
     for name in built_studies:
         if name in STEMS:
             assert STEMS[name] in res.figures, name
         data = json.loads((out / "data" / f"{name}.json").read_text())
-        assert data == B.split_timings(res.runs[name].result.summary)[0]
+        assert data == split_timings(res.runs[name].result.summary)[0]
     for stem in res.figures:
         png = (out / "figures" / f"{stem}.png").read_bytes()
         svg = (out / "figures" / f"{stem}.svg").read_text()
@@ -207,11 +210,11 @@ def test_readme_has_same_sections_and_links_existing_figures(built):
 
 def test_study_not_available_is_listed_not_built(built):
     _, res = built
-    for name in B.PAPER_STUDIES + (B.SCOREBOARD,):
+    for name in PAPER_STUDIES + (SCOREBOARD,):
         if name not in study.available():
-            assert res.runs[name].status == "not built"
+            assert res.runs[name].result is None  # not built
     html = (built[0] / "index.html").read_text(encoding="utf-8")
-    if B.SCOREBOARD not in study.available():
+    if SCOREBOARD not in study.available():
         assert "Not built" in html
 
 
@@ -240,7 +243,7 @@ def test_force_and_config_change_rerun(built, monkeypatch, tmp_path):
     kw = dict(quick=True, progress=False, log=_quiet, cache_dir=out / ".cache")
     res = build_report(tmp_path / "r", **kw)
     assert counter.calls == []
-    assert res.runs["param-variation"].status == "not built"
+    assert res.runs["param-variation"].result is None  # not built
     assert "Not built" in (tmp_path / "r" / "index.html").read_text(encoding="utf-8")
     build_report(tmp_path / "r", force=True, **kw)
     assert counter.calls == ["pump-failure"] * 2  # exact, and paper-code for the comparison section
@@ -279,6 +282,23 @@ def test_cache_key_depends_on_config_version_and_code():
                 cache_key("s", {"a": 1.0, "b": [1, 2]}, "0.2.0", "abc"),
                 cache_key("s", {"a": 1.0, "b": [1, 2]}, "0.1.0", "abd"),
                 cache_key("t", {"a": 1.0, "b": [1, 2]}, "0.1.0", "abc")}) == 5
+
+
+def test_the_code_generations_key_covers_its_templates_not_compiled_python(tmp_path):
+    from traydesign.report.codegen_run import folder_hash
+
+    (tmp_path / "templates").mkdir()
+    (tmp_path / "step.py").write_text("X = 1\n")
+    (tmp_path / "templates" / "step.c.in").write_text("int x;\n")
+    first = folder_hash(tmp_path, "seed")
+    (tmp_path / "__pycache__").mkdir()
+    (tmp_path / "__pycache__" / "step.cpython.pyc").write_bytes(b"\0")
+    assert folder_hash(tmp_path, "seed") == first
+    (tmp_path / "templates" / "step.c.in").write_text("int y;\n")
+    second = folder_hash(tmp_path, "seed")
+    assert second != first and second != folder_hash(tmp_path, "other seed")
+    (tmp_path / "templates" / "step.c.in").rename(tmp_path / "templates" / "main.c.in")  # same bytes, new name
+    assert folder_hash(tmp_path, "seed") != second
 
 
 def test_cache_roundtrip_and_interrupted_store(tmp_path):
@@ -325,11 +345,38 @@ def test_failure_while_writing_leaves_previous_report_intact(built, monkeypatch)
     def boom(blocks):
         raise RuntimeError("disk full")
 
-    monkeypatch.setattr(B, "to_markdown", boom)  # fails after figures and index.html are in the temp folder
+    monkeypatch.setattr(output, "to_markdown", boom)  # fails after figures and index.html are in the temp folder
     with pytest.raises(RuntimeError, match="disk full"):
         build_report(out, quick=True, progress=False, log=_quiet)
     assert _snapshot(out) == before
     assert (out / ".cache").is_dir()
+    assert not [p for p in out.parent.iterdir() if p.name.startswith(f".{out.name}.")]
+
+
+def _cached_files(cache: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(cache)): p.read_bytes() for p in sorted(cache.rglob("*")) if p.is_file()}
+
+
+def test_the_cache_survives_the_swap_and_a_swap_that_fails(built, monkeypatch):
+    """The cache inside the report goes into the new folder; when the swap itself fails (after the
+    new folder, cache included, is complete) the old report keeps every cached result."""
+    import traydesign.io
+
+    out, _ = built
+    cached = _cached_files(out / ".cache")
+    assert cached
+    build_report(out, quick=True, progress=False, log=_quiet)  # every result cached: nothing recomputed
+    assert _cached_files(out / ".cache") == cached
+    before = _snapshot(out)
+
+    def refuse(new, target):
+        assert _cached_files(new / ".cache") == cached  # carried over before the swap
+        raise OSError(5, "simulated failure of the swap")
+
+    monkeypatch.setattr(traydesign.io, "_swap", refuse)
+    with pytest.raises(OSError, match="simulated failure of the swap"):
+        build_report(out, quick=True, progress=False, log=_quiet)
+    assert _snapshot(out) == before and _cached_files(out / ".cache") == cached
     assert not [p for p in out.parent.iterdir() if p.name.startswith(f".{out.name}.")]
 
 
@@ -375,7 +422,7 @@ def _draw_all(res):
             "controllers": lambda r: F.scoreboard(r.summary, r.series)}
     out = [(n, draw[n](r.result)) for n, r in res.runs.items() if r.result is not None and n in draw]
     board = res.runs.get("controllers")
-    if board is not None and board.result is not None and F._runs_scenarios(board.result.summary,
+    if board is not None and board.result is not None and F.runs_scenarios(board.result.summary,
                                                                             board.result.series):
         out.append(("controllers", F.controller_runs(board.result.summary, board.result.series)))
     return out
@@ -412,7 +459,7 @@ def test_figures_are_labelled_and_use_one_palette(built):
 def test_palette_variants_are_distinct():
     cols = [c for k, c in F.PALETTE.items() if k != "lqr"]
     assert len(set(cols)) == len(cols)  # one colour, one variant
-    assert not set(F._EXTRA) & set(cols)
+    assert not set(F.EXTRA) & set(cols)
     assert F.PALETTE["lqr"] == F.PALETTE["hanging_lqr"]  # the same controller, the same colour
     others = ("ruckig-zv", "ruckig-zvd", "ruckig")
     assert F.color("ruckig-zv", others) == F.color("ruckig-zv", others)
@@ -432,7 +479,7 @@ def test_render_escapes_and_links():
 
 # --------------------------------------------------------------------------- claims
 def test_claims_come_from_the_studies_in_paper_order():
-    from traydesign.report.build import collect_claims
+    from traydesign.report.claims import collect_claims
 
     own = [{"claim": "x", "paper": 1, "measured": 2, "holds": False}]
     got = collect_claims({"pump-failure": {"claims": own}, "param-variation": {"claims": own * 2},
@@ -518,9 +565,9 @@ def test_comparison_explains_only_the_choices_measured_negligible():
     from traydesign.report.cache import CachedResult
 
     def text(alone):
-        doc = B.Doc()
+        doc = Doc()
         res = CachedResult(C.EFFECTS, _effects_summary(alone), {}, {}, {}, Path("."))
-        C._effects(doc, B.StudyRun(C.EFFECTS, "", res))
+        C._effects(doc, StudyRun(C.EFFECTS, "", res))
         return " ".join(b.text for b in doc.blocks if isinstance(b, render.Para))
 
     big = dict.fromkeys(C.DESCRIPTIONS, 0.01)
@@ -561,13 +608,13 @@ def test_split_timings_moves_only_timing_keys():
                "bench_c": {"ns_per_call": 5.0, "calls": 10}, "ns_per_call_c": None, "t_arrival": 1.5,
                "lists": [1, 2], "solve_us_fast": 2.0, "usage": "kept", "plan_wall_s": 4.0,
                "plans": [{"solve_s": 1.5, "t_min_s": 2.0}], "nominal_solve_s": 3.0}
-    kept, timings = B.split_timings(summary)
+    kept, timings = split_timings(summary)
     assert kept == {"s_min": 0.1, "results": {"a": {"task_time": 2.0}}, "bench_c": {"calls": 10},
                     "t_arrival": 1.5, "lists": [1, 2], "usage": "kept", "plans": [{"t_min_s": 2.0}]}
     assert timings == {"wall_s": 1.0, "results": {"a": {"compute_us": 3.0}}, "bench_c": {"ns_per_call": 5.0},
                        "ns_per_call_c": None, "solve_us_fast": 2.0, "plan_wall_s": 4.0,
                        "plans": [{"solve_s": 1.5}], "nominal_solve_s": 3.0}
-    assert B.split_timings({"s": 1})[1] is None
+    assert split_timings({"s": 1})[1] is None
 
 
 # --------------------------------------------------------------------------- numbers

@@ -15,7 +15,7 @@ import pytest
 
 from traydesign.report import render
 from traydesign.report import sections_mujoco as SM
-from traydesign.report.build import Doc
+from traydesign.report.document import Doc
 
 from test_report import INTERNAL_WORDS, _visible_text
 
@@ -80,6 +80,11 @@ def liquid() -> tuple[dict, dict]:
                          "measured": "['5.0'] / ['5.0']", "holds": True}]}, series)
 
 
+#: the section function of each study on the second engine
+SECTION = {"mujoco-crosscheck": SM.sec_crosscheck, "hardware-slip": SM.sec_hardware_slip,
+           "liquid-handling": SM.sec_liquid}
+
+
 @pytest.fixture(scope="module")
 def sections():
     """name -> (blocks, visible text, warnings) of each section, drawn once."""
@@ -88,7 +93,7 @@ def sections():
     for name, summary, series in (("mujoco-crosscheck", crosscheck(), {}), ("hardware-slip", hardware_slip(), {}),
                                   ("liquid-handling", liq, liq_series)):
         doc = Doc()
-        SM.SECTIONS[name](doc, types.SimpleNamespace(summary=summary, series=series, name=name))
+        SECTION[name](doc, types.SimpleNamespace(summary=summary, series=series, name=name))
         out[name] = (doc.blocks, _visible_text(render.to_html("t", doc.blocks)), doc.warnings)
     return out
 

@@ -46,7 +46,7 @@ def reference(reference_dir):
 
 
 def test_report_section_draws_its_figures(reference_dir, reference):
-    from traydesign.report.build import Doc
+    from traydesign.report.document import Doc
     from traydesign.report.cache import CachedResult
 
     with np.load(reference_dir / "series.npz") as z:
@@ -266,21 +266,31 @@ def test_p_slide_analytic_static_tray(static_runs):
 
 
 def test_common_random_numbers(monkeypatch):
-    """Every candidate runs sample i with the same seed (measurement noise) and parameters."""
-    seen = []
+    """Every candidate runs sample i with the same seed (measurement noise) and parameters, and
+    every sample gets the same solved plans as an argument (one minimum-time plan, for the
+    nominal belief, shared by the two ``mintime`` candidates)."""
+    from traydesign.controllers.shaping import GridMove
+    from traydesign.scoreboard import MinTimeRequest
 
-    def record(cfg, cand, sseed, values):
+    seen, plans_seen = [], []
+
+    def record(cfg, cand, sseed, values, plans):
         seen.append((cand, sseed, values))
+        plans_seen.append(plans)
         return {"s_min": 0.1, "slid": False, "unsettled": False, "passes": True, "task_time": 3.0,
                 "final_pivot_error": 0.001}
 
     monkeypatch.setattr(R, "run_candidate", record)
-    cfg = R.config(True, samples=4, candidates=["lqr", "mpc", "ruckig"])
+    cands = ["lqr", "mintime", "ruckig", "mintime+mpc"]
+    cfg = R.config(True, samples=4, candidates=cands)
     R.run(cfg, jobs=1, progress=False)
-    assert [c for c, _, _ in seen] == ["lqr", "mpc", "ruckig"] * 4
+    assert [c for c, _, _ in seen] == cands * 4
     for i in range(4):
-        assert all((s, v) == R.sample(cfg, i) for _, s, v in seen[3 * i:3 * i + 3])
+        assert all((s, v) == R.sample(cfg, i) for _, s, v in seen[4 * i:4 * i + 4])
     assert len({s for _, s, _ in seen}) == 4  # and the samples differ
+    (request, plan), = plans_seen[0].items()
+    assert isinstance(request, MinTimeRequest) and isinstance(plan, GridMove) and request.distance == 1.0
+    assert all(p is plans_seen[0] for p in plans_seen)
 
 
 def test_rerun_one_sample_reproduces(reference, static_runs, tmp_path, capsys):

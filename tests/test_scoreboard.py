@@ -1,15 +1,20 @@
-"""The controllers scoreboard study: output contract, rule, bounds, hardware measurement."""
+"""The controllers scoreboard: the typed candidates and scenarios, the plans handed in, the rules,
+and the study's output contract, bounds and hardware measurement."""
+
+import math
+import pickle
 
 import numpy as np
 import pytest
-
-from traydesign.studies import controllers as study
-from traydesign.controllers.base import Observation
-from traydesign.controllers.candidates import CANDIDATES, ControllerModel, Task, build
-import math
-
 from hypothesis import given, settings
 from hypothesis import strategies as st
+
+from traydesign import scoreboard as board
+from traydesign.controllers.base import Observation
+from traydesign.controllers.shaping import GridMove
+from traydesign.scoreboard import (CANDIDATES, Candidate, ControllerModel, Move, MoveKind, Stabilizer, StabilizerKind,
+                                   Task, build)
+from traydesign.studies import controllers as study
 
 from traydesign.controllers.measurement import Estimator, Measured, choose_estimator
 from traydesign.params import preset
@@ -59,8 +64,8 @@ def test_settle_time_definition():
     t = np.arange(0, 5, 0.01)
     speed = np.where(t < 2.0, 0.05, 0.001)
     err = np.where(t < 3.0, 0.02, 0.001)
-    assert study.settle_time(t, speed, err) == pytest.approx(3.0)
-    assert study.settle_time(t, speed, np.where(t < 4.5, 0.02, 0.0)) is None  # not held 1 s
+    assert board.settle_time(t, speed, err) == pytest.approx(3.0)
+    assert board.settle_time(t, speed, np.where(t < 4.5, 0.02, 0.0)) is None  # not held 1 s
 
 
 def _m(ratio, s_min=0.1, err=0.001):
@@ -74,20 +79,148 @@ def test_winner_rule():
            "b": {"nominal-1m": _m(1.0), "hard-1m": _m(None), "slippery-1m": _m(1.2, s_min=-0.2)},
            "c": {"nominal-1m": _m(1.2), "hard-1m": _m(1.9), "slippery-1m": _m(1.3, s_min=-0.3)}}
     # slippery: nobody keeps s_min >= 0, so it is not held against anyone; b fails hard-1m
-    assert study.infeasible_scenarios(res, sc) == ["slippery-1m"]
-    assert study.pick_winner(res, sc) == "c"
+    assert board.infeasible_scenarios(res, sc) == ["slippery-1m"]
+    assert board.pick_winner(res, sc) == "c"
     res["c"]["nominal-1m"] = _m(1.2, err=0.02)
-    assert study.pick_winner(res, sc) == "a"
+    assert board.pick_winner(res, sc) == "a"
 
 
-def test_every_candidate_builds_and_arrives_at_rest():
+_METRIC = st.fixed_dictionaries({
+    "task_time": st.one_of(st.none(), st.floats(0.0, 20.0)),
+    "s_min": st.one_of(st.none(), st.floats(-1.0, 1.0)),
+    "final_pivot_error": st.one_of(st.none(), st.floats(0.0, 0.05))})
+
+
+@settings(max_examples=200, deadline=None)
+@given(m=_METRIC)
+def test_pass_rule_is_settled_safe_and_accurate(m):
+    """The pass rule read off its definition: settled, s_min >= 0 unless waived, error < 1 cm."""
+    settled = m["task_time"] is not None
+    safe = m["s_min"] is not None and m["s_min"] >= 0
+    accurate = m["final_pivot_error"] is not None and m["final_pivot_error"] < 0.01
+    assert board.is_safe(m) == safe and board.is_accurate(m) == accurate
+    assert board.qualifies(m) == (settled and safe and accurate)
+    assert board.qualifies(m, need_safe=False) == (settled and accurate)
+
+
+@settings(max_examples=100, deadline=None)
+@given(cells=st.lists(st.tuples(_METRIC, st.floats(1.0, 3.0)), min_size=6, max_size=6), order=st.permutations(range(3)))
+def test_winner_rule_ignores_the_order_of_the_field_and_prefers_fewer_failures(cells, order):
+    scens = ["nominal-1m", "hard-1m"]
+    res = {}
+    for i, cand in enumerate("abc"):
+        res[cand] = {s: {**cells[2 * i + j][0], "ratio_to_bound": cells[2 * i + j][1]} for j, s in enumerate(scens)}
+    win = board.pick_winner(res, scens)
+    shuffled = {k: res[k] for k in (["a", "b", "c"][i] for i in order)}
+    unsafe = set(board.infeasible_scenarios(res, scens))
+    fails = {c: sum(not board.qualifies(res[c][s], s not in unsafe) for s in scens) for c in res}
+    assert fails[win] == min(fails.values())
+    w2 = board.pick_winner(shuffled, scens)
+    assert fails[w2] == fails[win]
+
+
+def test_candidate_names_are_the_published_ones_and_round_trip():
+    """The names configs, the command line and the report use, in the scoreboard's order, each the
+    name of its (move, stabilizer) pair and parsed back into the same pair."""
+    assert board.NAMES == ("lqr", "lqr-noint", "mpc", "mpc-nl", "ruckig", "ruckig-zv", "ruckig-zvd", "ruckig-scurve",
+                           "ruckig-zv+lqr", "ruckig-zvd+lqr", "ruckig-zv+mpc", "mintime", "mintime+lqr",
+                           "mintime+mpc", "fastest+mpc")
+    assert CANDIDATES == board.NAMES[:-1] and board.FASTEST_CANDIDATES == ("fastest+mpc",)
+    for c in board.FIELD:
+        assert Candidate.parse(c.name) is c and pickle.loads(pickle.dumps(c)) == c
+    assert Candidate.parse("ruckig-zv+mpc") == Candidate(Move(MoveKind.ZV), Stabilizer(StabilizerKind.MPC))
+    assert Candidate.parse("lqr") == Candidate(Move(MoveKind.PLAIN), Stabilizer(StabilizerKind.LQR))
+    assert Candidate.parse("ruckig") == Candidate(Move(MoveKind.PLAIN))
+    assert [c.name for c in board.FIELD if c.move.planned] == ["mintime", "mintime+lqr", "mintime+mpc", "fastest+mpc"]
+    for bad in ("pid", "ruckig+lqr", "ZV", "", None):
+        with pytest.raises(ValueError, match="candidate: unknown candidate"):
+            Candidate.parse(bad)
+
+
+@pytest.fixture(scope="module")
+def mintime_plan():
+    """The minimum-time move of the nominal belief over 1 m, solved once here and handed in."""
+    return board.solve_candidate_plan(Candidate.parse("mintime"), Task(1.0), ControllerModel(preset("paper")))
+
+
+def test_every_candidate_builds_and_arrives_at_rest(mintime_plan):
     task = Task(1.0)
     model = ControllerModel(preset("paper"))
-    for name in CANDIDATES:
-        ctrl, info = build(name, task, model)
+    for c in board.FIELD[:-1]:
+        ctrl, info = build(c, task, model, plan=mintime_plan if c.move.planned else None)
         assert info["t_arrival"] > 2.0 and abs(info["period"] - 1.0965) < 1e-3
-    with pytest.raises(ValueError, match="candidate"):
-        build("pid", task, model)
+        assert info["move"] == c.move.kind.value
+        assert info["stabilizer"] == (None if c.stabilizer is None else c.stabilizer.name)
+    with pytest.raises(TypeError, match="candidate"):
+        build("lqr", task, model)
+
+
+def test_a_planned_move_is_handed_in_and_must_fit_the_task(mintime_plan):
+    """A planned candidate plays exactly the plan it is given and has no other way to get one; a
+    plan for another grid or distance, or for a move that is not planned, is refused."""
+    task, model = Task(1.0), ControllerModel(preset("paper"))
+    mintime = Candidate.parse("mintime+mpc")
+    with pytest.raises(ValueError, match="plan: the mintime move is solved by a planner"):
+        build(mintime, task, model)
+    with pytest.raises(ValueError, match="takes no plan"):
+        build(Candidate.parse("ruckig-zv"), task, model, plan=mintime_plan)
+    with pytest.raises(ValueError, match="does not fit the task"):
+        build(mintime, Task(2.0), model, plan=mintime_plan)
+    with pytest.raises(ValueError, match="does not fit the task"):
+        build(mintime, Task(1.0, control_period=0.02), model, plan=mintime_plan)
+    with pytest.raises(ValueError, match="expected a solved GridMove"):
+        build(mintime, task, model, plan=board.NoPlan("no accepted plan"))
+    ctrl, info = build(mintime, task, model, plan=mintime_plan)
+    ff = ctrl.segments[0][1]
+    assert ff.move is mintime_plan and info["t_arrival"] == pytest.approx(mintime_plan.duration)
+    # another plan of the task is played as given (nothing solves behind the caller's back)
+    other = GridMove(np.concatenate([mintime_plan.accel, np.zeros(5)]), 0.04)
+    ctrl, info = build(mintime, task, model, plan=other)
+    assert ctrl.segments[0][1].move is other and info["t_arrival"] == pytest.approx(mintime_plan.duration + 0.2)
+
+
+def test_a_board_solves_each_distinct_plan_once_and_the_requests_travel():
+    """One request per distinct belief and distance (the nominal, hardware and disturbed scenarios
+    share the nominal belief), the robust kind first; requests and scenarios survive pickling
+    (how the parallel workers receive them) equal and with the same hash."""
+    cfg = study.config()
+    scens = [study._scenario(cfg, k, d) for d in cfg["distances"] for k in cfg["kinds"]]
+    field = [Candidate.parse(c) for c in ("lqr", "mintime", "mintime+mpc", "fastest+mpc")]
+    reqs = board.board_requests(field, [(sc.task, sc.model) for sc in scens])
+    fast = [r for r in reqs if isinstance(r, board.FastestRequest)]
+    mint = [r for r in reqs if isinstance(r, board.MinTimeRequest)]
+    assert reqs == fast + mint
+    beliefs = {(sc.task.distance, sc.model.system, sc.model.length_scale) for sc in scens}
+    assert len(fast) == len(beliefs) == 8  # 4 beliefs (nominal, height, 0.8, 1.2 length) x 2 distances
+    assert len(mint) == 8 and len(set(r.period for r in mint)) == 4
+    for r in reqs:
+        back = pickle.loads(pickle.dumps(r))
+        assert back == r and hash(back) == hash(r)
+    sc = pickle.loads(pickle.dumps(scens[0]))
+    assert board.plan_request(field[1], sc.task, sc.model) == board.plan_request(field[1], scens[0].task, scens[0].model)
+    assert board.plan_request(field[0], sc.task, sc.model) is None
+    with pytest.raises(ValueError, match="plan: the mintime candidate's plan was not solved"):
+        board.plan_from({}, field[1], sc.task, sc.model)
+    assert board.plan_from({}, field[0], sc.task, sc.model) is None
+
+
+def test_scenarios_are_the_published_ones():
+    """The scenario kinds' names and values (what the summary's scenario names and the report say)."""
+    got = {k.name: (dict(k.changes), k.modelled, k.length_scale, k.tilt_deg, k.loop.value) for k in board.KINDS}
+    assert got == {"nominal": ({}, True, 1.0, 0.0, "ideal"),
+                   "offset-5cm": ({"offset_x": 0.05}, False, 1.0, 0.0, "ideal"),
+                   "length-20pct": ({}, True, 0.8, 0.0, "ideal"), "length+20pct": ({}, True, 1.2, 0.0, "ideal"),
+                   "height-30cm": ({"height": 0.30}, True, 1.0, 0.0, "ideal"),
+                   "disturbed-10deg": ({}, True, 1.0, 10.0, "ideal"), "hardware": ({}, True, 1.0, 0.0, "hardware")}
+    assert study.config()["kinds"] == list(got)
+    cfg = study.config()
+    sc = study._scenario(cfg, "length+20pct", 3.0)
+    assert sc.name == "length+20pct-3m" and sc.duration == 14.0 and sc.model.length_scale == 1.2
+    assert sc.model.believed_system.length == pytest.approx(1.2 * sc.system.length)
+    tilted = study._scenario(cfg, "disturbed-10deg", 1.0)
+    assert math.degrees(np.linalg.norm(tilted.rotvec)) == pytest.approx(10.0)
+    with pytest.raises(ValueError, match="kinds: unknown scenario 'windy'"):
+        study._scenario(cfg, "windy", 1.0)
 
 
 def test_measurement_noise_is_seeded_and_sized():
@@ -201,15 +334,15 @@ def test_offset_scenario_starts_at_rest_and_the_stabilizers_take_that_rest():
 
     cfg = study.config()
     sc = study._scenario(cfg, "offset-5cm", 1.0)
-    assert sc["rotvec"] is not None and math.degrees(np.linalg.norm(sc["rotvec"])) == pytest.approx(5.19, abs=0.01)
-    res = simulate(sc["system"], Hold(), duration=2.0, dt=0.01, initial_rotvec=sc["rotvec"])
+    assert sc.rotvec is not None and math.degrees(np.linalg.norm(sc.rotvec)) == pytest.approx(5.19, abs=0.01)
+    res = simulate(sc.system, Hold(), duration=2.0, dt=0.01, initial_rotvec=sc.rotvec)
     assert res.s_min > 0 and np.max(res.relative_tray_speed()) < 1e-3
-    rest = np.array(sc["model"].tray_rest_xy)
+    rest = np.array(sc.model.tray_rest_xy)
     assert rest[0] == pytest.approx(-0.0272, abs=1e-4) and rest[1] == 0.0
-    assert study._scenario(cfg, "nominal", 1.0)["model"].tray_rest_xy == (0.0, 0.0)
+    assert study._scenario(cfg, "nominal", 1.0).model.tray_rest_xy == (0.0, 0.0)
     # at the rest: the pivot at the target, the tray centre beside it, nothing moving
     obs = Observation(0.0, res.r[0], np.zeros(3), res.r_tray[0], np.zeros(3))
-    lqr = make_stabilizer("lqr", sc["system"], a_max=1.0, target_world=res.r[0])
+    lqr = make_stabilizer("lqr", sc.system, a_max=1.0, target_world=res.r[0])
     assert np.linalg.norm(lqr(0.0, obs)) > 0.05
     lqr.reset()
     assert np.linalg.norm(RestOffset(lqr, rest)(0.0, obs)) < 1e-9

@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 from traydesign.controllers.shaping import (Feedforward, MotionLimits, Shaper, make_move, ruckig_move,
                                             swing_period)
 from traydesign.models import linearize_reduced
-from traydesign.ocp import equivalent_length
+from traydesign.planner.bounds import equivalent_length
 from traydesign.params import GRAVITY, preset
 
 P = 0.04
@@ -102,3 +102,13 @@ def test_bad_inputs():
         Shaper.zv(0.0)
     with pytest.raises(ValueError, match="kind"):
         make_move("zvdd", 1.0, LIMITS, 1.0)
+
+
+def test_shaping_plans_nothing():
+    """A planned move is a planner's solved :class:`GridMove` handed in; ``make_move`` makes only the
+    ruckig move, plain or shaped (and says which)."""
+    from traydesign.controllers.shaping import MOVE_KINDS
+
+    assert MOVE_KINDS == ("plain", "zv", "zvd", "scurve")
+    with pytest.raises(ValueError, match="move: unknown kind 'mintime' \\(choose from plain, zv, zvd, scurve\\)"):
+        make_move("mintime", 1.0, LIMITS, 1.1)

@@ -16,9 +16,10 @@ from traydesign import bench
 from traydesign.cli import main
 from traydesign.controllers import paper_schedule, pump_schedule
 from traydesign.controllers.base import Hold, Trapezoid
-from traydesign.models import pendulum_energy
+from traydesign.engine import SimResult, run
+from traydesign.models import pendulum_energy, so3_exp, so3_log
 from traydesign.params import GRAVITY, preset
-from traydesign.sim import Plant, SimResult, lie_euler_step, simulate, so3_exp, so3_log
+from traydesign.sim import Plant, lie_euler_step, simulate
 
 PAPER = preset("paper")
 
@@ -81,7 +82,7 @@ def test_simulate_is_the_documented_loop():
     """simulate == observe, demand, contact, lie_euler_step, step by step (exactly)."""
     plant = Plant(PAPER, "hanging")
     ctrl = Trapezoid(1.5, 0.3, 0.1)
-    res = simulate(PAPER, ctrl, duration=0.8, dt=0.01, plant=plant, initial_omega_body=[0.1, -0.2, 0.05])
+    res = run(plant, ctrl, 0.8, 0.01, initial_omega_body=[0.1, -0.2, 0.05])
     r, rd, C, w = np.zeros(3), np.zeros(3), np.eye(3), np.array([0.1, -0.2, 0.05])
     for k in range(80):
         t = k * 0.01
@@ -199,7 +200,8 @@ def test_save_load_round_trip(tmp_path, mode):
     path = tmp_path / "run.npz"
     res.save(path)
     back = SimResult.load(path)
-    for k in SimResult.ARRAYS:
+    assert res.obj_disp is None and back.obj_disp is None and back.obj_yaw is None
+    for k in ("t", "u", "r", "r_dot", "rotvec", "omega", "r_tray", "v_tray", "tensions", "s_star", "f_contact"):
         a, b = getattr(res, k), getattr(back, k)
         assert a.shape == b.shape and a.dtype == b.dtype, k
         np.testing.assert_array_equal(a, b)
@@ -216,8 +218,7 @@ def test_save_load_round_trip(tmp_path, mode):
 @pytest.mark.parametrize("kwargs, field", [
     ({"duration": 0}, "duration"), ({"duration": -1.0}, "duration"), ({"duration": math.nan}, "duration"),
     ({"duration": "long"}, "duration"), ({"dt": 0.0}, "dt"), ({"dt": -0.01}, "dt"), ({"dt": 20.0}, "dt"),
-    ({"mode": "floating"}, "mode"), ({"solver": "gurobi"}, "solver"), ({"cone": "cube"}, "cone"),
-    ({"cone": "pyramid", "facets": 2}, "facets"), ({"initial_rotvec": [0.1, 0.2]}, "initial_rotvec"),
+    ({"mode": "floating"}, "mode"), ({"solver": "gurobi"}, "solver"), ({"initial_rotvec": [0.1, 0.2]}, "initial_rotvec"),
     ({"initial_omega_body": [0, 0, math.inf]}, "initial_omega_body"), ({"target_world": "here"}, "target_world"),
 ])
 def test_bad_inputs_raise_value_error_naming_the_field(kwargs, field):
@@ -249,9 +250,10 @@ def test_plant_pickles_by_rebuilding():
     np.testing.assert_array_equal(back.eval_demand(*args), plant.eval_demand(*args))
 
 
-def test_plant_for_another_system_is_rejected():
-    with pytest.raises(ValueError, match="plant"):
-        simulate(PAPER.with_(mu=0.2), Hold(), duration=0.1, plant=Plant(PAPER))
+@pytest.mark.parametrize("kwargs, field", [({"cone": "cube"}, "cone"), ({"cone": "pyramid", "facets": 2}, "facets")])
+def test_bad_friction_model_raises_value_error_naming_the_field(kwargs, field):
+    with pytest.raises(ValueError, match=field):
+        Plant(PAPER, **kwargs)
 
 
 # --------------------------------------------------------------------------- CLI

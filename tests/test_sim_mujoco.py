@@ -4,19 +4,18 @@ import numpy as np
 import pytest
 
 from traydesign.controllers.base import Hold, Trapezoid
+from traydesign.engine import SimResult, run
+from traydesign.models import hanging_rotation, so3_exp, so3_log
 from traydesign.params import GRAVITY, preset
-from traydesign.sim import so3_exp
-from traydesign.fastest import hanging_rotation
-from traydesign.sim import so3_log
-from traydesign.sim_mujoco import (CREEP_TOLERANCE, NUMERICS, TIMESTEP, MujocoPlant, MujocoResult, Numerics,
-                                   creep_bound, model_xml, simulate_mujoco, slip_converged)
+from traydesign.sim_mujoco import (CREEP_TOLERANCE, NUMERICS, TIMESTEP, MujocoPlant, Numerics, creep_bound,
+                                   model_xml, simulate_mujoco, slip_converged)
 
 PAPER = preset("paper")
 
 
 def test_hanging_at_rest_ropes_carry_the_weight():
     plant = MujocoPlant(PAPER, "hanging")
-    res = simulate_mujoco(PAPER, Hold(), duration=0.5, dt=0.01, plant=plant)
+    res = run(plant, Hold(), 0.5, 0.01)
     ten = res.tensions[-1]
     assert ten.shape == (PAPER.n_ropes,) and (ten > 0).all()
     np.testing.assert_allclose(ten, ten.mean(), rtol=1e-3)  # symmetric load
@@ -24,7 +23,7 @@ def test_hanging_at_rest_ropes_carry_the_weight():
     force = (ten[:, None] * plant.rope_directions()).sum(axis=0)
     weight = PAPER.combined_body.mass * GRAVITY
     np.testing.assert_allclose(force, [0.0, 0.0, weight], atol=2e-3 * weight)
-    assert res.slip_max_m < 1e-5 and res.swing_deg_max < 0.01
+    assert res.slip_max_m < 1e-5 and res.tray_tilt_deg_max < 0.01
 
 
 @pytest.mark.parametrize("name", ["paper", "bottle"])
@@ -118,9 +117,10 @@ def test_an_offset_object_settles_at_its_hanging_equilibrium():
 def test_save_and_load_round_trip(tmp_path):
     res = simulate_mujoco(PAPER, Hold(), duration=0.05, dt=0.01, meta={"note": "x"})
     res.save(tmp_path / "r.npz")
-    back = MujocoResult.load(tmp_path / "r.npz")
-    np.testing.assert_array_equal(back.tensions, res.tensions)
-    np.testing.assert_array_equal(back.C, res.C)
+    back = SimResult.load(tmp_path / "r.npz")
+    for k in ("tensions", "C", "rotvec", "obj_disp", "obj_yaw"):
+        np.testing.assert_array_equal(getattr(back, k), getattr(res, k))
+    assert back.s_star is None and back.summary() == res.summary()
     assert back.meta["note"] == "x" and back.meta["engine"] == "mujoco"
 
 

@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from traydesign import fastest as F
+from traydesign.planner import PlanRequest, TrayKind, plan
 from traydesign.cli import main
 from traydesign.params import preset
 
@@ -19,7 +19,7 @@ def plans(tmp_path_factory):
     out = {}
     for tray in ("hanging", "static"):
         path = folder / f"{tray}.json"
-        F.plan_fastest(preset("paper", tray=tray), 0.2, tray, a_max=0.5, n=10, accept=False).save(path)
+        plan(PlanRequest(preset("paper", tray=tray), 0.2, TrayKind(tray), a_max=0.5, n=10, accept=False)).save(path)
         out[tray] = str(path)
     return out
 

@@ -105,7 +105,7 @@ def _nominal(system):
 
 def _timed_run(system, plant) -> tuple[np.ndarray, Any]:
     """One nominal run on ``plant``; per-step wall times (s, shape (n,)) and the result."""
-    from .sim import simulate
+    from .engine import run
 
     ctrl, target, _ = _nominal(system)
     stamps = np.zeros(int(round(DURATION / DT)) + 1)
@@ -115,8 +115,8 @@ def _timed_run(system, plant) -> tuple[np.ndarray, Any]:
         stamps[k] = clock()
 
     stamps[0] = clock()
-    # the first interval also holds simulate()'s set-up; it is one sample of 1600
-    res = simulate(system, ctrl, duration=DURATION, dt=DT, plant=plant, target_world=target, progress=stamp)
+    # the first interval also holds run()'s set-up; it is one sample of 1600
+    res = run(plant, ctrl, DURATION, DT, target_world=target, progress=stamp)
     return np.diff(stamps[: len(res.t) + 1]), res
 
 
@@ -173,7 +173,7 @@ def bench_step(cfg: BenchConfig) -> dict[str, Any]:
 
 def _recorded_demands(system, plant) -> list[tuple[np.ndarray, np.ndarray]]:
     """The (w_object, w_total) pairs along one nominal run."""
-    from .sim import simulate
+    from .engine import run
 
     rec: list[tuple[np.ndarray, np.ndarray]] = []
     inner = plant.contact.solve_raw
@@ -185,7 +185,7 @@ def _recorded_demands(system, plant) -> list[tuple[np.ndarray, np.ndarray]]:
     plant.contact.solve_raw = recording
     try:
         ctrl, target, _ = _nominal(system)
-        simulate(system, ctrl, duration=DURATION, dt=DT, plant=plant, target_world=target)
+        run(plant, ctrl, DURATION, DT, target_world=target)
     finally:
         del plant.contact.solve_raw
     return rec
@@ -241,9 +241,10 @@ def bench_nominal(cfg: BenchConfig) -> dict[str, Any]:
 @section("engines")
 def bench_engines(cfg: BenchConfig) -> dict[str, Any]:
     """The nominal run on both engines, alternating, same controller: median and worst wall time."""
+    from .engine import run
     from .params import preset
     from .sim import simulate
-    from .sim_mujoco import MujocoPlant, simulate_mujoco
+    from .sim_mujoco import MujocoPlant
 
     system = preset(cfg.preset)
     plant = MujocoPlant(system, "hanging")
@@ -253,7 +254,7 @@ def bench_engines(cfg: BenchConfig) -> dict[str, Any]:
             ctrl, target, _ = _nominal(system)
             t0 = time.perf_counter()
             if name == "mujoco":
-                simulate_mujoco(system, ctrl, duration=DURATION, dt=DT, plant=plant)
+                run(plant, ctrl, DURATION, DT, target_world=target)
             else:
                 simulate(system, ctrl, duration=DURATION, dt=DT, target_world=target)
             walls[name].append(time.perf_counter() - t0)
@@ -415,17 +416,17 @@ def bench_executors(cfg: BenchConfig) -> dict[str, Any]:
     from .parallel import executor, pmap
 
     rcfg = R.config(False, samples=EXEC_SAMPLES, candidates=[EXEC_CANDIDATE])
-    tasks = [(rcfg, i, *R.sample(rcfg, i), []) for i in range(EXEC_SAMPLES)]
+    tasks = [(rcfg, i, *R.sample(rcfg, i), {}) for i in range(EXEC_SAMPLES)]  # {}: the candidate plays no plan
     per_sample = []
     t0 = time.perf_counter()
     ref = []
     for t in tasks:
         t1 = time.perf_counter()
-        ref.append(R._sample_task(t))
+        ref.append(R.sample_task(t))
         per_sample.append(time.perf_counter() - t1)
     wall1 = time.perf_counter() - t0
     t0 = time.perf_counter()
-    two = pmap(R._sample_task, tasks, jobs=2, progress=False)  # pool start-up included
+    two = pmap(R.sample_task, tasks, jobs=2, progress=False)  # pool start-up included
     wall2 = time.perf_counter() - t0
     t0 = time.perf_counter()
     noop_local = pmap(_noop, range(EXEC_NOOPS), jobs=2, progress=False)
@@ -433,10 +434,10 @@ def bench_executors(cfg: BenchConfig) -> dict[str, Any]:
     t0 = time.perf_counter()
     with executor("dask", jobs=2) as ex:
         startup = time.perf_counter() - t0
-        ex.client.run(R._sample_task, tasks[0])  # every worker imports and warms its caches first (as the
+        ex.client.run(R.sample_task, tasks[0])  # every worker imports and warms its caches first (as the
         # forked pool inherits them)
         t0 = time.perf_counter()
-        dask = pmap(R._sample_task, tasks, progress=False)
+        dask = pmap(R.sample_task, tasks, progress=False)
         wall_dask = time.perf_counter() - t0
         t0 = time.perf_counter()
         noop_dask = pmap(_noop, range(EXEC_NOOPS), progress=False)
@@ -465,7 +466,7 @@ def bench_ocp(cfg: BenchConfig) -> dict[str, Any]:
     """The scoreboard's minimum-time bound (n = 120, v = a = 1) with IPOPT's exact Hessian and
     with L-BFGS, side by side: solve time (s, median of :data:`OCP_PASSES` passes, and the worst),
     iterations and the largest difference of ``T`` (s)."""
-    from .ocp import equivalent_length, min_time_transport
+    from .planner.bounds import equivalent_length, min_time_transport
     from .params import preset
 
     length = equivalent_length(preset(cfg.preset))
@@ -524,7 +525,7 @@ def bench_blas(cfg: BenchConfig) -> dict[str, Any]:
             "blas_ratio_2_over_1": float(np.median(two) / np.median(one))}
 
 
-#: the fastest section's cases: (name, plan_fastest arguments, goal wall s for the block path)
+#: the fastest section's cases: (name, :class:`~traydesign.planner.PlanRequest` fields, goal wall s for the block path)
 FASTEST_CASES = (
     ("nominal", dict(distance=1.0, a_max=3.0), 1.0),
     ("robust4", dict(distance=1.0, a_max=1.0, robust_offset=0.05, directions=4), 10.0),
@@ -533,19 +534,39 @@ FASTEST_CASES = (
 )
 #: IPOPT iterations given to the facet path per solve in the side-by-side (it took > 1,500 s on robust4)
 FASTEST_FACETS_ITER = 150
+FASTEST_BUDGET_S = 120.0  #: CPU s per request and path of a case (a request cut off is "not established")
 FASTEST_SWEEP = 20  #: random requests of the reliability sweep
+FASTEST_SWEEP_BUDGET_S = 60.0  #: CPU s per request of the sweep and of its perturbed re-solves
 FASTEST_PERTURBED = 3  #: of them re-solved from seeds perturbed by 1e-6 (iteration counts compared)
+FASTEST_PERTURBED_SPREAD = 0.3  #: the goal: perturbed iteration counts within this fraction
 
 
-def _timed_plan(system, kw: dict, solver, max_iter: int = 3000) -> dict[str, Any]:
+def _plan_outcome(p) -> str:
+    """accepted | optimal (not replayed) | rejected | infeasible (certified) | not established."""
+    if p.accepted:
+        return "accepted"
+    return p.status if p.status in ("optimal", "rejected", "infeasible") else "not established"
+
+
+def _timed_plan(system, kw: dict, solver, max_iter: int = 3000, budget_s: float | None = FASTEST_BUDGET_S,
+                accept: bool = False, seed_scale: float = 1.0) -> dict[str, Any]:
+    """One request on ``solver`` within ``budget_s`` CPU s: wall and CPU s, outcome, T, iterations,
+    message; a request refused up front: outcome 'refused' and the reason."""
     import time as _t
 
-    from .fastest import plan_fastest
+    from .planner import PlanRequest, TrayKind, plan
 
     t0, c0 = _t.perf_counter(), _t.process_time()
-    p = plan_fastest(system, tray="hanging", accept=False, max_iter=max_iter, solver=solver, **kw)
-    return {"wall_s": _t.perf_counter() - t0, "cpu_s": _t.process_time() - c0, "status": p.status,
-            "T_s": p.T if p.status == "optimal" else None, "iterations": p.iterations}
+    try:
+        p = plan(PlanRequest(system, tray=TrayKind.HANGING, accept=accept, max_iter=max_iter, solver=solver,
+                             budget_s=budget_s, seed_scale=seed_scale, **kw))
+    except ValueError as exc:
+        return {"wall_s": _t.perf_counter() - t0, "cpu_s": _t.process_time() - c0, "outcome": "refused",
+                "status": "refused", "T_s": None, "iterations": 0, "message": str(exc)}
+    return {"wall_s": _t.perf_counter() - t0, "cpu_s": _t.process_time() - c0, "outcome": _plan_outcome(p),
+            "status": p.status, "T_s": p.T if p.status in ("optimal", "rejected") else None,
+            "iterations": p.iterations, "message": p.message, "intervals": int(len(p.accel)),
+            "s_min_simulated": p.s_min_simulated if p.checks else None}
 
 
 def sweep_requests(count: int, seed: int = 0) -> list[dict[str, Any]]:
@@ -564,60 +585,68 @@ def sweep_requests(count: int, seed: int = 0) -> list[dict[str, Any]]:
     return out
 
 
+def _path_summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """Median wall and CPU s over the cases of one path and its worst call."""
+    worst = max(rows, key=lambda r: r["wall_s"])
+    return {"wall_s_median": float(np.median([r["wall_s"] for r in rows])),
+            "cpu_s_median": float(np.median([r["cpu_s"] for r in rows])),
+            "iterations_median": float(np.median([r["iterations"] for r in rows])),
+            "worst_case": worst["case"], "worst_wall_s": worst["wall_s"], "worst_cpu_s": worst["cpu_s"]}
+
+
 @section("fastest")
 def bench_fastest(cfg: BenchConfig) -> dict[str, Any]:
     """The friction-constrained minimum-time planner, paper preset: each case of
     :data:`FASTEST_CASES` by the block path (generator-form forces, block derivatives) and the
     facet path (facet rows, MX derivatives; at most :data:`FASTEST_FACETS_ITER` iterations a
-    solve) side by side -- wall and CPU s, IPOPT iterations, T; then a reliability sweep of
-    :data:`FASTEST_SWEEP` random requests on the block path (each converged, refused up front
-    with a reason, or failed; accepted plans replayed on every planned model), and iteration
-    counts from seeds perturbed by 1e-6 for the first :data:`FASTEST_PERTURBED`."""
-    from .fastest import Solver, plan_fastest
+    solve) side by side, each request within :data:`FASTEST_BUDGET_S` CPU s (cut off: "not
+    established") -- wall and CPU s, IPOPT iterations, T, medians, the worst call and the ratios;
+    then a reliability sweep of :data:`FASTEST_SWEEP` random requests on the block path within
+    :data:`FASTEST_SWEEP_BUDGET_S` each (accepted after the replay of every planned model,
+    refused up front with a reason, certified infeasible, rejected, or not established), and the
+    iteration counts of the first :data:`FASTEST_PERTURBED` accepted ones from seeds scaled by
+    1 +- 1e-6."""
     from .params import preset
+    from .planner import Solver
 
     system = preset(cfg.preset)
     out: dict[str, Any] = {}
+    paths: dict[str, list] = {"blocks": [], "facets": []}
     for name, kw, goal in FASTEST_CASES:
         new = _timed_plan(system, kw, Solver.BLOCKS)
         old = _timed_plan(system, kw, Solver.FACETS, FASTEST_FACETS_ITER)
+        paths["blocks"].append({**new, "case": name})
+        paths["facets"].append({**old, "case": name})
         out[f"fastest_{name}"] = {"blocks": new, "facets": old, "goal_wall_s": goal,
                                   "meets_goal": new["status"] == "optimal" and new["wall_s"] <= goal,
                                   "ratio_wall_facets_over_blocks": old["wall_s"] / new["wall_s"],
+                                  "ratio_cpu_facets_over_blocks": old["cpu_s"] / new["cpu_s"],
                                   "T_difference_s": (None if new["T_s"] is None or old["T_s"] is None
                                                      else new["T_s"] - old["T_s"])}
-    sweep = []
-    for kw in sweep_requests(FASTEST_SWEEP):
-        row: dict[str, Any] = {"request": kw}
-        try:
-            import time as _t
-
-            t0 = _t.perf_counter()
-            p = plan_fastest(system, **kw)
-            row.update(outcome="accepted" if p.accepted else p.status, T_s=p.T, iterations=p.iterations,
-                       wall_s=_t.perf_counter() - t0, s_min_simulated=p.s_min_simulated, message=p.message)
-        except ValueError as exc:
-            row.update(outcome="refused", message=str(exc))
-        sweep.append(row)
+    for key, rows in paths.items():
+        out[f"fastest_{key}_summary"] = _path_summary(rows)
+    out["fastest_ratio_median_wall"] = (out["fastest_facets_summary"]["wall_s_median"]
+                                        / out["fastest_blocks_summary"]["wall_s_median"])
+    sweep = [{"request": kw, **_timed_plan(system, kw, Solver.BLOCKS, budget_s=FASTEST_SWEEP_BUDGET_S, accept=True)}
+             for kw in sweep_requests(FASTEST_SWEEP)]
     out["fastest_sweep"] = sweep
-    out["fastest_sweep_accepted"] = sum(r["outcome"] == "accepted" for r in sweep)
-    out["fastest_sweep_refused"] = sum(r["outcome"] == "refused" for r in sweep)
-    out["fastest_sweep_failed"] = len(sweep) - out["fastest_sweep_accepted"] - out["fastest_sweep_refused"]
-    out["fastest_sweep_wall_s_max"] = max((r.get("wall_s", 0.0) for r in sweep), default=0.0)
+    for kind in ("accepted", "refused", "infeasible", "rejected", "not established"):
+        out[f"fastest_sweep_{kind.replace(' ', '_')}"] = sum(r["outcome"] == kind for r in sweep)
+    solved = [r for r in sweep if r["outcome"] != "refused"]
+    out["fastest_sweep_wall_s_median"] = float(np.median([r["wall_s"] for r in solved])) if solved else 0.0
+    out["fastest_sweep_wall_s_max"] = max((r["wall_s"] for r in solved), default=0.0)
+    out["fastest_sweep_cpu_s_max"] = max((r["cpu_s"] for r in solved), default=0.0)
     pert = []
     for r in [r for r in sweep if r["outcome"] == "accepted"][:FASTEST_PERTURBED]:
-        its = [_perturbed_iterations(system, r["request"], eps) for eps in (1e-6, -1e-6)]
+        runs = [_timed_plan(system, r["request"], Solver.BLOCKS, budget_s=FASTEST_SWEEP_BUDGET_S,
+                            seed_scale=1.0 + eps) for eps in (1e-6, -1e-6)]
+        its = [p["iterations"] for p in runs]
+        change = max(abs(i - r["iterations"]) / r["iterations"] for i in its)
         pert.append({"request": r["request"], "iterations": r["iterations"], "perturbed_iterations": its,
-                     "max_relative_change": max(abs(i - r["iterations"]) / r["iterations"] for i in its)})
+                     "perturbed_outcomes": [p["outcome"] for p in runs], "max_relative_change": change,
+                     "within_goal": change <= FASTEST_PERTURBED_SPREAD})
     out["fastest_perturbed"] = pert
     return out
-
-
-def _perturbed_iterations(system, kw: dict, eps: float) -> int:
-    """IPOPT iterations of the block path for ``kw`` with its seed input scaled by ``1 + eps``."""
-    from .fastest import PlanRequest, plan
-
-    return plan(PlanRequest(system, accept=False, seed_scale=1.0 + eps, **kw)).iterations
 
 
 @dataclass(frozen=True)
@@ -665,27 +694,27 @@ class _Echo:
 
 def _estimator_runs(system, case: EstimatorCase, estimator, seeds: int, duration: float):
     """The case's hardware-loop runs with ``estimator`` in the loop: ``(results, task)``, one
-    :class:`~traydesign.sim.SimResult` per seed for a move (the closed loop depends on the
+    :class:`~traydesign.engine.SimResult` per seed for a move (the closed loop depends on the
     noise) and one for a free swing (the base holds still whatever it measures); ``task`` the
-    move's :class:`~traydesign.controllers.candidates.Task` or ``None``."""
+    move's :class:`~traydesign.scoreboard.Task` or ``None``."""
     import math
 
     from .controllers.base import Hold, VelocityCommandLoop
-    from .controllers.candidates import NOISE_STD, ControllerModel, Task, build, wrap_loop
     from .controllers.shaping import MotionLimits
+    from .scoreboard import NOISE_STD, Candidate, ControllerModel, Loop, Task, build, calibrated_start, wrap_loop
     from .sim import simulate
     from .studies import controllers as C
 
     true = system if case.length_ratio == 1 else system.with_(length=system.length * case.length_ratio)
-    rotvec, rest_xy = C.calibrated_start(true, np.array([0.0, math.radians(case.tilt_deg), 0.0]))
+    rotvec, rest_xy = calibrated_start(true, np.array([0.0, math.radians(case.tilt_deg), 0.0]))
     if not case.move:
         loop = VelocityCommandLoop(Hold(), ESTIMATOR_PERIOD)
         return [simulate(true, loop, duration=duration, dt=DT, initial_rotvec=rotvec)], None
     task = Task(case.move, MotionLimits(**C.config()["limits"]), ESTIMATOR_PERIOD)
     out = []
     for seed in range(seeds):
-        ctrl, _ = build(ESTIMATOR_MOVE, task, ControllerModel(system, 1.0, rest_xy))
-        outer, _ = wrap_loop(ctrl, "hardware", task, seed=seed, noise_std=NOISE_STD, estimator=estimator,
+        ctrl, _ = build(Candidate.parse(ESTIMATOR_MOVE), task, ControllerModel(system, 1.0, rest_xy))
+        outer, _ = wrap_loop(ctrl, Loop.HARDWARE, task, seed=seed, noise_std=NOISE_STD, estimator=estimator,
                              latency=ESTIMATOR_LATENCY if case.late else 0)
         out.append(simulate(true, outer, duration=duration, dt=DT, initial_rotvec=rotvec,
                             target_world=task.target_world))
@@ -720,8 +749,8 @@ def _replay(estimator, res, seeds: int, late: bool) -> np.ndarray:
     measurement (:class:`~traydesign.controllers.measurement.Measured`, the 1 mm noise of seeds
     0..seeds-1, the same for every estimator), :data:`ESTIMATOR_LATENCY` periods late if ``late``."""
     from .controllers.base import Observation
-    from .controllers.candidates import NOISE_STD
     from .controllers.measurement import Delayed, Measured
+    from .scoreboard import NOISE_STD
 
     idx = _control_instants(res)
     out = np.zeros((seeds, len(idx), 2))
@@ -751,12 +780,12 @@ def _estimate_errors(t: np.ndarray, v_true: np.ndarray, v_pivot: np.ndarray, v_h
 
 
 def _settle_times(runs, task) -> list[float | None]:
-    """Each run's settle time (s, the scoreboard's :func:`~traydesign.studies.controllers.settle_time`:
+    """Each run's settle time (s, the scoreboard's :func:`~traydesign.scoreboard.settle_time`:
     relative tray speed < 1 cm/s and pivot within 1 cm of ``task``'s target to the end, held
     1 s; ``None`` if never)."""
-    from .studies import controllers as C
+    from .scoreboard import settle_time
 
-    return [C.settle_time(r.t, r.relative_tray_speed(), np.linalg.norm(r.r[:, :2] - task.target_world[:2], axis=1))
+    return [settle_time(r.t, r.relative_tray_speed(), np.linalg.norm(r.r[:, :2] - task.target_world[:2], axis=1))
             for r in runs]
 
 
@@ -764,7 +793,7 @@ def _settle_times(runs, task) -> list[float | None]:
 def bench_estimator(cfg: BenchConfig, seeds: int = ESTIMATOR_SEEDS, duration: float = ESTIMATOR_DURATION,
                     cases: tuple[EstimatorCase, ...] = ESTIMATOR_CASES) -> dict[str, Any]:
     """The tray estimators of the hardware loop side by side on the same runs and noise: the
-    rule's (:func:`~traydesign.controllers.candidates.hardware_estimator`; for a late case also
+    rule's (:func:`~traydesign.scoreboard.hardware_estimator`; for a late case also
     the rule's filter for that latency, ``rule_late``), the previous :data:`HOLT_PREVIOUS` and the
     rule's best holt.  Each case of ``cases`` is simulated (full simulator, 25 Hz
     velocity-controlled base; a move with the rule's estimator in the loop), its true
@@ -774,12 +803,12 @@ def bench_estimator(cfg: BenchConfig, seeds: int = ESTIMATOR_SEEDS, duration: fl
     for a move, the median settle time (s) over the seeds with each estimator in the loop."""
     import math
 
-    from .controllers.candidates import NOISE_STD, hardware_estimator
     from .controllers.measurement import choose_estimator, estimator_from
     from .controllers.mpc import REST_SPEED
     from .controllers.shaping import swing_period
     from .limits import REPEATS, check_count
     from .params import preset
+    from .scoreboard import NOISE_STD, hardware_estimator
 
     check_count("seeds", seeds, REPEATS)
     if not (isinstance(duration, (int, float)) and duration >= ESTIMATOR_MIN_DURATION):
@@ -920,21 +949,29 @@ def format_text(res: dict[str, Any]) -> str:
         lines.append(f"study controllers: {res['controllers_study_s']:.1f} s wall, {res['controllers_study_cpu_s']:.1f} s "
                      f"CPU, {res['controllers_closed_loop_steps']} closed-loop steps in {res['controllers_runs']} runs")
     if "fastest_sweep" in res:
-        lines.append("non-sliding minimum-time plans, block path vs facet path (wall / CPU s, iterations):")
+        lines.append("non-sliding minimum-time plans, block path vs facet path (wall / CPU s, iterations; "
+                     f"each request within {FASTEST_BUDGET_S:g} CPU s):")
         for name, _, _ in FASTEST_CASES:
             c = res[f"fastest_{name}"]
             b, f = c["blocks"], c["facets"]
             lines.append(f"  {name:11s} blocks {b['wall_s']:6.1f} / {b['cpu_s']:5.1f} s, {b['iterations']:4d} it, "
-                         f"{b['status']}" + (f" T {b['T_s']:.4f}" if b["T_s"] else "") + f"; facets {f['wall_s']:6.1f} / "
-                         f"{f['cpu_s']:5.1f} s, {f['iterations']:4d} it, {f['status']}"
+                         f"{b['outcome']}" + (f" T {b['T_s']:.4f}" if b["T_s"] else "") + f"; facets {f['wall_s']:6.1f} / "
+                         f"{f['cpu_s']:5.1f} s, {f['iterations']:4d} it, {f['outcome']}"
                          + (f" T {f['T_s']:.4f}" if f["T_s"] else "") + f"; {c['ratio_wall_facets_over_blocks']:.1f}x; "
                          f"goal <= {c['goal_wall_s']:g} s: {'met' if c['meets_goal'] else 'NOT met'}")
-        lines.append(f"  sweep of {len(res['fastest_sweep'])} random requests: {res['fastest_sweep_accepted']} accepted, "
-                     f"{res['fastest_sweep_refused']} refused up front, {res['fastest_sweep_failed']} failed; "
-                     f"worst {res['fastest_sweep_wall_s_max']:.1f} s")
+        for key in ("blocks", "facets"):
+            sm = res[f"fastest_{key}_summary"]
+            lines.append(f"  {key}: median {sm['wall_s_median']:.1f} s wall / {sm['cpu_s_median']:.1f} s CPU, "
+                         f"worst {sm['worst_case']} {sm['worst_wall_s']:.1f} / {sm['worst_cpu_s']:.1f} s")
+        lines.append(f"  median wall ratio facets / blocks: {res['fastest_ratio_median_wall']:.1f}x")
+        lines.append(f"  sweep of {len(res['fastest_sweep'])} random requests (each within {FASTEST_SWEEP_BUDGET_S:g} "
+                     f"CPU s): {res['fastest_sweep_accepted']} accepted, {res['fastest_sweep_refused']} refused up "
+                     f"front, {res['fastest_sweep_infeasible']} infeasible, {res['fastest_sweep_rejected']} rejected, "
+                     f"{res['fastest_sweep_not_established']} not established; median "
+                     f"{res['fastest_sweep_wall_s_median']:.1f} s, worst {res['fastest_sweep_wall_s_max']:.1f} s wall")
         for p in res["fastest_perturbed"]:
             lines.append(f"  seed perturbed by +-1e-6: {p['iterations']} -> {p['perturbed_iterations']} iterations "
-                         f"({100 * p['max_relative_change']:.0f} %)")
+                         f"({100 * p['max_relative_change']:.0f} %, goal +-{100 * FASTEST_PERTURBED_SPREAD:.0f} %)")
     if "estimator_rule_choice" in res:
         lines.append(f"tray estimators on the same recorded hardware-loop runs and noise (velocity RMS error, lag, "
                      f"gain): rule {res['estimator_rule_choice']}, for a late measurement {res['estimator_rule_late']}, "

@@ -11,6 +11,7 @@ vectors into the world frame; world z up, ``g = [0, 0, -9.81]``.
 
 from __future__ import annotations
 
+import math
 from functools import lru_cache
 
 import casadi as ca
@@ -215,3 +216,79 @@ def hanging_rotation(system: TraySystem) -> np.ndarray:
     c = system.combined_body.c
     rot, _ = Rotation.align_vectors([[0.0, 0.0, -1.0]], [c / np.linalg.norm(c)])
     return rot.as_matrix()
+
+
+# --------------------------------------------------------------------------- rotations and swing angles
+def so3_exp(phi: np.ndarray) -> np.ndarray:
+    """Rotation matrix ``exp(phi^x)`` (Rodrigues' closed form); ``phi`` shape (3,), rad.
+
+    ``exp(K) = 1 + a K + b K^2`` with ``a = sin(th)/th``, ``b = (1 - cos th)/th^2`` written as
+    ``2 sin^2(th/2)/th^2`` (no cancellation for small angles) and ``K^2 = phi phi^T - th^2 1``;
+    scalar arithmetic, one array allocation (this runs every simulation step).
+    """
+    x, y, z = np.asarray(phi, dtype=float).ravel().tolist()
+    th2 = x * x + y * y + z * z
+    if th2 < 1e-12:  # Taylor terms: exact to round-off below 1e-6 rad
+        a, b = 1.0 - th2 / 6.0, 0.5 - th2 / 24.0
+    elif not th2 < math.inf:  # a diverged state: propagate NaN rather than raise from math.sin
+        return np.full((3, 3), math.nan)
+    else:
+        th = math.sqrt(th2)
+        sh = math.sin(0.5 * th)
+        a, b = math.sin(th) / th, 2.0 * sh * sh / th2
+    bx, by, bz = b * x, b * y, b * z
+    bxy, bxz, byz = bx * y, bx * z, by * z
+    ax, ay, az = a * x, a * y, a * z
+    return np.array([1.0 - by * y - bz * z, bxy - az, bxz + ay,
+                     bxy + az, 1.0 - bx * x - bz * z, byz - ax,
+                     bxz - ay, byz + ax, 1.0 - bx * x - by * y]).reshape(3, 3)
+
+
+def so3_log(C: np.ndarray) -> np.ndarray:
+    """Rotation vector(s) of ``C`` (3, 3) or (N, 3, 3), rad: the inverse of :func:`so3_exp`."""
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_matrix(C).as_rotvec()
+
+
+def so3_exp_rows(rotvecs: np.ndarray) -> np.ndarray:
+    """:func:`so3_exp` of every row of ``rotvecs`` (N, 3), rad: shape (N, 3, 3)."""
+    return np.array([so3_exp(v) for v in rotvecs]) if len(rotvecs) else np.zeros((0, 3, 3))
+
+
+def tray_tilt_rad(C_world_tray: np.ndarray) -> np.ndarray:
+    """Tilt of the tray, rad: the angle between the tray's normal (body z) and world z, for
+    orientations ``C_world_tray`` (..., 3, 3, tray body to world); shape (...).
+
+    ``arccos(C[2, 2])``: 0 for a level tray whatever its yaw.  Not the swing of the CoM or of the
+    rope line (:func:`com_swing_rad`, :func:`tray_line_swing_rad`), which differ from it when the
+    combined CoM is off the tray's axis.
+    """
+    return np.arccos(np.clip(np.asarray(C_world_tray)[..., 2, 2], -1.0, 1.0))
+
+
+def _down_angle(d: np.ndarray):
+    """Angle (rad) of the direction ``d`` (..., 3, world) from straight down (world -z).  One
+    vector is evaluated in scalar arithmetic (NaN for a zero vector), a stack vectorized; the
+    two agree to round-off (amplified by the arccos near zero angle, to about 1e-8 rad)."""
+    if d.ndim == 1:
+        n = float(np.linalg.norm(d))
+        return math.acos(max(-1.0, min(1.0, -d[2] / n))) if n > 0 else math.nan
+    return np.arccos(np.clip(-d[..., 2] / np.linalg.norm(d, axis=-1), -1.0, 1.0))
+
+
+def com_swing_rad(C_world_body: np.ndarray, c_body: np.ndarray):
+    """Swing of a pendulum's CoM, rad: the angle between the pivot-to-CoM direction ``C c``
+    (world frame) and straight down, for orientations ``C_world_body`` ((3, 3) or (N, 3, 3),
+    body to world) and the CoM ``c_body`` (3, body frame at the pivot, m); a float for one
+    orientation, shape (N,) for a stack.  Zero at the hanging equilibrium
+    (:func:`hanging_rotation`) whatever the object's offset."""
+    return _down_angle(np.asarray(C_world_body, dtype=float) @ np.asarray(c_body, dtype=float))
+
+
+def tray_line_swing_rad(r_tray_world: np.ndarray, r_pivot_world: np.ndarray):
+    """Swing of the tray as a camera or motion capture sees it, rad: the angle between the line
+    from the pivot to the tray body's CoM and straight down, for positions ``r_tray_world`` and
+    ``r_pivot_world`` ((3,) or (N, 3), world frame, m); a float for one pair (NaN if the two
+    coincide), shape (N,) for a series."""
+    return _down_angle(np.asarray(r_tray_world, dtype=float) - np.asarray(r_pivot_world, dtype=float))

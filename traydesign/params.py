@@ -370,6 +370,18 @@ def preset(name: str, tray: str = "hanging") -> TraySystem:
 
 
 # --------------------------------------------------------------------------- TOML
+def check_table(name: str, raw: Any, known) -> dict:
+    """``raw`` if it is a table (a dict) whose keys are all in ``known``; else the one-line
+    ``ValueError`` that names the table (``name: must be a table``) or the key
+    (``name.key: unknown key``).  Every input file's tables go through it."""
+    if not isinstance(raw, dict):
+        raise ValueError(f"{name}: must be a table")
+    for key in raw:
+        if key not in known:
+            raise ValueError(f"{name}.{key}: unknown key")
+    return raw
+
+
 def to_dict(system: TraySystem) -> dict[str, Any]:
     d = asdict(system)
     d["object"] = d.pop("obj")
@@ -386,13 +398,7 @@ def from_dict(data: dict[str, Any], strict: bool = False) -> TraySystem:
     sections = {"tray": Tray, "object": TrayObject}
     kwargs: dict[str, Any] = {}
     for sec, cls in sections.items():
-        raw = data.pop(sec, {})
-        if not isinstance(raw, dict):
-            raise ValueError(f"{sec}: expected a table")
-        known = {f.name for f in fields(cls)}
-        for key in raw:
-            if key not in known:
-                raise ValueError(f"{sec}.{key}: unknown key")
+        raw = check_table(sec, data.pop(sec, {}), {f.name for f in fields(cls)})
         if sec == "object" and strict:  # a key of the other shape would be silently ignored
             shape = raw.get("shape", TrayObject.shape)
             for other, keys in SHAPE_ONLY_KEYS.items():

@@ -1,8 +1,10 @@
-"""Simulator of the tray + object with a contact-force SOCP at every step (paper Sec. VI).
+"""The rigid-object engine: the tray + object with a contact-force SOCP at every step (paper Sec. VI).
 
-Each step: the controller gives the pivot acceleration ``u`` (world frame); the combined
-3D-pendulum model gives the shared spatial acceleration; the friction-margin problem
-(:mod:`traydesign.contact`) gives ``s*``; then the semi-implicit Lie-Euler scheme::
+:class:`Plant` implements :class:`traydesign.engine.PlantProtocol`; :func:`simulate` builds one
+and runs it with :func:`traydesign.engine.run`.  Each step: the controller gives the pivot
+acceleration ``u`` (world frame); the combined 3D-pendulum model gives the shared spatial
+acceleration; the friction-margin problem (:mod:`traydesign.contact`) gives ``s*``; then the
+semi-implicit Lie-Euler scheme::
 
     r_dot += dt u,   r += dt r_dot,   omega += dt omega_dot,   C = C exp(dt omega^x)
 
@@ -13,49 +15,20 @@ centre of the tray's top surface: the paper's limiting case, no shear for any ``
 
 from __future__ import annotations
 
-import json
-import math
-import time
-from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any, Callable
 
 import casadi as ca
 import numpy as np
 
-from . import __version__, limits
+from . import limits
 from .contact import SOLVER_ERROR, ContactGeometry, make_solver
-from .controllers.base import Controller, Observation
-from .io import atomic_savez, jsonable
-from .models import contact_demand
-from .params import TraySystem, from_dict, skew, to_dict
+from .controllers.base import Controller
+from .engine import Channel, PlantState, SimResult, StepOutput, run
+from .models import contact_demand, so3_exp
+from .params import TraySystem, skew
 
 MODES = ("hanging", "static", "point-mass")
-
-
-def so3_exp(phi: np.ndarray) -> np.ndarray:
-    """Rotation matrix ``exp(phi^x)`` (Rodrigues' closed form); ``phi`` shape (3,), rad.
-
-    ``exp(K) = 1 + a K + b K^2`` with ``a = sin(th)/th``, ``b = (1 - cos th)/th^2`` written as
-    ``2 sin^2(th/2)/th^2`` (no cancellation for small angles) and ``K^2 = phi phi^T - th^2 1``;
-    scalar arithmetic, one array allocation (this runs every simulation step).
-    """
-    x, y, z = np.asarray(phi, dtype=float).ravel().tolist()
-    th2 = x * x + y * y + z * z
-    if th2 < 1e-12:  # Taylor terms: exact to round-off below 1e-6 rad
-        a, b = 1.0 - th2 / 6.0, 0.5 - th2 / 24.0
-    elif not th2 < math.inf:  # a diverged state: propagate NaN rather than raise from math.sin
-        return np.full((3, 3), math.nan)
-    else:
-        th = math.sqrt(th2)
-        sh = math.sin(0.5 * th)
-        a, b = math.sin(th) / th, 2.0 * sh * sh / th2
-    bx, by, bz = b * x, b * y, b * z
-    bxy, bxz, byz = bx * y, bx * z, by * z
-    ax, ay, az = a * x, a * y, a * z
-    return np.array([1.0 - by * y - bz * z, bxy - az, bxz + ay,
-                     bxy + az, 1.0 - bx * x - bz * z, byz - ax,
-                     bxz - ay, byz + ax, 1.0 - bx * x - by * y]).reshape(3, 3)
+_ZERO3 = np.zeros(3)  # the angular acceleration of a rigidly held tray (never written)
 
 
 def lie_euler_step(r: np.ndarray, r_dot: np.ndarray, C: np.ndarray, omega: np.ndarray, u: np.ndarray,
@@ -80,138 +53,15 @@ def lie_euler_step(r: np.ndarray, r_dot: np.ndarray, C: np.ndarray, omega: np.nd
     return r, r_dot, C, omega
 
 
-def so3_log(C: np.ndarray) -> np.ndarray:
-    """Rotation vector(s) of ``C`` (3, 3) or (N, 3, 3): the inverse of :func:`so3_exp`."""
-    from scipy.spatial.transform import Rotation
-
-    return Rotation.from_matrix(C).as_rotvec()
-
-
-@dataclass
-class SimResult:
-    """Time series of one run, N samples at ``t_k = k dt`` (state before step k).
-
-    ``u`` (N, 3, world, m/s^2); ``r``, ``r_dot`` (pivot, world, m, m/s); ``rotvec`` (N, 3, the
-    tray orientation C as a rotation vector, rad); ``omega`` (N, 3, body, rad/s); ``r_tray``,
-    ``v_tray`` (N, 3, world: the tray body's CoM); ``s_star`` (N, N); ``f_contact`` (N, n_c, 3,
-    body, N; NaN where no solve succeeded); ``tensions`` (N, n_a, N; n_a = 0 for a static tray);
-    ``s_star`` is ``-inf`` where the ropes cannot carry the demand and NaN on a solver error.
-    ``final``: ``t``, ``r``, ``r_dot``, ``C``, ``omega``, ``r_tray``, ``v_tray`` after the last
-    step (at a stop on violation: the state at the violating step).  ``meta``: the system,
-    mode, solver, dt, duration, version, ``wall_s``, ``steps``, ``solver_errors`` and whatever
-    the caller added.
-    """
-
-    t: np.ndarray
-    u: np.ndarray
-    r: np.ndarray
-    r_dot: np.ndarray
-    rotvec: np.ndarray
-    omega: np.ndarray
-    r_tray: np.ndarray
-    v_tray: np.ndarray
-    s_star: np.ndarray
-    f_contact: np.ndarray
-    tensions: np.ndarray
-    final: dict[str, np.ndarray]
-    meta: dict[str, Any] = field(default_factory=dict)
-
-    ARRAYS = ("t", "u", "r", "r_dot", "rotvec", "omega", "r_tray", "v_tray", "s_star", "f_contact", "tensions")
-
-    # -- derived --------------------------------------------------------------------
-    @property
-    def s_min(self) -> float:
-        """Smallest friction margin along the run (N); ``nan`` if no solve succeeded."""
-        s = self.s_star[np.isfinite(self.s_star) | (self.s_star == -np.inf)]
-        return float(np.min(s)) if s.size else math.nan
-
-    @property
-    def t_fail(self) -> float | None:
-        """First time with ``s* < 0`` (s), or ``None``."""
-        bad = np.nonzero(self.s_star < 0)[0]
-        return float(self.t[bad[0]]) if bad.size else None
-
-    @property
-    def target_world(self) -> np.ndarray | None:
-        tgt = self.meta.get("target_world")
-        return None if tgt is None else np.asarray(tgt, dtype=float)
-
-    @property
-    def pivot_error_final(self) -> float | None:
-        """Horizontal distance of the final pivot position from the target (m)."""
-        tgt = self.target_world
-        if tgt is None:
-            return None
-        return float(np.linalg.norm((self.final["r"] - tgt)[:2]))
-
-    @property
-    def tray_speed_final(self) -> float:
-        """Final speed of the tray CoM, world frame (m/s)."""
-        return float(np.linalg.norm(self.final["v_tray"]))
-
-    def relative_tray_speed(self) -> np.ndarray:
-        """Speed of the tray CoM relative to the pivot, shape (N,), m/s."""
-        return np.linalg.norm(self.v_tray - self.r_dot, axis=1)
-
-    def settling_time(self, t_from: float, threshold: float = 0.01) -> float | None:
-        """First time ``>= t_from`` from which the tray's speed relative to the pivot stays
-        below ``threshold`` (m/s) to the end of the run; ``None`` if never."""
-        return settling_time(self.t, self.relative_tray_speed(), t_from, threshold)
-
-    @property
-    def solver_errors(self) -> int:
-        """Steps whose friction problem the solver failed on (their ``s_star`` is NaN)."""
-        return int(self.meta.get("solver_errors", int(np.isnan(self.s_star).sum())))
-
-    @property
-    def margin_established(self) -> bool:
-        """``True`` when every step's friction problem was solved: only then is :attr:`s_min` the
-        run's margin (a failed solve could hide a violation)."""
-        return self.solver_errors == 0
-
-    def summary(self) -> dict[str, Any]:
-        return {"s_min": self.s_min, "t_fail": self.t_fail, "margin_established": self.margin_established,
-                "pivot_error_final": self.pivot_error_final,
-                "tray_speed_final": self.tray_speed_final, "steps": int(len(self.t)),
-                "wall_s": self.meta.get("wall_s")}
-
-    # -- storage ----------------------------------------------------------------------
-    def save(self, path: str | Path) -> None:
-        """npz of the series, with the metadata (parameters, version) as embedded JSON."""
-        arrays = {k: getattr(self, k) for k in self.ARRAYS}
-        arrays.update({f"final_{k}": v for k, v in self.final.items()})
-        arrays["meta_json"] = np.array(json.dumps(jsonable(self.meta)))
-        atomic_savez(Path(path), **arrays)
-
-    @classmethod
-    def load(cls, path: str | Path) -> "SimResult":
-        with np.load(Path(path), allow_pickle=False) as z:
-            data = {k: z[k] for k in z.files}
-        meta = json.loads(str(data.pop("meta_json")))
-        final = {k[6:]: data.pop(k) for k in list(data) if k.startswith("final_")}
-        return cls(**{k: data[k] for k in cls.ARRAYS}, final=final, meta=meta)
-
-    @property
-    def system(self) -> TraySystem:
-        return from_dict(self.meta["system"])
-
-
-def settling_time(t: np.ndarray, rel_speed: np.ndarray, t_from: float, threshold: float = 0.01) -> float | None:
-    """First time ``>= t_from`` of ``t`` (N,) from which ``rel_speed`` (N,) stays below
-    ``threshold`` to the end; ``None`` if never."""
-    idx = np.nonzero(t >= t_from - 1e-9)[0]
-    if not idx.size:
-        return None
-    above = np.nonzero(rel_speed[idx] >= threshold)[0]
-    if not above.size:
-        return float(t[idx[0]])
-    k = idx[above[-1]] + 1
-    return float(t[k]) if k < len(t) else None
-
-
 class Plant:
     """The tray + object as the simulator integrates it: bodies, contact geometry, the contact
-    solver and the compiled-once ``contact_demand`` Function for one system and mode.
+    solver and the compiled-once ``contact_demand`` Function for one system and mode; the
+    rigid-object engine of :class:`traydesign.engine.PlantProtocol` (its state: the pivot
+    ``r``, ``r_dot`` (world), the tray's ``C`` and ``omega`` (tray frame)).
+
+    Each :meth:`step` records ``s_star`` (the friction margin, N) and the contact solution
+    ``[f_contact (3 n_c, tray frame), tensions (n_a)]`` (N; NaN where no solve succeeded), and
+    violates the rigid model when ``s* < 0``.
 
     The demand Function is evaluated through CasADi's buffer interface: its one flat input
     ``z = [C (column-major, 9), omega (3), r_dot (3, pivot velocity, world), u (3)]`` and output
@@ -251,6 +101,12 @@ class Plant:
         self.c_tray = tray.c
         # C [c, -c^x] gives the tray offset C c and the map omega -> C (omega x c) in one product
         self._kin = np.column_stack([self.c_tray, -skew(self.c_tray)])
+        self.stepped = (Channel("s_star", (), np.nan), Channel("contact", (self.geometry.n_forces,), np.nan))
+        self.reset(None, None)
+
+    engine = "traydesign"
+    observed: tuple[Channel, ...] = ()
+    keeps_matrices = False  #: the record is the rotation vectors (3 numbers a sample)
 
     def __getstate__(self):  # rebuilt from its arguments in another process
         return {"args": (self.system, self.mode, self.solver_name, self.geometry.cone, self.geometry.facets)}
@@ -286,27 +142,54 @@ class Plant:
         P = C.dot(self._kin)
         return r + P[:, 0], r_dot + P[:, 1:].dot(omega)
 
+    # -- the engine protocol (traydesign.engine) ----------------------------------------
+    def prepare(self, dt: float, n_steps: int) -> None:
+        """``dt`` must resolve the swing (:func:`check_dt_resolves_swing`)."""
+        check_dt_resolves_swing(self.system, self.mode, dt)
 
-def _positive(name: str, val) -> float:
-    if isinstance(val, bool):
-        raise ValueError(f"{name} must be a positive number, got {val!r}")
-    try:
-        f = float(val)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a positive number, got {val!r}") from None
-    if not (math.isfinite(f) and f > 0):
-        raise ValueError(f"{name} must be a positive number, got {val}")
-    return f
+    def reset(self, initial_rotvec: np.ndarray | None, initial_omega_body: np.ndarray | None,
+              rest_rotvec: np.ndarray | None = None) -> None:
+        """The pivot at the origin at rest; ``C = exp(initial_rotvec) exp(rest_rotvec)`` (either
+        factor 1 when not given), ``omega = initial_omega_body`` (default 0); a static tray
+        stays level and at rest.  (The rigid model needs no settling: any orientation is a
+        start.)"""
+        rotate = not self.static
+        self.r, self.r_dot = np.zeros(3), np.zeros(3)
+        C = None if rest_rotvec is None else so3_exp(rest_rotvec)
+        if initial_rotvec is not None:
+            C = so3_exp(initial_rotvec) if C is None else so3_exp(initial_rotvec) @ C
+        self.C = C if (C is not None and rotate) else np.eye(3)
+        self.omega = initial_omega_body if (initial_omega_body is not None and rotate) else np.zeros(3)
+        self.solver_errors, self.first_solver_error = 0, None
 
+    def observe(self) -> PlantState:
+        r, rd, C, w = self.r, self.r_dot, self.C, self.omega
+        r_tray, v_tray = self.tray_state(r, rd, C, w)
+        return PlantState(r, rd, C, w, r_tray, v_tray)
 
-def _vec3(name: str, val) -> np.ndarray:
-    try:
-        a = np.asarray(val, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be 3 numbers, got {val!r}") from None
-    if a.shape != (3,) or not np.isfinite(a).all():
-        raise ValueError(f"{name} must be 3 finite numbers, got {val!r}")
-    return a.copy()
+    def step(self, t: float, u_world: np.ndarray, dt: float) -> StepOutput:
+        """The demand and the friction-margin problem at the current state, then one
+        :func:`lie_euler_step`."""
+        r, rd, C, w = self.r, self.r_dot, self.C, self.omega
+        out = self.eval_demand(C, w, rd, u_world)
+        s, x, status, msg = self.contact.solve_raw(out[6:12], out[12:18])
+        if x is None and status == SOLVER_ERROR:
+            self.solver_errors += 1
+            if self.first_solver_error is None:
+                self.first_solver_error = f"t = {t:g} s: {msg}"
+        rotate = not self.static
+        self.r, self.r_dot, self.C, self.omega = lie_euler_step(r, rd, C, w, u_world,
+                                                                out[0:3] if rotate else _ZERO3, dt, rotate)
+        return StepOutput((s, x), s < 0)
+
+    def describe(self) -> dict[str, Any]:
+        return {"solver": self.solver_name, "cone": self.geometry.cone, "facets": int(self.geometry.facets),
+                "solver_errors": self.solver_errors, "first_solver_error": self.first_solver_error}
+
+    def fields(self, recorded: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        X, nc = recorded["contact"], self.geometry.n_c
+        return {"s_star": recorded["s_star"], "f_contact": X[:, : 3 * nc].reshape(len(X), nc, 3),
+                "tensions": X[:, 3 * nc:]}
 
 
 def check_dt_resolves_swing(system: TraySystem, mode: str, dt: float) -> None:
@@ -318,119 +201,20 @@ def check_dt_resolves_swing(system: TraySystem, mode: str, dt: float) -> None:
 
 
 def simulate(system: TraySystem, controller: Controller, duration: float = 16.0, dt: float = 0.01,
-             mode: str = "hanging", solver: str = "clarabel", cone: str = "soc", facets: int = 8,
-             stop_on_violation: bool = False, initial_rotvec: np.ndarray | None = None,
-             initial_omega_body: np.ndarray | None = None, target_world: np.ndarray | None = None,
-             progress: Callable[[int, int], None] | None = None, plant: Plant | None = None,
+             mode: str = "hanging", solver: str = "clarabel", *, initial_rotvec: np.ndarray | None = None,
+             initial_omega_body: np.ndarray | None = None, rest_rotvec: np.ndarray | None = None,
+             target_world: np.ndarray | None = None,
+             stop_on_violation: bool = False, progress: Callable[[int, int], None] | None = None,
              meta: dict[str, Any] | None = None) -> SimResult:
-    """Run ``controller`` on the tray for ``duration`` seconds with step ``dt``.
+    """Run ``controller`` on a new :class:`Plant` of ``system`` in ``mode`` with the contact
+    ``solver`` (``'clarabel'``, the fast path, or ``'cvxpy'``, the reference) for ``duration`` s
+    with step ``dt``: :func:`traydesign.engine.run` (see it for the other arguments).  To reuse a
+    built plant, or for the pyramid friction cone, build the :class:`Plant` and call ``run``.
 
-    Starts from the pivot at the origin at rest, ``C = 1``, ``omega = 0`` (unless
-    ``initial_rotvec``/``initial_omega_body`` are given).  Each step: observe, ``u =
-    controller(t, obs)``, the shared acceleration and the demanded wrenches
-    (:meth:`Plant.eval_demand`), the friction-margin problem, then :func:`lie_euler_step`.
-
-    Parameters
-    ----------
-    system : TraySystem
-    controller : Controller
-        ``reset()`` is called once before the first step; ``__call__(t, obs)`` must return
-        the pivot acceleration, world frame, shape (3,), m/s^2.  The observation holds copies of
-        the state, so a controller cannot change it.
-    duration, dt : float
-        Seconds; ``round(duration / dt)`` steps.
-    mode : {'hanging', 'static', 'point-mass'}
-    solver : {'clarabel', 'cvxpy'}
-        Contact solver: the fast path or the CVXPY reference.
-    cone : {'soc', 'pyramid'}, facets : int
-        Friction model (the pyramid is an inscribed ``facets``-sided LP approximation).
-    stop_on_violation : bool
-        Stop after the first step with ``s* < 0`` (the object would start to slide, so the
-        rigid model is no longer valid); ``final`` is then the state at that step.
-    initial_rotvec, initial_omega_body : array (3,), optional
-        Initial tray orientation (rotation vector, rad) and body angular velocity (rad/s);
-        ignored for the static tray.
-    target_world : array (3,), optional
-        Desired final pivot position, for :attr:`SimResult.pivot_error_final`.
-    progress : callable(k, n), optional
-        Called after each step with the steps done and the total.
-    plant : Plant, optional
-        Reuse a built plant (then ``mode``, ``solver``, ``cone``, ``facets`` are the plant's).
-    meta : dict, optional
-        Extra metadata stored with the result.
+    ``mode``: ``'hanging'``, ``'static'`` or ``'point-mass'``.  ``stop_on_violation``: stop
+    after the first step with ``s* < 0`` (the object would start to slide, so the rigid model
+    is no longer valid).
     """
-    duration, dt = _positive("duration", duration), _positive("dt", dt)
-    if dt > duration:
-        raise ValueError(f"dt must not exceed duration ({dt} > {duration})")
-    n = limits.steps("duration", duration, dt)
-    check_dt_resolves_swing(system, plant.mode if plant is not None else mode, dt)
-    if plant is None:
-        plant = Plant(system, mode, solver, cone, facets)
-    elif plant.system != system:
-        raise ValueError("plant: built for a different system")
-    x0 = None if initial_rotvec is None else _vec3("initial_rotvec", initial_rotvec)
-    w0 = None if initial_omega_body is None else _vec3("initial_omega_body", initial_omega_body)
-    tgt = None if target_world is None else _vec3("target_world", target_world)
-    g = plant.geometry
-    nx = g.n_forces
-    T = np.arange(n) * dt
-    U, R, RD, W, RT, VT = (np.zeros((n, 3)) for _ in range(6))
-    CS = np.zeros((n, 3, 3))
-    S = np.full(n, np.nan)
-    X = np.full((n, nx), np.nan)  # [f_contact (3 n_c), tensions (n_a)] per step
-    r, rd = np.zeros(3), np.zeros(3)
-    rotate = not plant.static
-    C = so3_exp(x0) if (x0 is not None and rotate) else np.eye(3)
-    w = w0 if (w0 is not None and rotate) else np.zeros(3)
-    zero3 = np.zeros(3)
-    solve_raw, eval_demand, tray_state = plant.contact.solve_raw, plant.eval_demand, plant.tray_state
-    n_err, first_err = 0, None
-    controller.reset()
-    wall0 = time.perf_counter()
-    k_end = n
-    for k in range(n):
-        t = k * dt  # == T[k], as a Python float
-        r_tray, v_tray = tray_state(r, rd, C, w)
-        # stored before the controller runs; it gets copies, so it cannot touch the state
-        R[k], RD[k], W[k], RT[k], VT[k], CS[k] = r, rd, w, r_tray, v_tray, C
-        u = controller(t, Observation(t, r.copy(), rd.copy(), r_tray, v_tray))
-        try:
-            u = np.asarray(u, dtype=float)
-        except (TypeError, ValueError):
-            raise ValueError(f"controller: must return 3 numbers, got {u!r} at t = {t:g} s") from None
-        if u.shape != (3,):
-            raise ValueError(f"controller: must return shape (3,), got {u.shape} at t = {t:g} s")
-        out = eval_demand(C, w, rd, u)
-        s, x, status, msg = solve_raw(out[6:12], out[12:18])
-        U[k], S[k] = u, s
-        if x is not None:
-            X[k] = x
-        elif status == SOLVER_ERROR:
-            if not np.isfinite(u).all():  # checked here only: a non-finite u shows up as this error
-                raise ValueError(f"controller: returned a non-finite acceleration {u} at t = {t:g} s")
-            n_err += 1
-            if first_err is None:
-                first_err = f"t = {t:g} s: {msg}"
-        if progress is not None:
-            progress(k + 1, n)
-        if stop_on_violation and s < 0:
-            k_end = k + 1
-            break
-        r, rd, C, w = lie_euler_step(r, rd, C, w, u, out[0:3] if rotate else zero3, dt, rotate)
-    wall = time.perf_counter() - wall0
-    t_final = k_end * dt if k_end == n else float(T[k_end - 1])
-    r_tray, v_tray = tray_state(r, rd, C, w)
-    final = {"t": np.array(t_final), "r": np.array(r), "r_dot": np.array(rd), "C": np.array(C),
-             "omega": np.array(w), "r_tray": r_tray, "v_tray": v_tray}
-    md = {"system": to_dict(system), "mode": plant.mode, "dt": dt, "duration": duration,
-          "solver": plant.solver_name, "cone": g.cone, "facets": int(g.facets), "version": __version__,
-          "wall_s": wall, "steps": k_end, "stopped_on_violation": bool(k_end < n),
-          "solver_errors": n_err, "first_solver_error": first_err,
-          "target_world": None if tgt is None else [float(v) for v in tgt]}
-    md.update(meta or {})
-    sl = slice(0, k_end)
-    nc = g.n_c
-    FC = X[sl, : 3 * nc].reshape(k_end, nc, 3)
-    TEN = X[sl, 3 * nc:]
-    RV = so3_log(CS[sl]) if k_end else np.zeros((0, 3))
-    return SimResult(T[sl], U[sl], R[sl], RD[sl], RV, W[sl], RT[sl], VT[sl], S[sl], FC, TEN, final, md)
+    return run(Plant(system, mode, solver), controller, duration, dt, initial_rotvec=initial_rotvec,
+               initial_omega_body=initial_omega_body, rest_rotvec=rest_rotvec, target_world=target_world,
+               stop_on_violation=stop_on_violation, progress=progress, meta=meta)

@@ -1,12 +1,13 @@
 """A second physics engine: the tray, its ropes and the object as a MuJoCo contact model.
 
-:func:`simulate_mujoco` runs any controller of the protocol in
-:mod:`traydesign.controllers.base` (``reset()``, ``__call__(t, obs) -> u``, the pivot
-acceleration in the world frame) on a MuJoCo model built from a :class:`~traydesign.params.TraySystem`
-by :func:`model_xml`.  Unlike :func:`traydesign.sim.simulate`, which holds the object rigidly and
+:class:`MujocoPlant` implements :class:`traydesign.engine.PlantProtocol` on a MuJoCo model
+built from a :class:`~traydesign.params.TraySystem` by :func:`model_xml`; :func:`simulate_mujoco`
+runs any controller of :mod:`traydesign.controllers.base` on it with
+:func:`traydesign.engine.run`, into the same :class:`~traydesign.engine.SimResult` as the
+rigid-object engine.  Unlike :func:`traydesign.sim.simulate`, which holds the object rigidly and
 reports the friction margin ``s*``, MuJoCo lets the object slide and tip: the result records the
-object's displacement relative to the tray (position in the tray's plane and yaw), the tray's
-swing and the rope tensions.
+object's displacement relative to the tray (``obj_disp``, ``obj_yaw``: position in the tray's
+plane and yaw), the tray's swing and the rope tensions.
 
 The model
 ---------
@@ -68,15 +69,15 @@ world at rest, origin at the pivot), as :mod:`traydesign.sim`.
 from __future__ import annotations
 
 import math
-import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Callable
 
 import numpy as np
 
-from . import __version__
-from .controllers.base import Controller, Observation
-from .params import G_WORLD, RigidBody, TraySystem, to_dict
+from .controllers.base import Controller
+from .engine import Channel, PlantState, SimResult, StepOutput, run
+from .models import so3_exp
+from .params import G_WORLD, RigidBody, TraySystem
 
 MODES = ("hanging", "static")
 TIMESTEP = 2.5e-4  #: s, MuJoCo step (slip converged: see the module docstring)
@@ -198,99 +199,19 @@ def creep_bound(system: TraySystem, numerics: Numerics | None = None) -> float:
     return float(system.mu * np.linalg.norm(G_WORLD) * (tau * zeta) ** 2)
 
 
-# --------------------------------------------------------------------------- result
-def tilt_angle(C: np.ndarray) -> np.ndarray:
-    """Swing angle (rad) of orientations ``C`` (..., 3, 3): the tray normal's angle from world z."""
-    return np.arccos(np.clip(np.asarray(C)[..., 2, 2], -1.0, 1.0))
-
-
-@dataclass
-class MujocoResult:
-    """Time series of a MuJoCo run, one row per control step (``N`` rows), world frame unless
-    said: ``t`` (N,) s; ``u`` (N, 3) pivot acceleration; ``r``/``r_dot`` (N, 3) pivot;
-    ``r_tray``/``v_tray`` (N, 3) tray CoM; ``C`` (N, 3, 3) tray orientation (world from tray);
-    ``omega`` (N, 3) tray angular velocity, tray frame, rad/s; ``obj_disp`` (N, 3) the object's
-    displacement from its settled place, tray frame, m; ``obj_yaw`` (N,) its rotation about the
-    tray normal, rad; ``tensions`` (N, n_ropes) N (empty for the static tray)."""
-
-    t: np.ndarray
-    u: np.ndarray
-    r: np.ndarray
-    r_dot: np.ndarray
-    r_tray: np.ndarray
-    v_tray: np.ndarray
-    C: np.ndarray
-    omega: np.ndarray
-    obj_disp: np.ndarray
-    obj_yaw: np.ndarray
-    tensions: np.ndarray
-    meta: dict[str, Any] = field(default_factory=dict)
-
-    @property
-    def slip(self) -> np.ndarray:
-        """Distance of the object from its initial place in the tray's plane, (N,), m."""
-        return np.linalg.norm(self.obj_disp[:, :2], axis=1)
-
-    @property
-    def slip_max_m(self) -> float:
-        return float(np.max(self.slip)) if len(self.t) else 0.0
-
-    @property
-    def yaw_max_rad(self) -> float:
-        return float(np.max(np.abs(self.obj_yaw))) if len(self.t) else 0.0
-
-    @property
-    def swing(self) -> np.ndarray:
-        """Swing angle of the tray, (N,), rad."""
-        return tilt_angle(self.C)
-
-    @property
-    def swing_deg_max(self) -> float:
-        return float(np.degrees(np.max(self.swing))) if len(self.t) else 0.0
-
-    def settling_time(self, t_from: float, threshold: float = 0.01) -> float | None:
-        """As :meth:`traydesign.sim.SimResult.settling_time` (tray CoM speed relative to the pivot)."""
-        from .sim import settling_time
-
-        return settling_time(self.t, np.linalg.norm(self.v_tray - self.r_dot, axis=1), t_from, threshold)
-
-    def pivot_error_final(self, target_world) -> float | None:
-        """Horizontal distance of the last pivot position from ``target_world`` (m)."""
-        if target_world is None or not len(self.t):
-            return None
-        return float(np.linalg.norm((self.r[-1] - np.asarray(target_world, dtype=float))[:2]))
-
-    ARRAYS = ("t", "u", "r", "r_dot", "r_tray", "v_tray", "C", "omega", "obj_disp", "obj_yaw", "tensions")
-
-    def save(self, path) -> None:
-        """npz of the series with the metadata as embedded JSON (as :meth:`SimResult.save`)."""
-        import json
-        from pathlib import Path
-
-        from .io import atomic_savez, jsonable
-
-        arrays = {k: getattr(self, k) for k in self.ARRAYS}
-        arrays["meta_json"] = np.array(json.dumps(jsonable(self.meta)))
-        atomic_savez(Path(path), **arrays)
-
-    @classmethod
-    def load(cls, path) -> "MujocoResult":
-        import json
-        from pathlib import Path
-
-        with np.load(Path(path), allow_pickle=False) as z:
-            data = {k: z[k] for k in z.files}
-        return cls(**{k: data[k] for k in cls.ARRAYS}, meta=json.loads(str(data["meta_json"])))
-
-    def summary(self) -> dict[str, Any]:
-        return {"object_slip_max_m": self.slip_max_m, "object_yaw_max_rad": self.yaw_max_rad,
-                "swing_deg_max": self.swing_deg_max, "tray_speed_final": float(np.linalg.norm(self.v_tray[-1])),
-                "steps": int(len(self.t)), "wall_s": self.meta.get("wall_s")}
-
-
 # --------------------------------------------------------------------------- engine
 class MujocoPlant:
-    """The compiled MuJoCo model of one system and mode, with its data and the ids it reads."""
+    """The compiled MuJoCo model of one system and mode, with its data and the ids it reads; the
+    MuJoCo engine of :class:`traydesign.engine.PlantProtocol`.
+
+    The pivot's own trajectory (world frame) is integrated exactly with ``u`` held over each
+    control step; each :meth:`observe` records the object's displacement and yaw in the tray
+    frame and the rope tensions.
+    """
+
+    engine = "mujoco"
+    stepped: tuple[Channel, ...] = ()
+    keeps_matrices = True  #: the tilt the studies report is that of MuJoCo's own matrices
 
     def __init__(self, system: TraySystem, mode: str = "hanging", numerics: Numerics | None = None):
         import mujoco
@@ -307,14 +228,19 @@ class MujocoPlant:
         self.n_ropes = system.n_ropes if self.hanging else 0
         self._limit_tendon = int(mujoco.mjtConstraint.mjCNSTR_LIMIT_TENDON)
         self._vel = np.zeros(6)
+        self.observed = (Channel("obj_disp", (3,)), Channel("obj_yaw"), Channel("tensions", (self.n_ropes,)))
+        self._n_sub = 1
+        self.r, self.r_dot = np.zeros(3), np.zeros(3)
 
     def reset(self, initial_rotvec: np.ndarray | None = None, initial_omega_body: np.ndarray | None = None,
               rest_rotvec: np.ndarray | None = None) -> None:
         """Settle for :data:`SETTLE_S` under gravity, then (hanging tray) turn tray and object
-        rigidly about the pivot by ``initial_rotvec`` and give both ``initial_omega_body``.
-        ``rest_rotvec`` (hanging tray): the orientation the two settle in (default level), the
-        hanging equilibrium of an offset object, where the settling does not start a swing."""
+        rigidly about the pivot by ``initial_rotvec`` and give both ``initial_omega_body``; the
+        pivot at the origin at rest.  ``rest_rotvec`` (hanging tray): the orientation the two
+        settle in (default level), the hanging equilibrium of an offset object, where the
+        settling does not start a swing."""
         mj, m, d = self._mj, self.model, self.data
+        self.r, self.r_dot = np.zeros(3), np.zeros(3)
         mj.mj_resetData(m, d)
         m.opt.gravity[:] = G_WORLD
         if self.hanging and rest_rotvec is not None:
@@ -330,8 +256,6 @@ class MujocoPlant:
     def _turn(self, rotvec: np.ndarray | None, omega_body: np.ndarray | None) -> None:
         """Turn tray and object rigidly about the pivot by ``rotvec`` (rad) and set both to the
         angular velocity ``omega_body`` (tray frame after the turn, rad/s; ``None``: zero)."""
-        from .sim import so3_exp
-
         mj, d = self._mj, self.data
         Rm = so3_exp(np.zeros(3) if rotvec is None else np.asarray(rotvec, float))
         w_world = Rm @ (np.zeros(3) if omega_body is None else np.asarray(omega_body, float))
@@ -358,11 +282,43 @@ class MujocoPlant:
         Ro = d.xmat[self.obj_id].reshape(3, 3)
         return C.T @ (d.xpos[self.obj_id] - p_t), C.T @ Ro
 
-    def step(self, u_world: np.ndarray, n_sub: int) -> None:
-        """``n_sub`` MuJoCo steps with the pivot acceleration ``u_world`` held."""
+    def advance(self, u_world: np.ndarray, n_sub: int) -> None:
+        """``n_sub`` MuJoCo steps with the pivot acceleration ``u_world`` held (the model in the
+        pivot's frame: gravity ``g - u``)."""
         mj, m, d = self._mj, self.model, self.data
         m.opt.gravity[:] = G_WORLD - u_world
         mj.mj_step(m, d, nstep=n_sub)
+
+    # -- the engine protocol (traydesign.engine) ----------------------------------------
+    def prepare(self, dt: float, n_steps: int) -> None:
+        """``dt`` a multiple of the MuJoCo timestep; at most :data:`MAX_STEPS` MuJoCo steps."""
+        n_sub = control_steps(dt, self.numerics.timestep)
+        if n_steps * n_sub > MAX_STEPS:
+            raise ValueError(f"duration: {n_steps * n_sub} MuJoCo steps exceed the limit of {MAX_STEPS}")
+        self._n_sub = n_sub
+
+    def observe(self) -> PlantState:
+        """The world-frame state: the pivot's, plus the pivot-frame state of :meth:`read`."""
+        s = self.read()
+        r, rd = self.r, self.r_dot
+        return PlantState(r, rd, s["C"], s["omega"], r + s["p_tray"], rd + s["v_tray"],
+                          (s["obj_disp"], s["obj_yaw"], s["tensions"]))
+
+    def step(self, t: float, u_world: np.ndarray, dt: float) -> StepOutput:
+        """``dt / timestep`` MuJoCo steps, the pivot integrated exactly for ``u`` held."""
+        self.advance(u_world, self._n_sub)
+        r, rd = self.r, self.r_dot
+        self.r = r + rd * dt + 0.5 * u_world * dt * dt
+        self.r_dot = rd + u_world * dt
+        return StepOutput()
+
+    def describe(self) -> dict[str, Any]:
+        num = self.numerics
+        return {"timestep": num.timestep, "contact_solref": list(num.contact_solref),
+                "rope_solref": list(num.rope_solref)}
+
+    def fields(self, recorded: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        return dict(recorded)
 
     def read(self) -> dict[str, np.ndarray]:
         """The state in the pivot frame: tray CoM position/velocity, orientation, body angular
@@ -404,7 +360,8 @@ class MujocoPlant:
         return -a / np.linalg.norm(a, axis=1, keepdims=True)
 
 
-def _control_steps(dt: float, timestep: float = TIMESTEP) -> int:
+def control_steps(dt: float, timestep: float = TIMESTEP) -> int:
+    """MuJoCo steps per control step ``dt`` (s); ``ValueError`` unless a positive whole number."""
     n_sub = dt / timestep
     if abs(n_sub - round(n_sub)) > 1e-6 or round(n_sub) < 1:
         raise ValueError(f"dt must be a positive multiple of the MuJoCo timestep {timestep:g} s, got {dt}")
@@ -412,85 +369,18 @@ def _control_steps(dt: float, timestep: float = TIMESTEP) -> int:
 
 
 def simulate_mujoco(system: TraySystem, controller: Controller, duration: float = 16.0, dt: float = 0.01,
-                    mode: str = "hanging", initial_rotvec: np.ndarray | None = None,
-                    initial_omega_body: np.ndarray | None = None, rest_rotvec: np.ndarray | None = None,
-                    progress: Callable[[int, int], None] | None = None, plant: MujocoPlant | None = None,
-                    meta: dict[str, Any] | None = None, numerics: Numerics | None = None) -> MujocoResult:
-    """Run ``controller`` on the MuJoCo model of ``system`` for ``duration`` s.
-
-    Same protocol and start as :func:`traydesign.sim.simulate`: the pivot at the origin at rest,
-    every ``dt`` the controller gets an :class:`Observation` (world frame) and returns the pivot
-    acceleration (world, m/s^2, shape (3,)), held for ``dt`` (``dt / timestep`` MuJoCo steps).
-
-    Parameters
-    ----------
-    system : TraySystem
-    controller : Controller
-    duration, dt : float
-        s; ``dt`` a multiple of the timestep; at most :data:`MAX_STEPS` MuJoCo steps.
-    mode : {'hanging', 'static'}
-    initial_rotvec, initial_omega_body : array (3,), optional
-        Initial tray orientation (rotation vector, rad) and angular velocity (tray frame, rad/s),
-        applied to tray and object together after they settled; hanging tray only.
-    rest_rotvec : array (3,), optional
-        The orientation (rotation vector, rad) tray and object settle in before ``t = 0``
-        (default level); hanging tray only (see :meth:`MujocoPlant.reset`).
-    progress : callable(k, n), optional
-    plant : MujocoPlant, optional
-        Reuse a compiled model (it is reset).
-    meta : dict, optional
-        Stored with the result.
-    numerics : Numerics, optional
-        MuJoCo's step and time constants (default :data:`NUMERICS`; a given ``plant`` must have them).
+                    mode: str = "hanging", *, numerics: Numerics | None = None,
+                    rest_rotvec: np.ndarray | None = None, initial_rotvec: np.ndarray | None = None,
+                    initial_omega_body: np.ndarray | None = None, target_world: np.ndarray | None = None,
+                    progress: Callable[[int, int], None] | None = None,
+                    meta: dict[str, Any] | None = None) -> SimResult:
+    """Run ``controller`` on a new :class:`MujocoPlant` of ``system`` in ``mode``
+    (``'hanging'`` or ``'static'``) with ``numerics`` (default :data:`NUMERICS`) for
+    ``duration`` s: :func:`traydesign.engine.run`, the same protocol and start as
+    :func:`traydesign.sim.simulate` (see :meth:`MujocoPlant.reset`); ``dt`` a multiple of the
+    timestep, at most :data:`MAX_STEPS` MuJoCo steps.  To reuse a compiled model, build the
+    plant and call ``run``.
     """
-    from .sim import _positive, _vec3
-
-    duration, dt = _positive("duration", duration), _positive("dt", dt)
-    if dt > duration:
-        raise ValueError(f"dt must not exceed duration ({dt} > {duration})")
-    num = NUMERICS if numerics is None else numerics
-    n_sub = _control_steps(dt, num.timestep)
-    n = int(round(duration / dt))
-    if n * n_sub > MAX_STEPS:
-        raise ValueError(f"duration: {n * n_sub} MuJoCo steps exceed the limit of {MAX_STEPS}")
-    x0 = None if initial_rotvec is None else _vec3("initial_rotvec", initial_rotvec)
-    w0 = None if initial_omega_body is None else _vec3("initial_omega_body", initial_omega_body)
-    x_rest = None if rest_rotvec is None else _vec3("rest_rotvec", rest_rotvec)
-    if plant is None:
-        plant = MujocoPlant(system, mode, num)
-    elif plant.system != system or plant.mode != mode or plant.numerics != num:
-        raise ValueError("plant: built for a different system, mode or numerics")
-    plant.reset(x0, w0, x_rest)
-    T = np.arange(n) * dt
-    U, R, RD, RT, VT, W, DISP = (np.zeros((n, 3)) for _ in range(7))
-    CS = np.zeros((n, 3, 3))
-    YAW = np.zeros(n)
-    TEN = np.zeros((n, plant.n_ropes))
-    r, rd = np.zeros(3), np.zeros(3)
-    controller.reset()
-    wall0 = time.perf_counter()
-    for k in range(n):
-        t = k * dt
-        s = plant.read()
-        r_tray, v_tray = r + s["p_tray"], rd + s["v_tray"]
-        R[k], RD[k], RT[k], VT[k], CS[k], W[k] = r, rd, r_tray, v_tray, s["C"], s["omega"]
-        DISP[k], YAW[k], TEN[k] = s["obj_disp"], s["obj_yaw"], s["tensions"]
-        u = controller(t, Observation(t, r.copy(), rd.copy(), r_tray.copy(), v_tray.copy()))
-        try:
-            u = np.asarray(u, dtype=float)
-        except (TypeError, ValueError):
-            raise ValueError(f"controller: must return 3 numbers, got {u!r} at t = {t:g} s") from None
-        if u.shape != (3,) or not np.isfinite(u).all():
-            raise ValueError(f"controller: must return 3 finite numbers, got {u} at t = {t:g} s")
-        U[k] = u
-        plant.step(u, n_sub)
-        r = r + rd * dt + 0.5 * u * dt * dt  # exact for u held over the step
-        rd = rd + u * dt
-        if progress is not None:
-            progress(k + 1, n)
-    wall = time.perf_counter() - wall0
-    md = {"engine": "mujoco", "system": to_dict(system), "mode": mode, "dt": dt, "duration": duration,
-          "timestep": num.timestep, "contact_solref": list(num.contact_solref),
-          "rope_solref": list(num.rope_solref), "version": __version__, "wall_s": wall, "steps": n}
-    md.update(meta or {})
-    return MujocoResult(T, U, R, RD, RT, VT, CS, W, DISP, YAW, TEN, md)
+    return run(MujocoPlant(system, mode, numerics), controller, duration, dt, initial_rotvec=initial_rotvec,
+               initial_omega_body=initial_omega_body, rest_rotvec=rest_rotvec, target_world=target_world,
+               progress=progress, meta=meta)

@@ -18,7 +18,7 @@ def register(sub) -> None:
                         "by daqp, which is bundled and linked statically), a scoreboard candidate with a move "
                         "and a stabilizer, its move planned for --distance: ruckig-zv+mpc (the controllers "
                         "study's winner), ruckig-zv+lqr, ruckig-zvd+lqr, mintime+lqr, mintime+mpc, fastest+mpc "
-                        "(the robust non-sliding plan of traydesign.fastest, then the MPC), or a module "
+                        "(the robust non-sliding plan of traydesign.planner, then the MPC), or a module "
                         "traydesign.controllers.NAME with codegen_law (default lqr)")
     p.add_argument("--distance", type=positive_float("distance", maximum=1e4), default=None, metavar="M",
                    help="planned controllers only: the move the plan is made for, m (default 1)")
@@ -47,7 +47,7 @@ def register(sub) -> None:
                         "--alpha, --beta; the level is the tray position) or kalman (steady-state Kalman filter of "
                         "the linearized swing with the commanded pivot acceleration, the estimator rule's for the "
                         "system at --period). Default: for mpc the controllers study's hardware estimator "
-                        "(candidates.hardware_estimator()), else ema")
+                        "(scoreboard.hardware_estimator()), else ema")
     p.add_argument("--alpha", type=float_arg("alpha", 0.0, maximum=1.0), default=None,
                    help="holt: level weight per sample, in (0, 1]")
     p.add_argument("--beta", type=float_arg("beta", 0.0, maximum=1.0), default=None,

@@ -50,7 +50,7 @@ def register(sub) -> None:
 def run(args) -> int:
     from ..waiter import scene as scenemod
     from ..waiter.demo import DEFAULT_CONTROLLER, DT_SIM, run_demo
-    from .simulate_cmd import _progress_bar
+    from .simulate_cmd import progress_bar
 
     sc = scenemod.default_scene() if args.scene is None else scenemod.load(args.scene)
     sc = scenemod.with_duration(sc, args.duration)
@@ -61,7 +61,7 @@ def run(args) -> int:
         from ..waiter.animate import check_targets
 
         anim = check_targets(args.animate)[0]
-    cb, close = (None, lambda: None) if args.no_progress else _progress_bar(int(round(sc.duration / 0.01)))
+    cb, close = (None, lambda: None) if args.no_progress else progress_bar(int(round(sc.duration / 0.01)))
     try:
         res = run_demo(sc, system, DEFAULT_CONTROLLER if args.controller is None else args.controller, args.law, seed=args.seed, progress=cb)
     finally:

@@ -70,7 +70,8 @@ def run(args) -> int:
 
 
 def _run(args) -> int:
-    from ..fastest import DEFAULT_MARGIN, MAX_NODES, plan_fastest
+    from ..planner import DEFAULT_MARGIN, PlanRequest, TrayKind, plan
+    from ..planner.request import MAX_NODES
 
     save = None if args.save is None else out_file("save", args.save)  # refused before any work
     if args.intervals is not None and not 8 <= args.intervals <= MAX_NODES:
@@ -81,19 +82,20 @@ def _run(args) -> int:
     system = load_system(args, tray=args.tray)
     rad = math.radians(args.direction)
     margin = DEFAULT_MARGIN if args.margin is None else args.margin
-    plan = plan_fastest(system, args.distance, args.tray, (math.cos(rad), math.sin(rad)), args.a_max,
-                        args.jerk_max, args.v_max, margin, args.robust_offset, args.robust_directions,
-                        args.intervals, args.period)
-    saved = save is not None and plan.status in ("optimal", "rejected")
+    request = PlanRequest(system, args.distance, TrayKind(args.tray), (math.cos(rad), math.sin(rad)), args.a_max,
+                          args.jerk_max, args.v_max, margin, args.robust_offset, args.robust_directions,
+                          args.intervals, args.period)
+    answer = plan(request)
+    saved = save is not None and answer.status in ("optimal", "rejected")
     if saved:
-        plan.save(save)
-    out = plan.summary()
+        answer.save(save)
+    out = answer.summary()
     out["saved"] = args.save if saved else None
     if args.json:
         print_json(out)
     else:
         print(_human(out))
-    return 0 if plan.accepted else 1
+    return 0 if answer.accepted else 1
 
 
 def _human(o: dict) -> str:

@@ -32,7 +32,7 @@ def register(sub) -> None:
 
 def run(args) -> int:
     from ..report import build_report
-    from ..report.build import MARKER
+    from ..report.output import MARKER
 
     out_dir("out", args.out, replace=True)  # swapped in by a rename: its parent is written too
     if args.cache_dir is not None:

@@ -101,7 +101,7 @@ def _system(args, base=None):
     return system.with_(**changes) if changes else system
 
 
-def _progress_bar(n_hint: int):
+def progress_bar(n_hint: int):
     """A tqdm bar on a terminal (stderr) only; returns (callback, close)."""
     if not sys.stderr.isatty():
         return None, lambda: None
@@ -120,7 +120,8 @@ def _progress_bar(n_hint: int):
 def run(args) -> int:
     from ..controllers import make_stabilizer, paper_schedule, pump_schedule
     from ..conventions import Conventions
-    from ..sim import Plant, check_dt_resolves_swing, simulate
+    from ..engine import run as run_engine
+    from ..sim import check_dt_resolves_swing
 
     if args.plan is not None:
         return run_plan(args)
@@ -145,8 +146,10 @@ def run(args) -> int:
     if abs(steps_per_phase - round(steps_per_phase)) > 1e-6:
         raise ValueError(f"dt must divide the profile's 2 s phases (a sampled profile would not end at rest), "
                          f"got {args.dt}")
+    if args.engine == "mujoco":
+        _check_mujoco_options(args, mode)
     # built first: it refuses a mode the system does not fit before anything runs
-    plant = Plant(system, mode, args.solver) if args.engine == "traydesign" else None
+    plant = _plant(args, system, mode)
     check_dt_resolves_swing(system, mode, args.dt)
     if args.pump:
         controller = pump_schedule(accel=accel, t_push=2.0, conventions=conv)
@@ -157,32 +160,54 @@ def run(args) -> int:
         controller, target, t_stab = paper_schedule(system, accel, stabilize, conventions=conv, dt=args.dt)
     meta = {"experiment": "pump" if args.pump else "trapezoid", "accel": accel, "stabilize": stabilize,
             "t_stabilize": t_stab, "conventions": conv.name}
-    if args.engine == "mujoco":
-        return _run_mujoco(args, system, mode, controller, target, t_stab, stabilize, accel, meta, n)
-    cb, close = _progress_bar(n)
-    try:
-        res = simulate(system, controller, duration=args.duration, dt=args.dt, plant=plant,
-                       stop_on_violation=args.stop_on_violation, target_world=target, progress=cb, meta=meta)
-    finally:
-        close()
-    if args.save:
-        res.save(args.save)
-    out = {"engine": "traydesign", **res.summary(), "swing_deg_max": _swing_deg_max(res)}
+    res = _with_progress(args, n, lambda cb: run_engine(plant, controller, args.duration, args.dt, target_world=target,
+                                                          stop_on_violation=args.stop_on_violation, progress=cb,
+                                                          meta=meta))
+    rigid = res.s_star is not None  # the rigid engine: the friction margin and its solver
+    out = {"engine": res.meta["engine"], **res.summary()}
     # the settling of the swing after the stabilizer's switch-on (a rigid tray has no swing)
     settle = res.settling_time(t_stab) if (t_stab is not None and mode != "static") else None
-    out.update({"system": system.name, "mode": mode, "solver": args.solver, "accel": accel,
+    out.update({"system": system.name, "mode": mode, **({"solver": args.solver} if rigid else {}), "accel": accel,
                 "stabilize": stabilize, "t_stabilize": t_stab, "settling_time": settle,
                 "duration": args.duration, "dt": args.dt, "mu": system.mu,
-                "solver_errors": res.meta["solver_errors"], "conventions": conv.name, "saved": args.save})
+                **({"solver_errors": res.meta["solver_errors"], "conventions": conv.name} if rigid else {}),
+                "saved": args.save})
     if args.json:
         print_json(out)
-    else:
+    elif rigid:
         print(_human(out, res))
-    if not res.margin_established:  # a failed solve may hide a violation: the run did not answer
+    else:
+        print("\n".join([f"{out['system']} / {mode} tray, a = {accel:g} m/s^2, {_what(out)}: {out['steps']} steps "
+                         f"of {args.dt:g} s in {out['wall_s']:.2f} s (mujoco)"] + _mujoco_lines(out, system)))
+    if rigid and not res.margin_established:  # a failed solve may hide a violation: the run did not answer
         print(f"traydesign simulate: error: the friction margin is not established: {out['solver_errors']} of "
               f"{out['steps']} contact solves failed (first: {res.meta['first_solver_error']})", file=sys.stderr)
         return 1
     return 0
+
+
+def _plant(args, system, mode):
+    """The plant of ``--engine`` for ``system`` in ``mode``."""
+    if args.engine == "mujoco":
+        from ..sim_mujoco import MujocoPlant
+
+        return MujocoPlant(system, mode)
+    from ..sim import Plant
+
+    return Plant(system, mode, args.solver)
+
+
+def _with_progress(args, n: int, go):
+    """``go(progress)`` (one run of ``n`` steps) with a progress bar on a terminal; the result
+    saved to ``--save``."""
+    cb, close = progress_bar(n)
+    try:
+        res = go(cb)
+    finally:
+        close()
+    if args.save:
+        res.save(args.save)
+    return res
 
 
 def _check_mujoco_options(args, mode: str) -> None:
@@ -208,41 +233,6 @@ def _mujoco_lines(out: dict, system) -> list[str]:
     if out["saved"]:
         lines.append(f"  saved to {out['saved']}")
     return lines
-
-
-def _run_mujoco(args, system, mode, controller, target, t_stab, stabilize, accel, meta, n) -> int:
-    """The same run on the MuJoCo engine: object slip instead of the friction margin."""
-    from ..sim_mujoco import simulate_mujoco
-
-    _check_mujoco_options(args, mode)
-    cb, close = _progress_bar(n)
-    try:
-        res = simulate_mujoco(system, controller, duration=args.duration, dt=args.dt, mode=mode, progress=cb,
-                              meta=meta)
-    finally:
-        close()
-    if args.save:
-        res.save(args.save)
-    out = {"engine": "mujoco", **res.summary()}
-    settle = res.settling_time(t_stab) if (t_stab is not None and mode != "static") else None
-    out.update({"pivot_error_final": res.pivot_error_final(target), "system": system.name, "mode": mode,
-                "accel": accel, "stabilize": stabilize, "t_stabilize": t_stab, "settling_time": settle,
-                "duration": args.duration, "dt": args.dt, "mu": system.mu, "saved": args.save})
-    if args.json:
-        print_json(out)
-        return 0
-    print("\n".join([f"{out['system']} / {mode} tray, a = {accel:g} m/s^2, {_what(out)}: {out['steps']} steps of "
-                     f"{args.dt:g} s in {out['wall_s']:.2f} s (mujoco)"] + _mujoco_lines(out, system)))
-    return 0
-
-
-def _swing_deg_max(res) -> float:
-    """Largest tilt of the tray normal from world z over the run, deg (0 for the static tray)."""
-    from ..sim import so3_exp
-    from ..sim_mujoco import tilt_angle
-
-    C = [so3_exp(v) for v in res.rotvec]
-    return float(math.degrees(max(tilt_angle(np.array(C))))) if C else 0.0
 
 
 def _what(out: dict) -> str:
@@ -299,7 +289,7 @@ def _from_sample(args) -> int:
     if args.json:
         print_json(out)
         return 0
-    print(f"robustness sample {out['index']} (seed {out['seed']}): {robustness._fmt_params(out['params'])}")
+    print(f"robustness sample {out['index']} (seed {out['seed']}): {robustness.format_params(out['params'])}")
     for c, m in out["results"].items():
         tt = "never settled" if m["task_time"] is None else f"task time {m['task_time']:.2f} s"
         smin = "no contact solve" if m["s_min"] is None else f"s_min {m['s_min']:+.6f} N"
@@ -320,7 +310,7 @@ def run_plan(args) -> int:
     import numpy as np
 
     from ..controllers import make_stabilizer
-    from ..fastest import load_plan, replay
+    from ..planner import load_plan, replay
 
     _check_plan_options(args)
     if args.engine == "mujoco":
@@ -338,73 +328,37 @@ def run_plan(args) -> int:
     duration = args.duration if args.duration is not None else plan.T + 4.0
     n = limits.steps("duration", duration, args.dt)
     meta = {"experiment": "plan", "plan": str(args.plan), "stabilize": stabilize}
-    if args.engine == "mujoco":
-        return _replay_mujoco(args, plan, system, tray, stab, target, duration, n, meta)
-    cb, close = _progress_bar(n)
-    try:
-        res = replay(system, plan.u_world, plan.interval, tray, args.dt, stabilizer=stab, duration=duration,
-                     target_world=target, solver=args.solver, stop_on_violation=args.stop_on_violation, progress=cb,
-                     meta=meta)
-    finally:
-        close()
-    if args.save:
-        res.save(args.save)
-    out = {"engine": "traydesign", **res.summary(), "swing_deg_max": _swing_deg_max(res)}
-    out.update(_plan_fields(args, plan, system, tray, stabilize, duration, res))
-    out.update({"solver": args.solver, "solver_errors": res.meta["solver_errors"]})
+    plant = _plant(args, system, tray)
+    res = _with_progress(args, n, lambda cb: replay(plant, plan.u_world, plan.interval, args.dt, stabilizer=stab,
+                                                    duration=duration, target_world=target,
+                                                    stop_on_violation=args.stop_on_violation, progress=cb, meta=meta))
+    out = {"engine": res.meta["engine"], **res.summary(), **_plan_fields(args, plan, system, tray, stabilize,
+                                                                           duration, res)}
+    rigid = res.s_star is not None
+    if rigid:
+        out.update({"solver": args.solver, "solver_errors": res.meta["solver_errors"]})
     if args.json:
         print_json(out)
         return 0
+    head = f"{out['system']} / {tray} tray, plan {args.plan} ({plan.T:.3f} s), then {stabilize}: {out['steps']} " \
+           f"steps of {args.dt:g} s in {out['wall_s']:.2f} s"
+    offset = f"  object offset {out['offset_m'][0]:+.3f}, {out['offset_m'][1]:+.3f} m"
+    if not rigid:
+        print("\n".join([f"{head} (mujoco)", f"{offset}; largest tray speed after arrival "
+                         f"{1e3 * out['rest_speed_after_arrival']:.2f} mm/s"] + _mujoco_lines(out, system)))
+        return 0
     tf = out["t_fail"]
-    print(f"{_plan_head(out, args, plan, tray, stabilize)} ({args.solver})\n"
-          f"  object offset {out['offset_m'][0]:+.3f}, {out['offset_m'][1]:+.3f} m; friction margin s_min = "
-          f"{out['s_min']:+.6f} N: " + ("feasible throughout" if tf is None else f"first violation at t = {tf:.2f} s")
+    print(f"{head} ({args.solver})\n{offset}; friction margin s_min = {out['s_min']:+.6f} N: "
+          + ("feasible throughout" if tf is None else f"first violation at t = {tf:.2f} s")
           + f"\n  final pivot error {1e3 * out['pivot_error_final']:.2f} mm, largest tray speed after arrival "
           f"{1e3 * out['rest_speed_after_arrival']:.2f} mm/s" + (f"\n  saved to {args.save}" if args.save else ""))
     return 0
 
 
 def _plan_fields(args, plan, system, tray, stabilize, duration, res) -> dict:
-    """What a plan replay reports on either engine (``res`` a SimResult or a MujocoResult)."""
-    k = min(int(np.ceil(plan.T / args.dt - 1e-9)), len(res.t) - 1)
-    rel_speed = np.linalg.norm(res.v_tray - res.r_dot, axis=1)
+    """What a plan replay reports on either engine (``res`` the engine's SimResult)."""
     return {"system": system.name, "mode": tray, "plan": str(args.plan), "plan_T_s": plan.T, "stabilize": stabilize,
             "duration": duration, "dt": args.dt, "mu": system.mu,
             "offset_m": [system.obj.offset_x, system.obj.offset_y],
-            "rest_speed_after_arrival": float(np.max(rel_speed[k:])),
+            "rest_speed_after_arrival": res.rest_speed_after(plan.T),
             "settling_time": None if tray == "static" else res.settling_time(plan.T), "saved": args.save}
-
-
-def _plan_head(out: dict, args, plan, tray: str, stabilize: str) -> str:
-    return (f"{out['system']} / {tray} tray, plan {args.plan} ({plan.T:.3f} s), then {stabilize}: {out['steps']} "
-            f"steps of {args.dt:g} s in {out['wall_s']:.2f} s")
-
-
-def _replay_mujoco(args, plan, system, tray, stab, target, duration, n, meta) -> int:
-    """The plan open loop on the MuJoCo engine from the tray's hanging equilibrium, then ``stab``."""
-    from ..controllers.base import Schedule
-    from ..fastest import PlanPlayer, hanging_rotation
-    from ..sim import so3_log
-    from ..sim_mujoco import simulate_mujoco
-
-    player = PlanPlayer(plan.u_world, plan.interval, args.dt)
-    ctrl = player if stab is None else Schedule([(0.0, player), (player.duration, stab)])
-    rest = None if tray == "static" else so3_log(hanging_rotation(system))
-    cb, close = _progress_bar(n)
-    try:
-        res = simulate_mujoco(system, ctrl, duration=duration, dt=args.dt, mode=tray, rest_rotvec=rest, progress=cb,
-                              meta=meta)
-    finally:
-        close()
-    if args.save:
-        res.save(args.save)
-    stabilize = meta["stabilize"]
-    out = {"engine": "mujoco", **res.summary(), "pivot_error_final": res.pivot_error_final(target)}
-    out.update(_plan_fields(args, plan, system, tray, stabilize, duration, res))
-    if args.json:
-        print_json(out)
-        return 0
-    print("\n".join([f"{_plan_head(out, args, plan, tray, stabilize)} (mujoco)",
-                     f"  object offset {out['offset_m'][0]:+.3f}, {out['offset_m'][1]:+.3f} m; largest tray speed "
-                     f"after arrival {1e3 * out['rest_speed_after_arrival']:.2f} mm/s"] + _mujoco_lines(out, system)))
-    return 0

@@ -4,14 +4,16 @@ Modules: :mod:`.step` (the step as a CasADi Function), :mod:`.law` (what a law h
 :class:`LawSpec`, the status bits), :mod:`.mpc_law` (the controllers study's MPC as a law: daqp
 QP with a certificate and an LQR-gain fallback), :mod:`.qp_module` (its QPs in C on persistent,
 hot-started daqp workspaces), :mod:`.daqp_bundle` (daqp from the CasADi wheel), :mod:`.emit`
-(the output folder and ``make``), :mod:`.binding` (ctypes loader, Python
-evaluator, simulator adapter), :mod:`.verify` (cross-checks and the recorded log),
-:mod:`.bench` (:func:`bench_codegen`).
+(the output folder: generate, build, load, install), :mod:`.templates` (its hand-written files
+as template files), :mod:`.binding` (ctypes loader, Python evaluator, simulator adapter),
+:mod:`.verify` (cross-checks and the recorded log), :mod:`.bench` (:func:`bench_codegen`).
 
-:func:`codegen` is the whole pipeline behind ``traydesign codegen``: build the step, record an
-input log from the nominal closed loop (Python step in the loop, with a motion-capture
-dropout), emit, ``make``, verify the compiled step against Python on random inputs and on the
-log, and time it.
+:func:`generate` (write the folder: generated C, API, build files, manifest; no compiler needed),
+:func:`build` (``make`` in it) and :func:`load` (bind the built library) are the stages of a
+folder, each usable alone.  :func:`codegen` is the whole pipeline behind ``traydesign codegen``:
+build the step, record an input log from the nominal closed loop (Python step in the loop, with
+a motion-capture dropout), generate, build and load in a scratch folder, verify the compiled
+step against Python on random inputs and on the log, time it, and only then install the folder.
 """
 
 from __future__ import annotations
@@ -25,16 +27,13 @@ from typing import Any
 from .. import limits
 from ..io import atomic_write_json
 from ..params import TraySystem
-from .bench import bench_codegen, calls_for, time_c
+from .bench import bench_codegen, calls_for, time_c, time_evaluator
 from .binding import CompiledStep, PythonStep, StepController
+from .emit import Generated, RecordedLog, build, generate, load
 from .step import BUILTIN, STATUS_QP_FAILED, LawSpec, StepOptions, StepSpec, build_step, default_options
 
 #: the verification tolerance (max abs error of any output, compiled vs Python)
 TOLERANCE = 1e-12
-#: dropout recorded in the example log: tray position reads NaN for these times (s)
-LOG_DROPOUT = (9.0, 9.2)
-#: planned controllers: a second dropout while the plan plays (s)
-PLAN_DROPOUT = (0.8, 0.9)
 
 
 def codegen(controller: str, system: TraySystem, out_dir: str | Path, options: StepOptions | None = None,
@@ -48,6 +47,8 @@ def codegen(controller: str, system: TraySystem, out_dir: str | Path, options: S
     A solver-based step (the MPC) is timed over fewer calls (:func:`calls_for`) and reports
     its daqp arena use (``solver``).
 
+    The stages: :func:`build_step`, :func:`.verify.record_log` (the Python step in the nominal
+    closed loop), :func:`generate`, :func:`build`, :func:`load`, the cross-checks and the timing.
     ``out_dir`` must be new, empty or an earlier codegen folder unless ``force``
     (:func:`.emit.check_out`); every size is checked against :mod:`traydesign.limits` before
     any work.  Everything is built and verified in a scratch folder; only then is ``out_dir``
@@ -66,42 +67,43 @@ def codegen(controller: str, system: TraySystem, out_dir: str | Path, options: S
     limits.check_resolves("period", options.period, system.swing_period(), limits.PERIODS_PER_SWING)
     say("building the step")
     spec = build_step(controller, system, options, distance=distance, **law_options)
-    py = PythonStep(spec)
-    # the log: the Python step in the nominal closed loop (a planned controller: its task from
-    # rest, with a second dropout during the plan), with a dropout
-    if spec.plan is None:
-        _, ctrl = verify.nominal_closed_loop(system, py, duration=log_duration, dropout=LOG_DROPOUT)
-        target = None
-    else:
-        _, ctrl = verify.planned_closed_loop(system, py, spec.plan.distance, duration=log_duration,
-                                             dropout=LOG_DROPOUT, plan_dropout=PLAN_DROPOUT)
-        target = ctrl.target
-    log = verify.log_array(ctrl)
-    vw, vb, st, _ = verify.replay(py, log, target)
-    expected = emit.commands_csv(log[:, 0], vw, vb, st)
+    log = verify.record_log(spec, system, log_duration)
     say("generating C and building it")
     # built and verified in a scratch folder, installed into out only when everything has run:
     # a failed or interrupted generation leaves out as it was
     with tempfile.TemporaryDirectory(prefix="traydesign-codegen-") as scratch:
-        result = _build_and_verify(spec, system, Path(scratch), out, controller, log, expected, target, vw, vb, st,
-                                   n_verify, bench, say)
+        work = Path(scratch)
+        written = emit.generate(spec, system, work, log)
+        lib = emit.build(work)
+        compiled = emit.load(lib, spec)
+        result: dict[str, Any] = {
+            "controller": controller, "out": str(out), "files": [*written.files, "verification.json"],
+            "library": str(out / lib.name), "verified_max_abs_err": None, "ns_per_call_c": None,
+            "ns_per_call_python_binding": None, "estimator": spec.options.estimator_dict(),
+            "plan": None if spec.plan is None else {k: v for k, v in spec.plan.parameters.items()
+                                                    if k != "velocity_mps"}}
+        say(f"verifying on {n_verify:,} random inputs")
+        checks, arena = _verification(spec, compiled, work, log, n_verify)
+        result.update(checks)
+        result.update(heap_allocation=spec.law.heap, sha256_generated_c=written.manifest["sha256"][f"{emit.GEN}.c"])
+        if spec.law.solver:
+            result["solver"] = _solver_summary(spec, written, checks["random_cases"], log, arena)
+        if bench:
+            say("timing")
+            result.update(_timing(spec, compiled, work, log))
         result["wall_s"] = time.perf_counter() - t0
-        atomic_write_json(Path(scratch) / "verification.json", result)
-        emit.install(Path(scratch), out, force)
+        atomic_write_json(work / "verification.json", result)
+        emit.install(work, out, force)
     return result
 
 
-def _build_and_verify(spec, system, work: Path, out: Path, controller, log, expected, target, vw, vb, st,
-                      n_verify, bench, say) -> dict[str, Any]:
-    """Emit into ``work``, build, verify and time; the result names the final folder ``out``."""
+def _verification(spec: StepSpec, compiled: CompiledStep, work: Path, log: RecordedLog,
+                  n_verify: int) -> tuple[dict[str, Any], dict | None]:
+    """Compiled vs Python on ``n_verify`` random valid inputs, and the folder's example over the
+    recorded log vs the Python commands: the result's entries (errors, status agreement,
+    verdict) and the compiled solver's arena use (None without a solver)."""
     from . import emit, verify
 
-    written = emit.emit(spec, system, work, log=log, expected=expected, target_xy=target)
-    lib = emit.build(work)
-    compiled = CompiledStep(lib)
-    if compiled.nx != spec.nx:
-        raise RuntimeError(f"compiled state size {compiled.nx} != {spec.nx}")
-    say(f"verifying on {n_verify:,} random inputs")
     repeats = verify.repeats_for(spec)
     cmp_random = verify.compare(compiled, spec, verify.random_cases(spec, n_verify, repeats=repeats))
     cmp_random["calls_per_input"] = repeats
@@ -110,50 +112,36 @@ def _build_and_verify(spec, system, work: Path, out: Path, controller, log, expe
     if p.returncode != 0:
         raise RuntimeError(f"example failed: {p.stderr.strip()}")
     printed = emit.read_csv_text(p.stdout)
-    err_log = float(max(abs(printed[:, 1:7] - [[*a, *b] for a, b in zip(vw, vb)]).max(), 0.0))
+    st = log.status
+    err_log = float(max(abs(printed[:, 1:7] - [[*a, *b] for a, b in zip(log.v_world, log.v_base)]).max(), 0.0))
     log_status_ok = bool((printed[:, 7].astype(int) == st).all())
     err = max(cmp_random["max_abs_err"], err_log)
     verified = err <= TOLERANCE and cmp_random["status_mismatches"] == 0 and log_status_ok
     arena = compiled.arena()
     if arena is not None:  # every QP solve of the verification fitted the static arena
         verified = verified and arena["heap_fallbacks"] == 0 and arena["peak_bytes"] <= arena["bytes"]
-    result: dict[str, Any] = {
-        "controller": controller, "out": str(out), "files": written["files"] + ["verification.json"],
-        "library": str(out / lib.name), "verified_max_abs_err": err, "ns_per_call_c": None,
-        "ns_per_call_python_binding": None,
-    }
-    result["estimator"] = spec.options.estimator_dict()
-    result["plan"] = None if spec.plan is None else {k: v for k, v in spec.plan.parameters.items()
-                                                     if k != "velocity_mps"}
-    details = {"verified": verified, "tolerance": TOLERANCE, "random_cases": cmp_random,
-               "log": {"rows": int(len(log)), "max_abs_err": err_log, "status_match": log_status_ok,
-                       "dropout_s": list(LOG_DROPOUT),
-                       "status_counts": {int(k): int((st == k).sum()) for k in sorted(set(st.tolist()))}},
-               "heap_allocation": spec.law.heap, "sha256_generated_c": written["manifest"]["sha256"][f"{emit.GEN}.c"]}
-    if spec.law.solver:
-        linking = (written["manifest"].get("solver") or {}).get("linking")
-        details["solver"] = {"name": spec.law.solver, "linking": linking,
-                             "qp_failed_random": int(sum(v for k, v in cmp_random["status_counts"].items()
-                                                         if k & STATUS_QP_FAILED)),
-                             "qp_failed_log": int(sum(1 for s in st if s & STATUS_QP_FAILED)),
-                             "arena": arena}
-    if bench:
-        say("timing")
-        calls_c, calls_py = calls_for(spec)
-        tc = time_c(work, calls_c)
-        result["ns_per_call_c"] = tc["ns_per_call"]
-        result["ns_per_call_python_binding"] = _time_binding(compiled, log, calls_py)
-        details["bench_c"] = tc
-    result.update(details)
-    return result
+    return {"verified_max_abs_err": err, "verified": verified, "tolerance": TOLERANCE, "random_cases": cmp_random,
+            "log": {"rows": int(len(log.inputs)), "max_abs_err": err_log, "status_match": log_status_ok,
+                    "dropout_s": list(verify.LOG_DROPOUT),
+                    "status_counts": {int(k): int((st == k).sum()) for k in sorted(set(st.tolist()))}}}, arena
 
 
-def _time_binding(compiled: CompiledStep, log, calls: int = 20_000) -> float:
-    """ns per call of the ctypes binding (the full Python-side call) over the log's inputs."""
-    from .bench import time_evaluator
+def _solver_summary(spec: StepSpec, written: Generated, cmp_random: dict, log: RecordedLog, arena) -> dict:
+    """The solver entry of the result: its linking, QP failures on the random inputs and the log,
+    the arena use."""
+    return {"name": spec.law.solver, "linking": (written.manifest.get("solver") or {}).get("linking"),
+            "qp_failed_random": int(sum(v for k, v in cmp_random["status_counts"].items() if k & STATUS_QP_FAILED)),
+            "qp_failed_log": int(sum(1 for s in log.status if s & STATUS_QP_FAILED)), "arena": arena}
 
-    return time_evaluator(compiled, log, calls)
+
+def _timing(spec: StepSpec, compiled: CompiledStep, work: Path, log: RecordedLog) -> dict:
+    """ns per call of the C step (timed in C) and of the ctypes binding over the log's inputs."""
+    calls_c, calls_py = calls_for(spec)
+    tc = time_c(work, calls_c)
+    return {"ns_per_call_c": tc["ns_per_call"],
+            "ns_per_call_python_binding": time_evaluator(compiled, log.inputs, calls_py), "bench_c": tc}
 
 
-__all__ = ["BUILTIN", "CompiledStep", "default_options", "LawSpec", "PythonStep", "StepController", "StepOptions", "StepSpec",
-           "TOLERANCE", "bench_codegen", "build_step", "codegen"]
+__all__ = ["BUILTIN", "CompiledStep", "default_options", "Generated", "LawSpec", "PythonStep", "RecordedLog",
+           "StepController", "StepOptions", "StepSpec", "TOLERANCE", "bench_codegen", "build", "build_step",
+           "codegen", "generate", "load"]

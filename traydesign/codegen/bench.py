@@ -13,6 +13,8 @@ from typing import Any
 
 import numpy as np
 
+from . import templates
+
 #: the code generator's goals: a straight-line (SX) step like the LQR at most 1 us; a solver-based step
 #: (an MPC) at most 2 ms, 5 % of the 40 ms period
 GOAL_NS_C_SX = 1_000.0
@@ -79,7 +81,7 @@ def bench_codegen(controller: str = "lqr", preset: str = "paper", calls_c: int |
     """
     from ..params import preset as get_preset
     from . import emit
-    from .binding import CompiledStep, PythonStep
+    from .binding import PythonStep
     from .step import build_step
 
     system = get_preset(preset)
@@ -90,10 +92,10 @@ def bench_codegen(controller: str = "lqr", preset: str = "paper", calls_c: int |
     log = bench_inputs(1024, spec.options.period)
     with tempfile.TemporaryDirectory(prefix="traydesign-bench-") as tmp:
         out = Path(out_dir) if out_dir is not None else Path(tmp)
-        emit.emit(spec, system, out)
+        emit.generate(spec, system, out)
         lib = emit.build(out)
         c = time_c(out, calls_c)
-        compiled = CompiledStep(lib)
+        compiled = emit.load(lib)
         ns_binding = time_evaluator(compiled, log, calls_python)
         ns_python = time_evaluator(PythonStep(spec), log, calls_python)
     goal = GOAL_NS_C_SOLVER if (spec.law.solver or not spec.is_sx) else GOAL_NS_C_SX
@@ -113,100 +115,6 @@ def bench_codegen(controller: str = "lqr", preset: str = "paper", calls_c: int |
 
 
 # --------------------------------------------------------------------------- MPC: persistent vs set-up per call
-_MPC_HARNESS = r"""/* bench_mpc.c -- per-call times (ns) of two MPC steps on the same input sequences.
- * bench_mpc IN NX PASSES OUT.  IN: E episodes, each an initial state (NX doubles) and K rows
- * (r_tray, r_pivot, yaw, dt), as doubles: [E, K, then per episode: state, K x 8].  Each episode
- * runs from its initial state, in order, through traydesign_gen_step (persistent QP
- * workspace, set up fresh at the episode start as traydesign_ctrl_init does) and through
- * bench_old_step (the step with CasADi's daqp conic: daqp set up in every call, its blocks from
- * a fresh arena region); PASSES passes.  OUT: the times, [pass][path][wall, thread CPU][call] doubles. */
-#define _POSIX_C_SOURCE 199309L
-#include <stdio.h>
-#include <stdlib.h>
-#include <string.h>
-#include <time.h>
-
-#include "traydesign_gen.h"
-#include "bench_old.h"
-
-void traydesign_daqp_arena_use(unsigned char *base, size_t size);
-int traydesign_qp_setup_all(void);
-static union { long double ld; unsigned char b[REF_ARENA]; } ref_arena;
-
-static double now_ns(void) {
-  struct timespec ts;
-  clock_gettime(CLOCK_MONOTONIC, &ts);
-  return ts.tv_sec * 1e9 + ts.tv_nsec;
-}
-
-static double cpu_ns(void) { /* this thread's CPU time: what the call costs without preemption */
-  struct timespec ts;
-  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
-  return ts.tv_sec * 1e9 + ts.tv_nsec;
-}
-
-int main(int argc, char **argv) {
-  long nx, passes, e_n, k_n, e, k, p, path, n_all, idx;
-  double head[2], *data, *times, *s, *sn, vw[3], vb[3], status, t0, c0, chk = 0.0;
-  const casadi_real *arg[64];
-  casadi_real *res[64];
-  static casadi_int iw[8192];
-  static casadi_real w[400000];
-  FILE *f;
-  if (argc != 5) return 2;
-  nx = atol(argv[2]); passes = atol(argv[3]);
-  f = fopen(argv[1], "rb");
-  if (!f || fread(head, sizeof(double), 2, f) != 2) return 3;
-  e_n = (long)head[0]; k_n = (long)head[1];
-  data = malloc(sizeof(double) * e_n * (nx + 8 * k_n));
-  if (!data || fread(data, sizeof(double), e_n * (nx + 8 * k_n), f) != (size_t)(e_n * (nx + 8 * k_n))) return 3;
-  fclose(f);
-  n_all = e_n * k_n;
-  times = malloc(sizeof(double) * passes * 4 * n_all);
-  s = malloc(sizeof(double) * nx);
-  sn = malloc(sizeof(double) * nx);
-  for (p = 0; p < passes; p++) {
-    for (path = 0; path < 2; path++) {
-      for (e = 0; e < e_n; e++) {
-        double *ep = data + e * (nx + 8 * k_n);
-        memcpy(s, ep, sizeof(double) * nx);
-        if (path == 0) traydesign_qp_setup_all();
-        for (k = 0; k < k_n; k++) {
-          double *row = ep + nx + 8 * k;
-          int rc;
-          arg[0] = row; arg[1] = row + 3; arg[2] = row + 6; arg[3] = row + 7; arg[4] = s;
-          res[0] = vw; res[1] = vb; res[2] = sn; res[3] = &status;
-          idx = (p * 2 + path) * 2 * n_all + e * k_n + k;
-          if (path == 0) {
-            c0 = cpu_ns();
-            t0 = now_ns();
-            rc = traydesign_gen_step(arg, res, iw, w, 0);
-            times[idx] = now_ns() - t0;
-            times[idx + n_all] = cpu_ns() - c0;
-          } else {
-            c0 = cpu_ns();
-            t0 = now_ns();
-            traydesign_daqp_arena_use(ref_arena.b, REF_ARENA);
-            rc = bench_old_step(arg, res, iw, w, 0);
-            traydesign_daqp_arena_use(NULL, 0);
-            times[idx] = now_ns() - t0;
-            times[idx + n_all] = cpu_ns() - c0;
-          }
-          if (rc == 0) memcpy(s, sn, sizeof(double) * nx); /* the old path fails the step on a failed QP */
-          chk += vw[0];
-        }
-      }
-    }
-  }
-  f = fopen(argv[4], "wb");
-  if (!f || fwrite(times, sizeof(double), passes * 4 * n_all, f) != (size_t)(passes * 4 * n_all)) return 4;
-  fclose(f);
-  printf("%.17g\n", chk);
-  return 0;
-}
-"""
-
-
 def aggressive_episodes(spec, system, n_episodes: int = 40, duration: float = 10.0, seed: int = 0) -> list[dict]:
     """Step input sequences of ``n_episodes`` aggressive closed loops of the generated step
     ``spec`` (compiled, in the simulator of ``system``): the pivot at rest at the origin, the target 0.3-1.5 m
@@ -216,13 +124,13 @@ def aggressive_episodes(spec, system, n_episodes: int = 40, duration: float = 10
     the step's status codes in the loop."""
     from ..sim import simulate
     from . import emit
-    from .binding import CompiledStep, StepController
+    from .binding import StepController
 
     rng = np.random.default_rng(seed)
     out = []
     with tempfile.TemporaryDirectory(prefix="traydesign-episodes-") as tmp:
-        emit.emit(spec, system, tmp)
-        compiled = CompiledStep(emit.build(tmp, ("libtraydesign_ctrl.so",)))
+        emit.generate(spec, system, tmp)
+        compiled = emit.load(emit.build(tmp, (emit.LIBRARY,)))
         for _ in range(n_episodes):
             ang, dist = rng.uniform(-math.pi, math.pi), rng.uniform(0.3, 1.5)
             target = np.array([dist * math.cos(ang), dist * math.sin(ang), 0.0])
@@ -303,7 +211,7 @@ def bench_mpc_paths(preset: str = "paper", n: int = 10_000, passes: int = 3, see
     rand_rows = np.column_stack([cases["r_tray"], cases["r_pivot"], cases["yaw"], cases["dt"]])
     with tempfile.TemporaryDirectory(prefix="traydesign-bench-mpc-") as tmp:
         out = Path(tmp)
-        emit.emit(spec, system, out)
+        emit.generate(spec, system, out)
         emit.build(out, ("libtraydesign_ctrl.a",))
         cg = ca.CodeGenerator("bench_old.c", {"with_header": True, "casadi_int": "long long int",
                                               "casadi_real": "double"})
@@ -311,7 +219,7 @@ def bench_mpc_paths(preset: str = "paper", n: int = 10_000, passes: int = 3, see
         cg.generate(str(out) + "/")
         arena = emit.daqp_arena_bytes(*emit.solver_dims(spec))
         (out / "bench_old.h").write_text((out / "bench_old.h").read_text() + f"\n#define REF_ARENA {arena}\n")
-        (out / "bench_mpc.c").write_text(_MPC_HARNESS)
+        (out / "bench_mpc.c").write_text(templates.render("bench_mpc.c.in", {}))
         # the static library holds the step, the QP module, the arena and daqp
         p = subprocess.run(["gcc", "-O2", "-std=c99", "-fno-fast-math", "-ffp-contract=off", "-I.", "-o",
                             "bench_mpc", "bench_mpc.c", "bench_old.c", "libtraydesign_ctrl.a", "-lm"], cwd=out,

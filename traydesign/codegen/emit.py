@@ -3,7 +3,8 @@
 :func:`generate_sources` runs CasADi's ``CodeGenerator`` (not ``Function.generate`` with a
 path) in a scratch directory and refuses output holding ``#error`` (what CasADi writes for a
 plugin it cannot generate) or including a header of an external library that is not bundled.
-:func:`emit` writes every file atomically; :func:`build` runs ``make``.
+:func:`generate` writes every file atomically, :func:`build` runs ``make``, :func:`load` binds the
+built library (the three stages of :func:`traydesign.codegen.codegen`, each usable alone).
 
 A step whose law solves QPs (the MPC) gets its QP module ``traydesign_qp.c``
 (:mod:`.qp_module`: the QPs' constant data and one persistent daqp workspace each, set up in
@@ -22,12 +23,12 @@ import csv
 import hashlib
 import io
 import json
-import math
 import re
 import shutil
 import subprocess
 import tempfile
 import textwrap
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -35,12 +36,13 @@ import casadi as ca
 import numpy as np
 
 from .. import __version__
-from ..io import _atomic, atomic_write_json, atomic_write_text, check_owned_folder, check_writable, replace_folder
+from ..io import atomic_write_bytes, atomic_write_json, atomic_write_text, check_owned_folder, check_writable, replace_folder
 from ..params import TraySystem, to_dict
 from . import step as stepmod
 from . import templates
-from .daqp_bundle import (DAQP_ALLOC, DAQP_DIR, DAQP_LICENSE, DAQP_OBJECTS, casadi_dir, daqp_headers, daqp_license,
-                          daqp_objects)
+from .binding import CompiledStep
+from .daqp_bundle import DAQP_ALLOC, DAQP_DIR, DAQP_LICENSE, DAQP_OBJECTS, daqp_headers, daqp_license, daqp_objects
+from .qp_module import QP_SOURCE
 from .qp_module import arena_bytes as daqp_arena_bytes
 
 GEN = "traydesign_gen"  #: basename of the CasADi-generated files (and prefix of their symbols)
@@ -60,7 +62,12 @@ STD_HEADERS = frozenset(f"{h}.h" for h in (
     "wchar", "wctype"))
 #: external libraries traydesign bundles: include prefix -> name
 BUNDLED = {"daqp/": "daqp"}
-QP_SOURCE = "traydesign_qp.c"  #: the QP module of a solver-based law (persistent daqp workspaces)
+#: the folder's hand-written files, each rendered from the template of its name + ``.in``
+#: (:mod:`.templates`), in the manifest's order
+HAND_WRITTEN = ("traydesign_ctrl.h", "traydesign_ctrl.c", "example.c", "bench.c", "Makefile", "CMakeLists.txt",
+                "README.md")
+
+
 def _c_double(x: float) -> str:
     """A C double literal that round-trips (``1.0`` not ``1``)."""
     r = repr(float(x))
@@ -144,33 +151,24 @@ def _comment(text: str, width: int = 100) -> str:
 
 
 def _solver_values(spec: stepmod.StepSpec, libs: set[str]) -> dict[str, Any]:
-    """Template values that differ between a pure (LQR) step and one calling daqp."""
+    """Template values that differ between a pure (LQR) step and one calling daqp, or with a
+    plan: flags and names, and the parts of files rendered from their own templates
+    (``<file>.<part>.<ext>.in``)."""
     law = spec.law
     vals = {"extra_objs": "", "prebuilt": "", "prebuilt_doc": "", "include_flags": "", "shared_ldflags": "",
             "extra_cmake_sources": "", "extra_cmake": "", "solver_api": "", "solver_readme": "",
             "solver_init": "", "solver_decl": "",
             "bench_calls": 1_000_000, "arena_bytes": 0, "qp_variables": 0, "qp_constraints": 0}
     status_doc, status_def = [], []
-    for name, bit in stepmod.LAW_STATUS_CODES.items():
-        if law.has_status:
-            status_def.append(f"#define TRAYDESIGN_CTRL_{name} {bit}\n")
     if law.has_status:
-        status_doc.append(
-            " *   TRAYDESIGN_CTRL_QP_FAILED        the QP solution failed its check (not finite, or a QP\n"
-            " *                                    constraint violated beyond the certificate tolerance),\n"
-            " *                                    or the solve reached its iteration budget (it continues\n"
-            " *                                    at the next step): this step uses the fallback law\n"
-            " *   TRAYDESIGN_CTRL_QP_REINIT        the QP workspace was set up again this step (a corrupt\n"
-            " *                                    state was passed in, or the previous solve failed)\n")
+        status_def += [f"#define TRAYDESIGN_CTRL_{name} {bit}\n" for name, bit in stepmod.LAW_STATUS_CODES.items()]
+        status_doc.append(templates.render("traydesign_ctrl.qp_status.h.in", {}))
     plan = spec.plan
     if plan is not None:
-        status_def.append(f"#define TRAYDESIGN_CTRL_PLAN {stepmod.STATUS_PLAN}\n")
-        status_doc.append(" *   TRAYDESIGN_CTRL_PLAN             this step played the planned move (the law was not used)\n"
-                          " *   TRAYDESIGN_CTRL_PLAN_SKIPPED     (on the step that decides) the target is not the plan's\n"
-                          " *                                    distance away: the plan is skipped, the law alone drives\n")
-        status_def.append(f"#define TRAYDESIGN_CTRL_PLAN_SKIPPED {stepmod.STATUS_PLAN_SKIPPED}\n")
-        status_def.append(f"#define TRAYDESIGN_CTRL_PLAN_PERIODS {plan.n}     /* periods of the planned move */\n"
-                          f"#define TRAYDESIGN_CTRL_PLAN_DISTANCE {_c_double(plan.distance)}  /* m, its length */\n")
+        status_def.append(templates.render("traydesign_ctrl.plan_defines.h.in", {
+            "st_plan": stepmod.STATUS_PLAN, "st_plan_skipped": stepmod.STATUS_PLAN_SKIPPED, "plan_periods": plan.n,
+            "plan_distance": _c_double(plan.distance)}))
+        status_doc.append(templates.render("traydesign_ctrl.plan_status.h.in", {}))
     vals["status_law_doc"] = "".join(status_doc)
     vals["status_law_defines"] = "".join(status_def)
     vals["plan_text"] = "" if plan is None else _comment(
@@ -197,27 +195,18 @@ def _solver_values(spec: stepmod.StepSpec, libs: set[str]) -> dict[str, Any]:
                 "to malloc; 0 in every verified run).")
         vals.update({
             "extra_objs": " traydesign_qp.o traydesign_daqp_alloc.o", "prebuilt": " " + objs,
-            "prebuilt_doc": "# daqp, linked statically: object files from CasADi's libdaqpstat.a (x86-64 Linux, PIC),\n"
-                            "# malloc/free renamed to the static arena of traydesign_daqp_alloc.c (LICENSE.daqp: MIT)",
+            "prebuilt_doc": templates.render("Makefile.daqp.in", {}),
             "include_flags": " -I.", "shared_ldflags": " -Wl,-Bsymbolic",
             "extra_cmake_sources": f" {QP_SOURCE} {DAQP_ALLOC} " + objs,
             "solver_init": "  if (traydesign_qp_setup_all() != 0) return TRAYDESIGN_CTRL_ERR_WORK;\n",
             "solver_decl": "int traydesign_qp_setup_all(void); /* traydesign_qp.c: every QP workspace set up */\n",
-            "extra_cmake": ("# daqp headers (daqp/*.h) and the static arena; daqp's objects are in SOURCES\n"
-                            "target_include_directories(traydesign_ctrl_static PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})\n"
-                            "target_include_directories(traydesign_ctrl_shared PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})\n"
-                            "target_link_options(traydesign_ctrl_shared PRIVATE -Wl,-Bsymbolic)\n"),
-            "solver_api": ("\n/* daqp's workspace arena (see MEMORY AND THREADS): bytes of one QP's region, most bytes\n"
-                           " * a set-up used so far, and requests the arena could not serve (served by malloc; 0\n"
-                           " * expected). */\n"
-                           "unsigned long traydesign_ctrl_arena_bytes(void);\n"
-                           "unsigned long traydesign_ctrl_arena_peak(void);\n"
-                           "long traydesign_ctrl_heap_fallbacks(void);\n"),
+            "extra_cmake": templates.render("CMakeLists.daqp.txt.in", {}),
+            "solver_api": templates.render("traydesign_ctrl.daqp.h.in", {}),
             "bench_calls": 2000, "arena_bytes": arena, "qp_variables": n, "qp_constraints": rows,
         })
-        vals["solver_readme"] = templates.DAQP_README.substitute(
-            casadi_version=ca.__version__, arena_bytes=arena, qp_variables=n, qp_constraints=rows,
-            objects=", ".join(f"`{o}.o`" for o in DAQP_OBJECTS), alloc=DAQP_ALLOC)
+        vals["solver_readme"] = templates.render("README.daqp.md.in", {
+            "casadi_version": ca.__version__, "arena_bytes": arena, "qp_variables": n, "qp_constraints": rows,
+            "objects": ", ".join(f"`{o}.o`" for o in DAQP_OBJECTS), "alloc": DAQP_ALLOC})
     vals["heap_note"] = _comment(heap)
     vals["law_text"] = _comment(law.description or "Control law: see controller.json.")
     return vals
@@ -269,7 +258,7 @@ def state_fields(spec: stepmod.StepSpec) -> dict[str, str]:
     """Meaning of each field of the step's state (the manifest's ``state.fields``): the fields of
     its layout, in layout order, from the step's field tables (common, plan, Kalman estimator;
     the law's memory ``z`` is the law's own)."""
-    docs = {name: doc for name, _, doc in stepmod.STATE_FIELDS + stepmod.PLAN_FIELDS + stepmod.KALMAN_FIELDS}
+    docs = {fd.name: fd.meaning for fd in stepmod.STATE_FIELDS + stepmod.PLAN_FIELDS + stepmod.KALMAN_FIELDS}
     return {name: docs[name] for name in spec.layout if name in docs}
 
 
@@ -404,64 +393,97 @@ def install(work: Path, out: Path, force: bool = False) -> None:
         for src in sorted(p for p in Path(work).rglob("*") if p.is_file()):
             dst = out / src.relative_to(work)
             dst.parent.mkdir(parents=True, exist_ok=True)
-            _atomic(dst, lambda fh, s=src: fh.write(s.read_bytes()))
+            atomic_write_bytes(dst, src.read_bytes())
             shutil.copymode(src, dst)
         return
     with replace_folder("out", out, is_codegen_output, OURS) as new:
         shutil.copytree(work, new, symlinks=True, dirs_exist_ok=True)
 
 
-def emit(spec: stepmod.StepSpec, system: TraySystem, out_dir: str | Path, log: np.ndarray | None = None,
-         expected: str | None = None, target_xy=None) -> dict[str, Any]:
-    """Write the folder ``out_dir``; returns ``{"files": [...], "manifest": {...}}``.
+@dataclass(frozen=True)
+class RecordedLog:
+    """Step inputs recorded in a closed loop and the Python step's commands on them: what the
+    folder's example replays (``input_log.csv``) and must reproduce (``expected_commands.csv``).
 
-    ``log`` (N, 9) and ``expected`` (CSV text of the Python commands on it) become
-    ``input_log.csv`` and ``expected_commands.csv``; ``target_xy`` the log's init target.
-    """
+    ``inputs`` (N, 9): t (s), r_tray (3, world, m), r_pivot (3, world, m), yaw (rad), dt (s), as
+    :data:`LOG_COLUMNS`; ``target_xy``: the target init is given (world xy, m; None: the first
+    valid pivot position); ``v_world``, ``v_base`` (N, 3; m/s, world and base frame) and
+    ``status`` (N,): the Python step replayed over ``inputs`` from init."""
+
+    inputs: np.ndarray
+    target_xy: np.ndarray | None
+    v_world: np.ndarray
+    v_base: np.ndarray
+    status: np.ndarray
+
+    def input_csv(self) -> str:
+        return log_csv(self.inputs, self.target_xy)
+
+    def expected_csv(self) -> str:
+        return commands_csv(self.inputs[:, 0], self.v_world, self.v_base, self.status)
+
+
+@dataclass(frozen=True)
+class Generated:
+    """A folder written by :func:`generate`: ``folder``, its ``files`` (sorted, relative) and
+    ``manifest`` (the content of ``controller.json``)."""
+
+    folder: Path
+    files: tuple[str, ...]
+    manifest: dict[str, Any]
+
+
+def _bundle(spec: stepmod.StepSpec, libs: set[str], arena: int) -> tuple[dict[str, bytes], dict[str, Any] | None]:
+    """The bundled solver's files (headers, renamed objects, license) and its manifest entry;
+    nothing for a step without one."""
+    if "daqp" not in libs:
+        return {}, None
+    bundled = {k: v.encode() for k, v in daqp_headers().items()} | daqp_objects()
+    bundled[DAQP_LICENSE] = daqp_license().encode()
+    solver = {"name": "daqp", "license": "MIT (LICENSE.daqp)", "source": f"CasADi {ca.__version__} wheel: "
+              "include/daqp/*.h, libdaqpstat.a", "linking": "static: daqp/obj/*.o in both libraries and the "
+              "programs", "objects": [f"{DAQP_DIR}/obj/{o}.o" for o in DAQP_OBJECTS],
+              "target": "x86-64 Linux (ELF objects from the wheel)", "heap": f"malloc/free renamed to a static "
+              f"arena regions of {arena} bytes per QP ({DAQP_ALLOC}), filled at set-up only",
+              "arena_bytes": arena, "module": QP_SOURCE,
+              "workspace": "persistent: set up in traydesign_ctrl_init, per step update_ldp(UPDATE_v | UPDATE_d) "
+                           "and a hot start from the previous active set, cold retry, re-set-up after a failure "
+                           "or a corrupt state (status TRAYDESIGN_CTRL_QP_REINIT); at most iter_budget daqp "
+                           "iterations a step, a longer solve continued at the next step"}
+    return bundled, solver
+
+
+def _hand_written(spec: stepmod.StepSpec, libs: set[str], vals: dict[str, Any]) -> dict[str, str]:
+    """The folder's files rendered from the templates (and the law's QP module)."""
+    hand = {name: templates.render(name + templates.SUFFIX, vals) for name in HAND_WRITTEN}
+    if "daqp" in libs:
+        hand[DAQP_ALLOC] = templates.render(DAQP_ALLOC + templates.SUFFIX, vals)
+        hand[QP_SOURCE] = spec.law.qp_module.source
+    return hand
+
+
+def generate(spec: stepmod.StepSpec, system: TraySystem, out_dir: str | Path,
+             log: RecordedLog | None = None) -> Generated:
+    """Write the folder of ``spec`` into ``out_dir`` (created if needed; each file atomically):
+    the CasADi-generated C, the API and build files, the manifest, the bundled solver, and with a
+    ``log`` its ``input_log.csv`` and ``expected_commands.csv``.  Needs no compiler.
+
+    :func:`traydesign.codegen.codegen` generates into a scratch folder and replaces its output
+    folder only once the build is verified; this writes where it is told."""
     out = Path(out_dir)
     sources = generate_sources(spec)
     libs = solver_libraries(spec, sources[f"{GEN}.c"])
     vals = template_values(spec, system, libs)
-    bundled: dict[str, bytes] = {}
-    solver = None
-    if "daqp" in libs:
-        bundled = {k: v.encode() for k, v in daqp_headers().items()} | daqp_objects()
-        bundled[DAQP_LICENSE] = daqp_license().encode()
-        solver = {"name": "daqp", "license": "MIT (LICENSE.daqp)", "source": f"CasADi {ca.__version__} wheel: "
-                  "include/daqp/*.h, libdaqpstat.a", "linking": "static: daqp/obj/*.o in both libraries and the "
-                  "programs", "objects": [f"{DAQP_DIR}/obj/{o}.o" for o in DAQP_OBJECTS],
-                  "target": "x86-64 Linux (ELF objects from the wheel)", "heap": f"malloc/free renamed to a static "
-                  f"arena regions of {vals['arena_bytes']} bytes per QP ({DAQP_ALLOC}), filled at set-up only",
-                  "arena_bytes": vals["arena_bytes"], "module": QP_SOURCE,
-                  "workspace": "persistent: set up in traydesign_ctrl_init, per step update_ldp(UPDATE_v | UPDATE_d) "
-                               "and a hot start from the previous active set, cold retry, re-set-up after a failure "
-                               "or a corrupt state (status TRAYDESIGN_CTRL_QP_REINIT); at most iter_budget daqp "
-                               "iterations a step, a longer solve continued at the next step"}
-    hand = {
-        "traydesign_ctrl.h": templates.API_HEADER.substitute(vals),
-        "traydesign_ctrl.c": templates.API_SOURCE.substitute(vals),
-        "example.c": templates.EXAMPLE.substitute(vals),
-        "bench.c": templates.BENCH.substitute(vals),
-        "Makefile": templates.MAKEFILE.substitute(vals),
-        "CMakeLists.txt": templates.CMAKELISTS.substitute(vals),
-        "README.md": templates.README.substitute(vals),
-    }
-    if "daqp" in libs:
-        hand[DAQP_ALLOC] = templates.DAQP_ALLOC.substitute(vals)
-        hand[QP_SOURCE] = spec.law.qp_module.source
-    data = {}
-    if log is not None:
-        data[INPUT_LOG] = log_csv(log, target_xy)
-    if expected is not None:
-        data[EXPECTED] = expected
+    bundled, solver = _bundle(spec, libs, vals["arena_bytes"])
+    hand = _hand_written(spec, libs, vals)
+    data = {} if log is None else {INPUT_LOG: log.input_csv(), EXPECTED: log.expected_csv()}
     for name, text in {**sources, **hand, **data}.items():
         atomic_write_text(out / name, text)
     for name, blob in bundled.items():
-        _atomic(out / name, lambda fh, b=blob: fh.write(b))
+        atomic_write_bytes(out / name, blob)
     man = manifest(spec, system, sources, hand, bundled, solver)
     atomic_write_json(out / "controller.json", man)
-    files = sorted([*sources, *hand, *data, *bundled, "controller.json"])
-    return {"files": files, "manifest": man}
+    return Generated(out, tuple(sorted([*sources, *hand, *data, *bundled, "controller.json"])), man)
 
 
 def build(out_dir: str | Path, targets: tuple[str, ...] = ("all",)) -> Path:
@@ -476,3 +498,13 @@ def build(out_dir: str | Path, targets: tuple[str, ...] = ("all",)) -> Path:
         lines = [ln for ln in (p.stderr + p.stdout).splitlines() if "error" in ln.lower()] or p.stderr.splitlines()
         raise ValueError(f"build: make failed in {out}: {lines[0] if lines else 'exit ' + str(p.returncode)}")
     return out / LIBRARY
+
+
+def load(library: str | Path, spec: stepmod.StepSpec | None = None) -> CompiledStep:
+    """The built library (a folder's :data:`LIBRARY`, or the folder itself) through ctypes; with
+    ``spec``, ``RuntimeError`` if its state size is not the step's (a stale build)."""
+    path = Path(library)
+    compiled = CompiledStep(path / LIBRARY if path.is_dir() else path)
+    if spec is not None and compiled.nx != spec.nx:
+        raise RuntimeError(f"compiled state size {compiled.nx} != {spec.nx}")
+    return compiled

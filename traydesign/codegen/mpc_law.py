@@ -92,13 +92,13 @@ def scoreboard_mpc(system: TraySystem, a_max: float = 1.0, v_max: float = 1.0, p
                    **options):
     """The ``mpc`` candidate of the controllers study, as the scoreboard builds it.
 
-    :func:`traydesign.controllers.candidates.build` with the nominal belief
+    :func:`traydesign.scoreboard.build` with the nominal belief
     ``ControllerModel(system)`` (model length identified from the swing period), the limits
     ``a_max`` (m/s^2), ``v_max`` (m/s) and the control period (s); ``options`` override
     its MPC settings (``horizon`` s, ``friction`` bool, ...; see :func:`mpc_options`).
     Returns the ``LinearMPC``.
     """
-    from ..controllers.candidates import ControllerModel, Task, build
+    from ..scoreboard import Candidate, ControllerModel, Task, build
     from ..controllers.shaping import MotionLimits
 
     allowed = mpc_options()
@@ -106,7 +106,7 @@ def scoreboard_mpc(system: TraySystem, a_max: float = 1.0, v_max: float = 1.0, p
     if bad:
         raise ValueError(f"{bad[0]}: not an MPC option (choose from {', '.join(allowed)})")
     task = Task(distance=1.0, limits=MotionLimits(v_max=v_max, a_max=a_max), control_period=period)
-    ctrl, _ = build("mpc", task, ControllerModel(system), options or None)
+    ctrl, _ = build(Candidate.parse("mpc"), task, ControllerModel(system), options or None)
     return _find_linear_mpc(ctrl)
 
 

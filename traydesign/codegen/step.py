@@ -79,13 +79,14 @@ import casadi as ca
 import numpy as np
 
 from .. import limits as _limits
-from ..controllers.candidates import PARTS, ControllerModel
 from ..controllers.kalman import transition
 from ..controllers.lqr import GAMMA_MAX_DEFAULT, design_lqr
 from ..controllers.measurement import VERTICAL_MIN, Estimator, KalmanEstimator, rest_offset
-from ..controllers.shaping import Feedforward, MotionLimits, make_move, planned_move
+from ..controllers.shaping import Feedforward, GridMove, MotionLimits
 from ..models import STATE_NAMES, model_length
 from ..params import TraySystem
+from ..scoreboard import (FASTEST_ROBUST_OFFSET, FIELD, Candidate, ControllerModel, MoveKind, Task,
+                          solve_candidate_plan)
 from .law import (LAW_STATUS_CODES, STATUS_BAD_DT, STATUS_BAD_MEASUREMENT, STATUS_BAD_STATE, STATUS_CODES,
                   STATUS_OK, STATUS_PLAN, STATUS_PLAN_SKIPPED, STATUS_QP_FAILED, STATUS_QP_REINIT, STATUS_STARTUP,
                   LawSpec)
@@ -94,7 +95,7 @@ from .mpc_law import mpc_law
 #: planned controllers (the scoreboard's candidates with a planned or shaped move and a
 #: stabilizer: ``mintime+*``, ``fastest+mpc``, ``ruckig-zv+*``, ...): the move on the control grid,
 #: then the law of their stabilizer
-PLANNED = {name: stab for name, (move, stab) in PARTS.items() if move != "plain" and stab is not None}
+PLANNED = {c.name: c.stabilizer.name for c in FIELD if c.move.kind is not MoveKind.PLAIN and c.stabilizer is not None}
 #: Built-in controllers (others are looked up as ``traydesign.controllers.<name>.codegen_law``).
 BUILTIN = ("lqr", "lqr-noint", "mpc", *PLANNED)
 DEFAULT_PLAN_DISTANCE = 1.0  #: m, the move a planned controller is generated for unless told
@@ -111,37 +112,56 @@ V_EST_MAX = 50.0  #: m/s, clamp of each component of a finite-difference velocit
 STATE_BOUND = 1.0e6  #: largest |value| accepted in the integral / command / law-memory entries
 A_EST_MAX = 100.0  #: m/s^2, clamp of each component of the commanded acceleration the Kalman filter predicts with
 
-#: Common state fields: (name, size, meaning).  The law's memory ``z`` follows them.
+
+@dataclass(frozen=True)
+class StateField:
+    """One field of the step's state: ``name``, ``size`` (doubles), ``meaning`` (units, frame)
+    and, for a common field, the ``bound`` a valid state keeps: ``b`` for ``|value_i| <= b``,
+    ``(lo, hi)`` for a range (None: checked with its group, see :func:`_state_ok`)."""
+
+    name: str
+    size: int
+    meaning: str
+    bound: float | tuple[float, float] | None = None
+
+
+#: Common state fields.  The state is these, then :data:`PLAN_FIELDS` (a planned controller),
+#: :data:`KALMAN_FIELDS` (the Kalman estimator), then the law's memory ``z``
+#: (:func:`state_layout`, the one place that orders them).
 STATE_FIELDS = (
-    ("phase", 1, "0: no stored position, 1: positions stored, 2: running (velocity estimate valid)"),
-    ("target_set", 1, "1 once the target r_d is set (at init, or the first valid pivot position)"),
-    ("target", 2, "target pivot position r_d, world xy, m"),
-    ("r_tray_prev", 3, "tray centre at the last valid step, world, m"),
-    ("r_pivot_prev", 3, "pivot at the last valid step, world, m"),
-    ("v_tray_hat", 3, "smoothed tray velocity, world, m/s"),
-    ("v_pivot_hat", 3, "smoothed pivot velocity, world, m/s"),
-    ("gamma", 2, "integral of the pivot error r_xy - r_d, m s (clamped to +-gamma_max)"),
-    ("v_cmd", 2, "velocity command sent at the last step, world xy, m/s"),
-    ("t_gap", 1, "time accumulated over invalid steps since the stored positions, s"),
-    ("yaw_prev", 1, "base yaw at the last valid step, rad"),
+    StateField("phase", 1, "0: no stored position, 1: positions stored, 2: running (velocity estimate valid)",
+               (0.0, 2.0)),
+    StateField("target_set", 1, "1 once the target r_d is set (at init, or the first valid pivot position)",
+               (0.0, 1.0)),
+    StateField("target", 2, "target pivot position r_d, world xy, m", POS_MAX),
+    StateField("r_tray_prev", 3, "tray centre at the last valid step, world, m", POS_MAX),
+    StateField("r_pivot_prev", 3, "pivot at the last valid step, world, m", POS_MAX),
+    StateField("v_tray_hat", 3, "smoothed tray velocity, world, m/s", V_EST_MAX),
+    StateField("v_pivot_hat", 3, "smoothed pivot velocity, world, m/s", V_EST_MAX),
+    StateField("gamma", 2, "integral of the pivot error r_xy - r_d, m s (clamped to +-gamma_max)", STATE_BOUND),
+    StateField("v_cmd", 2, "velocity command sent at the last step, world xy, m/s", STATE_BOUND),
+    StateField("t_gap", 1, "time accumulated over invalid steps since the stored positions, s", (0.0, DT_MAX)),
+    StateField("yaw_prev", 1, "base yaw at the last valid step, rad", YAW_MAX),
 )
 
 #: State fields of a planned controller, between the common fields and the law memory.
 PLAN_FIELDS = (
-    ("plan_time", 1, "time into the planned move, s (0 before it starts; the law runs once it reaches the "
-                     "plan's duration)"),
-    ("plan_dir", 2, "unit direction of the move, world xy (start -> target; zero before it starts or if "
-                    "it was skipped)"),
+    StateField("plan_time", 1, "time into the planned move, s (0 before it starts; the law runs once it reaches "
+                               "the plan's duration)"),
+    StateField("plan_dir", 2, "unit direction of the move, world xy (start -> target; zero before it starts or if "
+                              "it was skipped)"),
 )
 
 #: State fields of the Kalman tray estimator, after the common (and plan) fields.
 #: ``kalman`` holds ``6 + 4 latency`` values: KalmanEstimator's state (n_states, 2) row by row.
 KALMAN_FIELDS = (
-    ("kalman", 6, "Kalman state [e_x, e_y, e_dot_x, e_dot_y, b_x, b_y] at the latest tray measurement: the tray "
-                  "centre's swing offset from the pivot (m), its rate (m/s) and the rest offset (m), world xy; with "
-                  "a latency of d periods then the d pivot positions (m) and the d commanded accelerations (m/s^2) "
-                  "since that measurement, xy pairs, oldest first (6 + 4 d values)"),
-    ("v_ref", 2, "velocity command in effect at the stored positions (the pivot velocity then), world xy, m/s"),
+    StateField("kalman", 6, "Kalman state [e_x, e_y, e_dot_x, e_dot_y, b_x, b_y] at the latest tray measurement: "
+                            "the tray centre's swing offset from the pivot (m), its rate (m/s) and the rest offset "
+                            "(m), world xy; with a latency of d periods then the d pivot positions (m) and the d "
+                            "commanded accelerations (m/s^2) since that measurement, xy pairs, oldest first "
+                            "(6 + 4 d values)"),
+    StateField("v_ref", 2, "velocity command in effect at the stored positions (the pivot velocity then), world xy, "
+                           "m/s"),
 )
 
 PIVOT_VELOCITY = ("measured", "command")
@@ -183,13 +203,14 @@ class PlanSpec:
 
 
 def plan_for(controller: str, system: TraySystem, options: "StepOptions", distance: float = DEFAULT_PLAN_DISTANCE,
-             j_max: float | None = None) -> PlanSpec:
+             j_max: float | None = None, plan: GridMove | None = None) -> PlanSpec:
     """The plan of a :data:`PLANNED` controller: the scoreboard's move of its candidate -- the
-    minimum-time move (:func:`traydesign.controllers.shaping.planned_move`), the robust
-    non-sliding one, or the shaped ruckig move as its :class:`~traydesign.controllers.shaping.Feedforward`
-    plays it -- for the nominal belief ``ControllerModel(system)`` over ``distance`` m, under the
-    step's ``a_max``/``v_max`` and the jerk bound ``j_max`` (default that of
-    :class:`~traydesign.controllers.shaping.MotionLimits`), on the step's period."""
+    minimum-time move, the robust non-sliding one (``plan``: that move solved already, see
+    :func:`traydesign.scoreboard.solve_plan`; else it is solved here), or the shaped ruckig move as
+    its :class:`~traydesign.controllers.shaping.Feedforward` plays it -- for the nominal belief
+    ``ControllerModel(system)`` over ``distance`` m, under the step's ``a_max``/``v_max`` and the
+    jerk bound ``j_max`` (default that of :class:`~traydesign.controllers.shaping.MotionLimits`),
+    on the step's period."""
     if controller not in PLANNED:
         raise ValueError(f"controller: {controller!r} has no planned move (planned: {', '.join(PLANNED)})")
     if not (isinstance(distance, (int, float)) and math.isfinite(distance) and distance > 2 * PLAN_DISTANCE_TOL):
@@ -202,22 +223,20 @@ def plan_for(controller: str, system: TraySystem, options: "StepOptions", distan
     if n_min > cap.value:
         raise ValueError(f"distance: {distance:g} m at v_max {limits.v_max:g} m/s takes at least {n_min:,.0f} periods "
                          f"of {options.period:g} s, above the limit of {cap.text()} ({cap.why})")
-    period = ControllerModel(system).period
-    if PARTS[controller][0] == "fastest":  # the scoreboard's robust non-sliding plan, same grid
-        from ..controllers.candidates import FASTEST_ROBUST_OFFSET
-        from ..fastest import grid_move
-
-        move = grid_move(system, float(distance), limits, options.period, FASTEST_ROBUST_OFFSET)
+    candidate, task, model = Candidate.parse(controller), Task(float(distance), limits, options.period), ControllerModel(system)
+    period, move_kind = model.period, candidate.move.kind
+    if plan is None and candidate.move.planned:
+        plan = solve_candidate_plan(candidate, task, model)
+    move = candidate.move.make(task, model, plan)
+    if move_kind is MoveKind.FASTEST:  # the scoreboard's robust non-sliding plan, same grid
         reach = getattr(move, "robust_offset_m", FASTEST_ROBUST_OFFSET)
         kind = (f"minimum-time non-sliding move robust to a {reach:.4g} m CoM offset along the move "
-                "(traydesign.fastest.grid_move, IPOPT on the tray + object model with contact forces)")
-    elif PARTS[controller][0] == "mintime":
-        move = planned_move(float(distance), limits, period, options.period)
-        kind = "minimum-time move (traydesign.ocp.planned_transport, IPOPT on the spherical pendulum)"
+                "(traydesign.planner.solve_grid_move, IPOPT on the tray + object model with contact forces)")
+    elif move_kind is MoveKind.MINTIME:
+        kind = "minimum-time move (traydesign.planner.bounds.planned_transport, IPOPT on the spherical pendulum)"
     else:  # a shaped ruckig move, played period by period as the scoreboard's Feedforward plays it
-        shape = PARTS[controller][0]
-        move = Feedforward(make_move(shape, float(distance), limits, period, options.period), options.period)
-        kind = (f"time-optimal ruckig move shaped by {shape.upper()} for the {period:.4g} s swing period "
+        move = Feedforward(move, options.period)
+        kind = (f"time-optimal ruckig move shaped by {move_kind.value.upper()} for the {period:.4g} s swing period "
                 "(traydesign.controllers.shaping.make_move), its velocity at the end of each period")
     v = move.velocity_at_ticks()
     v[-1] = 0.0  # rest-to-rest: the solver leaves ~1e-10 here
@@ -347,7 +366,7 @@ def default_options(controller: str, system: TraySystem, **overrides) -> StepOpt
     """The default :class:`StepOptions` of ``controller`` (the CLI's defaults).
 
     ``mpc``: unless ``overrides`` name an ``estimator``, the tray estimator of the controllers
-    study's hardware loop, :func:`traydesign.controllers.candidates.hardware_estimator` at the
+    study's hardware loop, :func:`traydesign.scoreboard.hardware_estimator` at the
     step's period for the system's preset (``'paper'`` when the system is not a preset), so the
     deployed MPC filters the tray as the scoreboard's MPC did.  Other controllers: ``ema``
     with ``tau`` = 0.02 s.  ``overrides`` are :class:`StepOptions` fields; ``estimator='kalman'``
@@ -357,14 +376,14 @@ def default_options(controller: str, system: TraySystem, **overrides) -> StepOpt
     if bad:
         raise ValueError(f"{bad[0]}: not a step option")
     if PLANNED.get(controller, controller) == "mpc" and overrides.get("estimator") is None:
-        from ..controllers.candidates import NOISE_STD, hardware_estimator
+        from ..scoreboard import NOISE_STD, hardware_estimator
         from ..params import PRESETS
 
         overrides.pop("estimator", None)
         period = overrides.get("period", StepOptions.period)
         name = system.name if system.name in PRESETS else "paper"
         est = hardware_estimator(NOISE_STD, float(period), name)
-        src = (f"traydesign.controllers.candidates.hardware_estimator(noise_std={NOISE_STD:g}, period={period:g}, "
+        src = (f"traydesign.scoreboard.hardware_estimator(noise_std={NOISE_STD:g}, period={period:g}, "
                f"preset_name={name!r}) = {est.label()}")
         if est.kind == "kalman":
             overrides.update(estimator="kalman", kalman=est, estimator_source=src)
@@ -390,7 +409,7 @@ def rule_kalman(system: TraySystem, period: float, latency: int = 0) -> KalmanEs
     """The Kalman estimator the estimator rule picks among its Kalman family for ``system``
     (its identified swing frequency), the hardware loop's noise, ``period`` (s) and the tray
     measurement's ``latency`` (periods)."""
-    from ..controllers.candidates import NOISE_STD
+    from ..scoreboard import NOISE_STD
     from ..controllers.measurement import choose_estimator
     from ..controllers.mpc import REST_SPEED
 
@@ -539,9 +558,9 @@ def state_layout(nz: int, plan: bool = False, kalman_latency: int | None = None)
     estimator's (``kalman_latency`` not None: its latency in periods), then the law's ``nz``."""
     layout, off = {}, 0
     kalman = () if kalman_latency is None else KALMAN_FIELDS
-    for name, n, _ in STATE_FIELDS + (PLAN_FIELDS if plan else ()) + kalman:
-        n = n + 4 * kalman_latency if name == "kalman" else n
-        layout[name] = (off, n)
+    for fd in STATE_FIELDS + (PLAN_FIELDS if plan else ()) + kalman:
+        n = fd.size + 4 * kalman_latency if fd.name == "kalman" else fd.size
+        layout[fd.name] = (off, n)
         off += n
     layout["z"] = (off, nz)
     return layout
@@ -574,46 +593,125 @@ def _plan_state_ok(plan: PlanSpec, t, d):
         ca.logic_and(t == T, ca.logic_or(unit, none)))])
 
 
-def _build(sym, law: LawSpec, opt: StepOptions, prefix: str, plan: PlanSpec | None = None):
-    """Build (step, init) with symbols of type ``sym`` (SX or MX)."""
-    nz = int(np.size(law.z0))
-    kalman = opt.estimator == "kalman"
-    lat = opt.kalman.latency if kalman else 0
-    layout = state_layout(nz, plan is not None, lat if kalman else None)
-    nx = sum(n for _, n in layout.values())
-    r_t, r_p = sym.sym("r_tray", 3), sym.sym("r_pivot", 3)
-    yaw, dt = sym.sym("yaw"), sym.sym("dt")
-    s = sym.sym("state", nx)
-    f = {k: s[o:o + n] for k, (o, n) in layout.items()}
-    z0 = ca.DM(np.asarray(law.z0, float).reshape(-1, 1)) if nz else sym(0, 1)
+# --- the step, stage by stage -----------------------------------------------------------------
+# Each stage is one idea of the module docstring's list; the values flow between them in small
+# records of symbolic expressions (SX or MX).  The state is read and written through the layout
+# (:func:`state_layout`), the only place that orders its fields.
 
-    # 1. validity ------------------------------------------------------------------------------
-    state_ok = _all([
-        _within(f["phase"] - 1.0, 1.0), _within(f["target_set"] - 0.5, 0.5),
-        _within(f["target"], POS_MAX), _within(f["r_tray_prev"], POS_MAX),
-        _within(f["r_pivot_prev"], POS_MAX), _within(f["v_tray_hat"], V_EST_MAX),
-        _within(f["v_pivot_hat"], V_EST_MAX), _within(f["gamma"], STATE_BOUND),
-        _within(f["v_cmd"], STATE_BOUND), _within(f["t_gap"] - DT_MAX / 2, DT_MAX / 2),
-        _within(f["yaw_prev"], YAW_MAX)] + ([_within(f["z"], STATE_BOUND)] if nz else [])
-        + ([_plan_state_ok(plan, f["plan_time"], f["plan_dir"])] if plan else [])
-        + ([_within(f["kalman"][0:2], POS_MAX), _within(f["kalman"][2:4], V_EST_MAX),
-            _within(f["kalman"][4:6 + 2 * lat], POS_MAX), _within(f["v_ref"], STATE_BOUND)]
-           + ([_within(f["kalman"][6 + 2 * lat:], A_EST_MAX)] if lat else []) if kalman else []))
-    zero = lambda n: ca.DM.zeros(n, 1)  # noqa: E731
-    # a corrupt state restarts from scratch; a finite command is kept (clamped) for continuity
-    v_in = _sat_norm(_sel(_within(f["v_cmd"], STATE_BOUND), f["v_cmd"], zero(2)), opt.v_max)
-    phase = _sel(state_ok, f["phase"], 0.0)
-    target_set = _sel(state_ok, f["target_set"], 0.0)
-    target_in = _sel(state_ok, f["target"], zero(2))
-    rt_prev = _sel(state_ok, f["r_tray_prev"], zero(3))
-    rp_prev = _sel(state_ok, f["r_pivot_prev"], zero(3))
-    vt_hat = _sel(state_ok, f["v_tray_hat"], zero(3))
-    vp_hat = _sel(state_ok, f["v_pivot_hat"], zero(3))
-    gamma_in = _clamp(_sel(state_ok, f["gamma"], zero(2)), -opt.gamma_max, opt.gamma_max)
-    t_gap = _sel(state_ok, f["t_gap"], 0.0)
-    yaw_prev = _sel(state_ok, f["yaw_prev"], 0.0)
-    z_in = _sel(state_ok, f["z"], z0) if nz else f["z"]
 
+@dataclass(frozen=True)
+class _Measured:
+    """The step's inputs after sanitizing (stage 1): invalid values replaced before any
+    arithmetic.  ``r_tray`` is relative to the calibrated rest; ``dt`` is the nominal period
+    where the given one is bad.  The flags say what was valid."""
+
+    r_tray: Any
+    r_pivot: Any
+    yaw: Any
+    dt: Any
+    valid: Any
+    meas_ok: Any
+    dt_ok: Any
+
+
+@dataclass(frozen=True)
+class _Estimate:
+    """The estimator's output (stage 2): ``h`` the time since the stored positions, whether they
+    count (``have_prev``) and the estimate runs (``running``); the pivot velocity, the tray's
+    velocity and position (``r_tray``, for the law) and the position stored as the next previous
+    (``level``: holt's level, else the raw one); the Kalman state after a correction
+    (``kalman_next``) and after a (re)start (``kalman_start``), None for other estimators."""
+
+    h: Any
+    have_prev: Any
+    running: Any
+    v_pivot: Any
+    v_tray: Any
+    level: Any
+    r_tray: Any
+    kalman_next: Any = None
+    kalman_start: Any = None
+
+
+@dataclass(frozen=True)
+class _Planned:
+    """The planned move at this step (stage 2b): whether the plan plays now (``playing``), is not
+    over yet (``pending``) or was skipped on this step (``skip``); the next plan fields and the
+    plan's rate-limited command ``v_plan``."""
+
+    playing: Any
+    pending: Any
+    skip: Any
+    time_next: Any
+    direction: Any
+    v_plan: Any
+
+
+@dataclass(frozen=True)
+class _LawOut:
+    """The law's result (stage 3): acceleration ``u``, its memory ``z_next``, its own status
+    bits (None if it has none), the integral it saw and whether its result is used."""
+
+    u: Any
+    z_next: Any
+    status: Any
+    gamma: Any
+    used: Any
+
+
+def _zero(n: int):
+    return ca.DM.zeros(n, 1)
+
+
+def _blank(layout: dict[str, tuple[int, int]], z0) -> dict[str, Any]:
+    """The blank state, field by field: zeros, the law's initial memory ``z0``.  The state of
+    init without target at rest, and what a corrupt state is replaced by."""
+    return {name: z0 if name == "z" else 0.0 if n == 1 else _zero(n) for name, (_, n) in layout.items()}
+
+
+def _pack(layout: dict[str, tuple[int, int]], values: dict[str, Any]):
+    """The state vector of ``values`` (field name -> expression) in layout order."""
+    if set(values) != set(layout):
+        raise RuntimeError(f"state fields {sorted(set(values) ^ set(layout))} not in both the layout and the values")
+    return ca.vertcat(*(values[name] for name in layout))
+
+
+def _field_ok(value, bound):
+    """1 if ``value`` is within ``bound``: ``b`` for ``|v_i| <= b``, ``(lo, hi)`` for a range."""
+    if isinstance(bound, tuple):
+        lo, hi = bound
+        return _within(value - (lo + hi) / 2, (hi - lo) / 2)
+    return _within(value, bound)
+
+
+def _kalman_state_ok(ks, v_ref, lat: int) -> list:
+    """Checks of the Kalman fields: offsets and pivot positions, rates, commanded accelerations."""
+    return ([_within(ks[0:2], POS_MAX), _within(ks[2:4], V_EST_MAX), _within(ks[4:6 + 2 * lat], POS_MAX),
+             _within(v_ref, STATE_BOUND)] + ([_within(ks[6 + 2 * lat:], A_EST_MAX)] if lat else []))
+
+
+def _state_ok(f: dict[str, Any], nz: int, plan: PlanSpec | None, lat: int | None):
+    """1 if the state is valid: every common field within its bound, then the law's memory, the
+    plan's fields, the Kalman fields (``lat`` its latency; None: no Kalman estimator)."""
+    checks = [_field_ok(f[fd.name], fd.bound) for fd in STATE_FIELDS]
+    checks += [_within(f["z"], STATE_BOUND)] if nz else []
+    checks += [_plan_state_ok(plan, f["plan_time"], f["plan_dir"])] if plan is not None else []
+    checks += _kalman_state_ok(f["kalman"], f["v_ref"], lat) if lat is not None else []
+    return _all(checks)
+
+
+def _restore(f: dict[str, Any], state_ok, blank: dict[str, Any], opt: StepOptions, nz: int) -> dict[str, Any]:
+    """The previous state as the step uses it: a corrupt state restarts from the blank one, but a
+    finite command is kept (clamped to ``v_max``) for continuity; the integral clamped."""
+    prev = {name: _sel(state_ok, f[name], blank[name]) for name in f if name not in ("v_cmd", "z")}
+    prev["v_cmd"] = _sat_norm(_sel(_within(f["v_cmd"], STATE_BOUND), f["v_cmd"], _zero(2)), opt.v_max)
+    prev["gamma"] = _clamp(prev["gamma"], -opt.gamma_max, opt.gamma_max)
+    prev["z"] = _sel(state_ok, f["z"], blank["z"]) if nz else f["z"]
+    return prev
+
+
+def _measure(r_t, r_p, yaw, dt, prev: dict[str, Any], opt: StepOptions) -> _Measured:
+    """Stage 1: validity of the measurement and dt; invalid values replaced by the stored ones."""
     r_tm = r_t  # the measured tray position relative to its calibrated rest (the law's rest is its own hang)
     if any(opt.tray_rest_xy):
         r_tm = r_t - ca.DM([float(opt.tray_rest_xy[0]), float(opt.tray_rest_xy[1]), 0.0])
@@ -621,168 +719,238 @@ def _build(sym, law: LawSpec, opt: StepOptions, prefix: str, plan: PlanSpec | No
     yaw_ok = ca.fabs(yaw) <= YAW_MAX
     dt_ok = ca.logic_and(dt > 0, dt <= DT_MAX)
     # replace invalid inputs before any arithmetic: no NaN/inf beyond this point
-    r_ts = _sel(pos_ok, r_tm, rt_prev)
-    r_ps = _sel(pos_ok, r_p, rp_prev)
+    r_ts = _sel(pos_ok, r_tm, prev["r_tray_prev"])
+    r_ps = _sel(pos_ok, r_p, prev["r_pivot_prev"])
     d_len = ca.sqrt(ca.sumsqr(r_ts - r_ps))
     geom_ok = d_len >= L_MIN
     meas_ok = _all([pos_ok, yaw_ok, geom_ok])
     valid = ca.logic_and(meas_ok, dt_ok)
     r_ts = _sel(geom_ok, r_ts, r_ps + ca.DM([0.0, 0.0, -1.0]))  # any safe geometry; unused if invalid
-    yaw_s = _sel(yaw_ok, yaw, yaw_prev)
+    yaw_s = _sel(yaw_ok, yaw, prev["yaw_prev"])
     dts = _sel(dt_ok, dt, opt.period)
+    return _Measured(r_ts, r_ps, yaw_s, dts, valid, meas_ok, dt_ok)
 
-    # 2. estimator -----------------------------------------------------------------------------
-    h = t_gap + dts  # time since the stored positions
-    have_prev = ca.logic_and(phase > 0.5, h <= DT_MAX)  # a too old position does not count
-    running = ca.logic_and(have_prev, phase > 1.5)
-    vt_raw = _clamp((r_ts - rt_prev) / h, -V_EST_MAX, V_EST_MAX)
-    vp_raw = _clamp((r_ps - rp_prev) / h, -V_EST_MAX, V_EST_MAX)
+
+def _estimate(m: _Measured, prev: dict[str, Any], opt: StepOptions, lat: int) -> _Estimate:
+    """Stage 2: the finite-difference pivot velocity (ema) and the tray estimate of ``opt.estimator``."""
+    h = prev["t_gap"] + m.dt  # time since the stored positions
+    have_prev = ca.logic_and(prev["phase"] > 0.5, h <= DT_MAX)  # a too old position does not count
+    running = ca.logic_and(have_prev, prev["phase"] > 1.5)
+    vp_raw = _clamp((m.r_pivot - prev["r_pivot_prev"]) / h, -V_EST_MAX, V_EST_MAX)
     alpha = h / (opt.tau + h)
+    vp_hat = prev["v_pivot_hat"]
     vp_new = _sel(running, vp_hat + alpha * (vp_raw - vp_hat), vp_raw)
-    if opt.estimator == "holt":  # Estimator.update(kind='holt', position='smoothed'), per axis
-        a_l, b_t = float(opt.alpha), float(opt.beta)
-        trend_prev = _sel(running, vt_hat, zero(3))  # after the stored first sample: b = 0
-        level = a_l * r_ts + (1 - a_l) * (rt_prev + h * trend_prev)
-        trend = b_t * (level - rt_prev) / h + (1 - b_t) * trend_prev
-        # bounds only keep the state valid at absurd inputs (never active in operation)
-        level = _clamp(level, -POS_MAX, POS_MAX)
-        vt_new = _clamp(trend, -V_EST_MAX, V_EST_MAX)
-        # the level is the tray position (the raw one if the level sits on the pivot)
-        r_tray_est = _sel(ca.sqrt(ca.sumsqr(level - r_ps)) >= L_MIN, level, r_ts)
-    elif kalman:  # KalmanEstimator.update per horizontal axis, vertical from the rope (its track)
-        kf = opt.kalman
-        ks_in = _sel(state_ok, f["kalman"], zero(6 + 4 * lat))
-        v_ref = _sel(state_ok, f["v_ref"], zero(2))
-        e_prev, b_prev = ks_in[0:2], ks_in[4:6]
-        rate_prev = _sel(running, ks_in[2:4], zero(2))  # after the stored first sample: e_dot = 0
-        accel = _clamp((v_in - v_ref) / h, -A_EST_MAX, A_EST_MAX)  # the commanded pivot acceleration
-        # the pivot positions and accelerations since the (latency periods old) tray measurement
-        pivots = [ks_in[6 + 2 * i:8 + 2 * i] for i in range(lat)] + [r_ps[:2]]
-        accels = [ks_in[6 + 2 * lat + 2 * i:8 + 2 * lat + 2 * i] for i in range(lat)] + [accel]
-        p00, p01, p10, p11, g0, g1 = transition(kf.omega, h, kf.coupling, ca.cos, ca.sin)
-        e_pred = p00 * e_prev + p01 * rate_prev + g0 * accels[0]
-        r_pred = p10 * e_prev + p11 * rate_prev + g1 * accels[0]
-        nu = (r_ts[:2] - pivots[0]) - e_pred - b_prev
-        k0, k1, k2 = (float(k) for k in kf.gain)
-        # bounds only keep the state valid at absurd inputs (never active in operation)
-        e_new = _clamp(e_pred + k0 * nu, -POS_MAX, POS_MAX)
-        rate_new = _clamp(r_pred + k1 * nu, -V_EST_MAX, V_EST_MAX)
-        b_new = _clamp(b_prev + k2 * nu, -POS_MAX, POS_MAX)
-        e_f, rate_f = e_new, rate_new
-        for a in accels[1:]:  # forward from the measurement's time to now
-            e_f, rate_f = p00 * e_f + p01 * rate_f + g0 * a, p10 * e_f + p11 * rate_f + g1 * a
-        e_f, rate_f = _clamp(e_f, -POS_MAX, POS_MAX), _clamp(rate_f, -V_EST_MAX, V_EST_MAX)
-        d_z = r_ts[2] - r_ps[2]
-        d_xy = e_f + b_new
-        rate_z = _sel(d_z <= -VERTICAL_MIN, -ca.dot(d_xy, rate_f) / ca.fmin(d_z, -VERTICAL_MIN), 0.0)
-        level = ca.vertcat(r_ps[:2] + d_xy, r_ts[2])
-        vt_new = _clamp(ca.vertcat(vp_new[:2] + rate_f, vp_new[2] + rate_z), -V_EST_MAX, V_EST_MAX)
-        r_tray_est = _sel(ca.sqrt(ca.sumsqr(level - r_ps)) >= L_MIN, level, r_ts)
-        ks_new = ca.vertcat(e_new, rate_new, b_new, *pivots[1:], *accels[1:])
-        # KalmanEstimator.initial: the measured offset, the pivot history at the pivot, no acceleration
-        ks_start = ca.vertcat(r_ts[:2] - r_ps[:2], zero(4), *([r_ps[:2]] * lat), zero(2 * lat))
-    else:
-        vt_new = _sel(running, vt_hat + alpha * (vt_raw - vt_hat), vt_raw)
-        level = r_tray_est = r_ts
-    target = _sel(target_set > 0.5, target_in, r_ps[:2])
+    base = {"h": h, "have_prev": have_prev, "running": running, "v_pivot": vp_new}
+    if opt.estimator == "holt":
+        return _Estimate(**base, **_tray_holt(m, prev, opt, h, running))
+    if opt.estimator == "kalman":
+        return _Estimate(**base, **_tray_kalman(m, prev, opt.kalman, lat, h, running, vp_new))
+    vt_hat = prev["v_tray_hat"]  # ema: the pivot's filter on the tray's finite difference
+    vt_raw = _clamp((m.r_tray - prev["r_tray_prev"]) / h, -V_EST_MAX, V_EST_MAX)
+    vt_new = _sel(running, vt_hat + alpha * (vt_raw - vt_hat), vt_raw)
+    return _Estimate(**base, v_tray=vt_new, level=m.r_tray, r_tray=m.r_tray)
 
-    # 2b. planned move: the plan's velocity command at the time into the move, along the start
-    # -> target direction, open loop from the first valid step and rate-limited to a_max dt
-    # (identity at the nominal period); the law and its integral start when the plan ends, as
-    # the scoreboard's Schedule switches at arrival
-    if plan is not None:
-        T = plan.duration
-        t_in = _sel(state_ok, f["plan_time"], 0.0)
-        dir_in = _sel(state_ok, f["plan_dir"], zero(2))
-        dir_set = ca.sumsqr(dir_in) > 0.5
-        to_go = target - r_ps[:2]
-        dist = ca.sqrt(ca.sumsqr(to_go))
-        starting = _all([t_in == 0, ca.logic_not(dir_set), valid])
-        match = ca.fabs(dist - plan.distance) <= PLAN_DISTANCE_TOL
-        start = ca.logic_and(starting, match)
-        skip = ca.logic_and(starting, ca.logic_not(match))  # the plan is for another move: law only
-        direction = _sel(dir_set, dir_in, _sel(start, to_go / ca.fmax(dist, PLAN_DISTANCE_TOL), zero(2)))
-        pending = ca.logic_and(t_in < T - PLAN_EPS, ca.logic_not(skip))
-        # neither a bad measurement nor a bad dt stops a started plan: it needs no measurement,
-        # and a bad dt counts as one nominal period (dts), as the hold and the estimator assume
-        playing = ca.logic_and(pending, ca.logic_or(dir_set, start))
-        t_next = t_in + dts
-        n_time = _sel(playing, _sel(t_next >= T - PLAN_EPS, T, t_next), _sel(skip, T, t_in))
-        v_goal = direction * _plan_velocity(plan, t_next)
-        v_plan = _sat_norm(v_in + _sat_norm(v_goal - v_in, opt.a_max * dts), opt.v_max)
-    else:
-        playing = pending = 0
 
-    # 3. law -----------------------------------------------------------------------------------
-    e = r_ps[:2] - target
-    gamma_new = _clamp(gamma_in + h * e, -opt.gamma_max, opt.gamma_max) if law.uses_integral else zero(2)
-    if plan is not None and law.uses_integral:  # the integral starts with the law
-        gamma_new = _sel(pending, zero(2), gamma_new)
-    r_dot = vp_new if opt.pivot_velocity == "measured" else ca.vertcat(v_in, 0.0)
-    x = reduced_state_function(sym)(r_tray_est, r_ps, vt_new, vp_new, r_dot, gamma_new, target)
-    law_used = _all([valid, have_prev, ca.logic_not(pending)]) if plan is not None else ca.logic_and(valid, have_prev)
+def _tray_holt(m: _Measured, prev: dict[str, Any], opt: StepOptions, h, running) -> dict[str, Any]:
+    """Holt's level + trend of the tray, per axis (``Estimator.update(kind='holt', position='smoothed')``)."""
+    a_l, b_t = float(opt.alpha), float(opt.beta)
+    rt_prev = prev["r_tray_prev"]
+    trend_prev = _sel(running, prev["v_tray_hat"], _zero(3))  # after the stored first sample: b = 0
+    level = a_l * m.r_tray + (1 - a_l) * (rt_prev + h * trend_prev)
+    trend = b_t * (level - rt_prev) / h + (1 - b_t) * trend_prev
+    # bounds only keep the state valid at absurd inputs (never active in operation)
+    level = _clamp(level, -POS_MAX, POS_MAX)
+    vt_new = _clamp(trend, -V_EST_MAX, V_EST_MAX)
+    # the level is the tray position (the raw one if the level sits on the pivot)
+    r_tray_est = _sel(ca.sqrt(ca.sumsqr(level - m.r_pivot)) >= L_MIN, level, m.r_tray)
+    return {"v_tray": vt_new, "level": level, "r_tray": r_tray_est}
+
+
+def _tray_kalman(m: _Measured, prev: dict[str, Any], kf: KalmanEstimator, lat: int, h, running,
+                 vp_new) -> dict[str, Any]:
+    """``KalmanEstimator.update`` per horizontal axis, the vertical from the rope (its track)."""
+    r_ts, r_ps = m.r_tray, m.r_pivot
+    ks_in = prev["kalman"]
+    e_prev, b_prev = ks_in[0:2], ks_in[4:6]
+    rate_prev = _sel(running, ks_in[2:4], _zero(2))  # after the stored first sample: e_dot = 0
+    accel = _clamp((prev["v_cmd"] - prev["v_ref"]) / h, -A_EST_MAX, A_EST_MAX)  # the commanded pivot acceleration
+    # the pivot positions and accelerations since the (latency periods old) tray measurement
+    pivots = [ks_in[6 + 2 * i:8 + 2 * i] for i in range(lat)] + [r_ps[:2]]
+    accels = [ks_in[6 + 2 * lat + 2 * i:8 + 2 * lat + 2 * i] for i in range(lat)] + [accel]
+    p00, p01, p10, p11, g0, g1 = transition(kf.omega, h, kf.coupling, ca.cos, ca.sin)
+    e_pred = p00 * e_prev + p01 * rate_prev + g0 * accels[0]
+    r_pred = p10 * e_prev + p11 * rate_prev + g1 * accels[0]
+    nu = (r_ts[:2] - pivots[0]) - e_pred - b_prev
+    k0, k1, k2 = (float(k) for k in kf.gain)
+    # bounds only keep the state valid at absurd inputs (never active in operation)
+    e_new = _clamp(e_pred + k0 * nu, -POS_MAX, POS_MAX)
+    rate_new = _clamp(r_pred + k1 * nu, -V_EST_MAX, V_EST_MAX)
+    b_new = _clamp(b_prev + k2 * nu, -POS_MAX, POS_MAX)
+    e_f, rate_f = e_new, rate_new
+    for a in accels[1:]:  # forward from the measurement's time to now
+        e_f, rate_f = p00 * e_f + p01 * rate_f + g0 * a, p10 * e_f + p11 * rate_f + g1 * a
+    e_f, rate_f = _clamp(e_f, -POS_MAX, POS_MAX), _clamp(rate_f, -V_EST_MAX, V_EST_MAX)
+    d_z = r_ts[2] - r_ps[2]
+    d_xy = e_f + b_new
+    rate_z = _sel(d_z <= -VERTICAL_MIN, -ca.dot(d_xy, rate_f) / ca.fmin(d_z, -VERTICAL_MIN), 0.0)
+    level = ca.vertcat(r_ps[:2] + d_xy, r_ts[2])
+    vt_new = _clamp(ca.vertcat(vp_new[:2] + rate_f, vp_new[2] + rate_z), -V_EST_MAX, V_EST_MAX)
+    r_tray_est = _sel(ca.sqrt(ca.sumsqr(level - r_ps)) >= L_MIN, level, r_ts)
+    ks_new = ca.vertcat(e_new, rate_new, b_new, *pivots[1:], *accels[1:])
+    # KalmanEstimator.initial: the measured offset, the pivot history at the pivot, no acceleration
+    ks_start = ca.vertcat(r_ts[:2] - r_ps[:2], _zero(4), *([r_ps[:2]] * lat), _zero(2 * lat))
+    return {"v_tray": vt_new, "level": level, "r_tray": r_tray_est, "kalman_next": ks_new, "kalman_start": ks_start}
+
+
+def _play_plan(plan: PlanSpec, prev: dict[str, Any], m: _Measured, target, opt: StepOptions) -> _Planned:
+    """Stage 2b: the plan's velocity command at the time into the move, along the start -> target
+    direction, open loop from the first valid step and rate-limited to ``a_max dt`` (identity at
+    the nominal period); the law and its integral start when the plan ends, as the scoreboard's
+    Schedule switches at arrival."""
+    T = plan.duration
+    t_in, dir_in, v_in = prev["plan_time"], prev["plan_dir"], prev["v_cmd"]
+    dir_set = ca.sumsqr(dir_in) > 0.5
+    to_go = target - m.r_pivot[:2]
+    dist = ca.sqrt(ca.sumsqr(to_go))
+    starting = _all([t_in == 0, ca.logic_not(dir_set), m.valid])
+    match = ca.fabs(dist - plan.distance) <= PLAN_DISTANCE_TOL
+    start = ca.logic_and(starting, match)
+    skip = ca.logic_and(starting, ca.logic_not(match))  # the plan is for another move: law only
+    direction = _sel(dir_set, dir_in, _sel(start, to_go / ca.fmax(dist, PLAN_DISTANCE_TOL), _zero(2)))
+    pending = ca.logic_and(t_in < T - PLAN_EPS, ca.logic_not(skip))
+    # neither a bad measurement nor a bad dt stops a started plan: it needs no measurement,
+    # and a bad dt counts as one nominal period (m.dt), as the hold and the estimator assume
+    playing = ca.logic_and(pending, ca.logic_or(dir_set, start))
+    t_next = t_in + m.dt
+    n_time = _sel(playing, _sel(t_next >= T - PLAN_EPS, T, t_next), _sel(skip, T, t_in))
+    v_goal = direction * _plan_velocity(plan, t_next)
+    v_plan = _sat_norm(v_in + _sat_norm(v_goal - v_in, opt.a_max * m.dt), opt.v_max)
+    return _Planned(playing, pending, skip, n_time, direction, v_plan)
+
+
+def _apply_law(sym, law: LawSpec, opt: StepOptions, state_ok, prev: dict[str, Any], m: _Measured, est: _Estimate,
+               target, planned: _Planned | None) -> _LawOut:
+    """Stage 3: the reduced error state into the law, where its result is used (valid, warm,
+    no plan pending); a solver only runs where needed."""
+    e = m.r_pivot[:2] - target
+    gamma_in = prev["gamma"]
+    gamma_new = _clamp(gamma_in + est.h * e, -opt.gamma_max, opt.gamma_max) if law.uses_integral else _zero(2)
+    if planned is not None and law.uses_integral:  # the integral starts with the law
+        gamma_new = _sel(planned.pending, _zero(2), gamma_new)
+    r_dot = est.v_pivot if opt.pivot_velocity == "measured" else ca.vertcat(prev["v_cmd"], 0.0)
+    x = reduced_state_function(sym)(est.r_tray, m.r_pivot, est.v_tray, est.v_pivot, r_dot, gamma_new, target)
+    used = (_all([m.valid, est.have_prev, ca.logic_not(planned.pending)]) if planned is not None
+            else ca.logic_and(m.valid, est.have_prev))
     if law.has_mode:  # solve only where the result is used; a corrupt state sets the workspace up again
-        mode = _sel(law_used, 1.0, 0.0) + _sel(state_ok, 0.0, 2.0)
-        outs = law.function(_sel(law_used, x, ca.DM.zeros(10, 1)), z_in, mode)
+        mode = _sel(used, 1.0, 0.0) + _sel(state_ok, 0.0, 2.0)
+        outs = law.function(_sel(used, x, ca.DM.zeros(10, 1)), prev["z"], mode)
     else:
         if law.solver:  # a solver runs on every path: give it x = 0 (cheap) where its result is unused
-            x = _sel(law_used, x, ca.DM.zeros(10, 1))
-        outs = law.function(x, z_in)
-    u_law, z_law = outs[0], outs[1]
-    law_status = outs[2] if len(outs) == 3 else None
+            x = _sel(used, x, ca.DM.zeros(10, 1))
+        outs = law.function(x, prev["z"])
+    return _LawOut(outs[0], outs[1], outs[2] if len(outs) == 3 else None, gamma_new, used)
 
-    # 4. command -------------------------------------------------------------------------------
-    u = _sat_norm(u_law, opt.a_max)
-    v_ctrl = _sat_norm(v_in + dts * u, opt.v_max)
-    v_hold = v_in - _sat_norm(v_in, opt.a_max * dts)  # toward zero within the acceleration limit
-    compute = ca.logic_and(valid, have_prev)  # the estimator has a new estimate
-    v_out = _sel(law_used, v_ctrl, _sel(valid, v_in, v_hold))  # startup: zero acceleration
-    if plan is not None:
-        v_out = _sel(playing, v_plan, v_out)
 
-    # next state -------------------------------------------------------------------------------
-    n_phase = _sel(valid, _sel(have_prev, 2.0, 1.0), _sel(dt_ok, phase, 0.0))
-    n_phase = _sel(ca.logic_and(ca.logic_not(valid), h > DT_MAX), 0.0, n_phase)
-    n_target_set = _sel(valid, 1.0, target_set)
-    n_target = _sel(valid, target, target_in)
-    n_rt = _sel(compute, level, _sel(valid, r_ts, rt_prev))  # holt: the level (ema: the raw position)
-    n_rp = _sel(valid, r_ps, rp_prev)
-    # holt: a (re)start stores b = 0 with l = p, as Estimator.initial
-    n_vt = _sel(compute, vt_new, _sel(valid, zero(3), vt_hat) if opt.estimator in ("holt", "kalman") else vt_hat)
-    n_vp = _sel(compute, vp_new, vp_hat)
-    n_gamma = _sel(compute, gamma_new, gamma_in)
-    n_gap = _sel(valid, 0.0, _sel(ca.logic_and(dt_ok, h <= DT_MAX), h, 0.0))
-    n_yaw = _sel(meas_ok, yaw_s, yaw_prev)
-    n_z = _sel(law_used, z_law, z_in) if nz else z_in
-    n_plan = [n_time, direction] if plan is not None else []
-    # kalman: a (re)start stores the measured offset with e_dot = b = 0, and the command in effect
-    n_kalman = [_sel(compute, ks_new, _sel(valid, ks_start, ks_in)), _sel(valid, v_in, v_ref)] if kalman else []
-    state_next = ca.vertcat(n_phase, n_target_set, n_target, n_rt, n_rp, n_vt, n_vp, n_gamma, v_out,
-                            n_gap, n_yaw, *n_plan, *n_kalman, n_z)
+def _command(opt: StepOptions, prev: dict[str, Any], m: _Measured, law_out: _LawOut, planned: _Planned | None):
+    """Stage 4: the velocity command: the law's acceleration saturated and integrated, held
+    (ramped toward zero) on a bad measurement or dt, unchanged at startup, the plan's while it
+    plays."""
+    v_in = prev["v_cmd"]
+    u = _sat_norm(law_out.u, opt.a_max)
+    v_ctrl = _sat_norm(v_in + m.dt * u, opt.v_max)
+    v_hold = v_in - _sat_norm(v_in, opt.a_max * m.dt)  # toward zero within the acceleration limit
+    v_out = _sel(law_out.used, v_ctrl, _sel(m.valid, v_in, v_hold))  # startup: zero acceleration
+    return v_out if planned is None else _sel(planned.playing, planned.v_plan, v_out)
 
-    status = (_sel(ca.logic_and(valid, ca.logic_not(have_prev)), STATUS_STARTUP, 0)
-              + _sel(meas_ok, 0, STATUS_BAD_MEASUREMENT) + _sel(dt_ok, 0, STATUS_BAD_DT)
+
+def _next_state(opt: StepOptions, prev: dict[str, Any], m: _Measured, est: _Estimate, target, law_out: _LawOut,
+                v_out, planned: _Planned | None) -> dict[str, Any]:
+    """The next state, field by field: what a valid step with a new estimate stores, what an
+    invalid one keeps (a gap longer than ``DT_MAX`` or a bad dt restarts the estimator)."""
+    valid, h = m.valid, est.h
+    compute = ca.logic_and(valid, est.have_prev)  # the estimator has a new estimate
+    n_phase = _sel(valid, _sel(est.have_prev, 2.0, 1.0), _sel(m.dt_ok, prev["phase"], 0.0))
+    # holt and kalman: a (re)start stores b = 0 (l = p, the measured offset), as their initial()
+    vt_restart = _sel(valid, _zero(3), prev["v_tray_hat"]) if opt.estimator in ("holt", "kalman") else prev["v_tray_hat"]
+    nxt = {
+        "phase": _sel(ca.logic_and(ca.logic_not(valid), h > DT_MAX), 0.0, n_phase),
+        "target_set": _sel(valid, 1.0, prev["target_set"]),
+        "target": _sel(valid, target, prev["target"]),
+        "r_tray_prev": _sel(compute, est.level, _sel(valid, m.r_tray, prev["r_tray_prev"])),
+        "r_pivot_prev": _sel(valid, m.r_pivot, prev["r_pivot_prev"]),
+        "v_tray_hat": _sel(compute, est.v_tray, vt_restart),
+        "v_pivot_hat": _sel(compute, est.v_pivot, prev["v_pivot_hat"]),
+        "gamma": _sel(compute, law_out.gamma, prev["gamma"]),
+        "v_cmd": v_out,
+        "t_gap": _sel(valid, 0.0, _sel(ca.logic_and(m.dt_ok, h <= DT_MAX), h, 0.0)),
+        "yaw_prev": _sel(m.meas_ok, m.yaw, prev["yaw_prev"]),
+        "z": _sel(law_out.used, law_out.z_next, prev["z"]) if prev["z"].numel() else prev["z"],
+    }
+    if planned is not None:
+        nxt.update(plan_time=planned.time_next, plan_dir=planned.direction)
+    if est.kalman_next is not None:  # a (re)start stores the measured offset with e_dot = b = 0, and the command in effect
+        nxt.update(kalman=_sel(compute, est.kalman_next, _sel(valid, est.kalman_start, prev["kalman"])),
+                   v_ref=_sel(valid, prev["v_cmd"], prev["v_ref"]))
+    return nxt
+
+
+def _status(state_ok, m: _Measured, est: _Estimate, law_out: _LawOut, planned: _Planned | None):
+    """The status bits of the step (:data:`STATUS_CODES`, the law's, the plan's)."""
+    status = (_sel(ca.logic_and(m.valid, ca.logic_not(est.have_prev)), STATUS_STARTUP, 0)
+              + _sel(m.meas_ok, 0, STATUS_BAD_MEASUREMENT) + _sel(m.dt_ok, 0, STATUS_BAD_DT)
               + _sel(state_ok, 0, STATUS_BAD_STATE))
-    if law_status is not None:  # the law's QP_FAILED counts only when its result is used
-        failed = ca.fmod(ca.floor(law_status / STATUS_QP_FAILED), 2) * STATUS_QP_FAILED
-        status = status + _sel(law_used, failed, 0) + (law_status - failed)
-    if plan is not None:
-        status = status + _sel(playing, STATUS_PLAN, 0) + _sel(skip, STATUS_PLAN_SKIPPED, 0)
-    c, sn = ca.cos(yaw_s), ca.sin(yaw_s)
+    if law_out.status is not None:  # the law's QP_FAILED counts only when its result is used
+        failed = ca.fmod(ca.floor(law_out.status / STATUS_QP_FAILED), 2) * STATUS_QP_FAILED
+        status = status + _sel(law_out.used, failed, 0) + (law_out.status - failed)
+    if planned is not None:
+        status = status + _sel(planned.playing, STATUS_PLAN, 0) + _sel(planned.skip, STATUS_PLAN_SKIPPED, 0)
+    return status
+
+
+def _step_function(prefix: str, inputs: list, yaw, v_out, state_next, status) -> ca.Function:
+    """``(r_tray, r_pivot, yaw, dt, state) -> (v_world, v_base, state_next, status)``: the command
+    in the world frame and rotated by the (sanitized) yaw into the base frame."""
+    c, sn = ca.cos(yaw), ca.sin(yaw)
     v_world = ca.vertcat(v_out, 0.0)
     v_base = ca.vertcat(c * v_out[0] + sn * v_out[1], -sn * v_out[0] + c * v_out[1], 0.0)
-    step = ca.Function(f"{prefix}_step", [r_t, r_p, yaw, dt, s], [v_world, v_base, state_next, status],
+    return ca.Function(f"{prefix}_step", inputs, [v_world, v_base, state_next, status],
                        ["r_tray", "r_pivot", "yaw", "dt", "state"], ["v_world", "v_base", "state_next", "status"])
 
-    # init: the state traydesign_ctrl_init writes ------------------------------------------------
+
+def _init_function(sym, prefix: str, opt: StepOptions, layout: dict[str, tuple[int, int]],
+                   blank: dict[str, Any]) -> ca.Function:
+    """``(target[2], has_target, v0[2]) -> state``: the state ``traydesign_ctrl_init`` writes, the
+    blank one with the target (if given and valid) and the base's current command (clamped)."""
     tg, has_t, v0 = sym.sym("target", 2), sym.sym("has_target"), sym.sym("v0", 2)
     has = ca.logic_and(has_t > 0.5, _within(tg, POS_MAX))
-    v0s = _sat_norm(_sel(_within(v0, STATE_BOUND), v0, zero(2)), opt.v_max)
-    s0 = ca.vertcat(0.0, _sel(has, 1.0, 0.0), _sel(has, tg, zero(2)), zero(3), zero(3), zero(3), zero(3),
-                    zero(2), v0s, 0.0, 0.0, *([0.0, zero(2)] if plan is not None else []),
-                    *([zero(6 + 4 * lat), zero(2)] if kalman else []), z0)
-    init = ca.Function(f"{prefix}_init", [tg, has_t, v0], [s0], ["target", "has_target", "v0"], ["state"])
-    return step, init, layout, nx
+    v0s = _sat_norm(_sel(_within(v0, STATE_BOUND), v0, _zero(2)), opt.v_max)
+    s0 = _pack(layout, {**blank, "target_set": _sel(has, 1.0, 0.0), "target": _sel(has, tg, _zero(2)), "v_cmd": v0s})
+    return ca.Function(f"{prefix}_init", [tg, has_t, v0], [s0], ["target", "has_target", "v0"], ["state"])
+
+
+def _build(sym, law: LawSpec, opt: StepOptions, prefix: str, plan: PlanSpec | None = None):
+    """Build (step, init) with symbols of type ``sym`` (SX or MX), stage by stage."""
+    nz = int(np.size(law.z0))
+    lat = opt.kalman.latency if opt.estimator == "kalman" else None
+    layout = state_layout(nz, plan is not None, lat)
+    nx = sum(n for _, n in layout.values())
+    r_t, r_p = sym.sym("r_tray", 3), sym.sym("r_pivot", 3)
+    yaw, dt = sym.sym("yaw"), sym.sym("dt")
+    s = sym.sym("state", nx)
+    f = {k: s[o:o + n] for k, (o, n) in layout.items()}
+    blank = _blank(layout, ca.DM(np.asarray(law.z0, float).reshape(-1, 1)) if nz else sym(0, 1))
+    state_ok = _state_ok(f, nz, plan, lat)
+    prev = _restore(f, state_ok, blank, opt, nz)
+    m = _measure(r_t, r_p, yaw, dt, prev, opt)
+    est = _estimate(m, prev, opt, lat or 0)
+    target = _sel(prev["target_set"] > 0.5, prev["target"], m.r_pivot[:2])
+    planned = None if plan is None else _play_plan(plan, prev, m, target, opt)
+    law_out = _apply_law(sym, law, opt, state_ok, prev, m, est, target, planned)
+    v_out = _command(opt, prev, m, law_out, planned)
+    state_next = _pack(layout, _next_state(opt, prev, m, est, target, law_out, v_out, planned))
+    step = _step_function(prefix, [r_t, r_p, yaw, dt, s], m.yaw, v_out, state_next,
+                          _status(state_ok, m, est, law_out, planned))
+    return step, _init_function(sym, prefix, opt, layout, blank), layout, nx
 
 
 def build_step(controller: str, system: TraySystem, options: StepOptions | None = None,

@@ -6,6 +6,7 @@
   profile along +x, wait, then the step at the base rate), optionally with a motion-capture
   dropout; it gives the log that ``input_log.csv`` records.
 * :func:`replay`: the Python step over a log (what the C example does).
+* :func:`record_log`: the closed-loop log of a folder and the Python commands on it.
 """
 
 from __future__ import annotations
@@ -16,15 +17,21 @@ import numpy as np
 
 from ..controllers.base import Observation, Schedule, Trapezoid
 from ..params import TraySystem
-from ..sim import Plant, SimResult, simulate
+from ..engine import SimResult, run
+from ..sim import Plant
 from . import step as stepmod
 from .binding import PythonStep, StepController
+from .emit import RecordedLog
 
 
 #: daqp iterations a random case may need (the extreme ones need 160-400 from an unrelated
 #: working set): a law with an iteration budget sees each random case this many iterations'
 #: worth of calls in a row (:func:`repeats_for`)
 CASE_ITERATIONS = 400
+#: dropout recorded in the example log: tray position reads NaN for these times (s)
+LOG_DROPOUT = (9.0, 9.2)
+#: planned controllers: a second dropout while the plan plays (s)
+PLAN_DROPOUT = (0.8, 0.9)
 
 
 def repeats_for(spec: stepmod.StepSpec) -> int:
@@ -164,8 +171,8 @@ def nominal_closed_loop(system: TraySystem, evaluator, duration: float = 12.0, d
     ctrl = StepController(evaluator, yaw=yaw,
                           measure=None if dropout is None else Dropout(*dropout))
     sched = Schedule([(0.0, prof), (t_stab, ctrl)])
-    res = simulate(system, sched, duration=duration, dt=dt, plant=plant,
-                   target_world=np.array([prof.distance, 0.0, 0.0]), meta={"t_stabilize": t_stab})
+    res = run(Plant(system) if plant is None else plant, sched, duration, dt,
+              target_world=np.array([prof.distance, 0.0, 0.0]), meta={"t_stabilize": t_stab})
     return res, ctrl
 
 
@@ -188,8 +195,8 @@ def planned_closed_loop(system: TraySystem, evaluator, distance: float, duration
         return rt, rp
 
     ctrl = StepController(evaluator, yaw=yaw, target_world=target, measure=measure if drops else None)
-    res = simulate(system, ctrl, duration=duration, dt=dt, plant=plant, target_world=target,
-                   meta={"t_stabilize": 0.0})
+    res = run(Plant(system) if plant is None else plant, ctrl, duration, dt, target_world=target,
+              meta={"t_stabilize": 0.0})
     return res, ctrl
 
 
@@ -209,3 +216,24 @@ def replay(evaluator, log: np.ndarray, target_xy=None, v0_xy=None):
         vw[i], vb[i], state, st[i] = evaluator.step(row[1:4], row[4:7], row[7], row[8], state)
         states[i] = state
     return vw, vb, st, states
+
+
+def record_log(spec: stepmod.StepSpec, system: TraySystem, duration: float = 12.0,
+               dropout: tuple[float, float] = LOG_DROPOUT,
+               plan_dropout: tuple[float, float] = PLAN_DROPOUT) -> RecordedLog:
+    """The log a generated folder replays: the Python step in the nominal closed loop
+    (:func:`nominal_closed_loop`; a planned controller: its task from rest,
+    :func:`planned_closed_loop`, with a second dropout ``plan_dropout`` during the plan) over
+    ``duration`` s with a motion-capture ``dropout`` (s), and the Python step's commands
+    replayed over it from init."""
+    py = PythonStep(spec)
+    if spec.plan is None:
+        _, ctrl = nominal_closed_loop(system, py, duration=duration, dropout=dropout)
+        target = None
+    else:
+        _, ctrl = planned_closed_loop(system, py, spec.plan.distance, duration=duration, dropout=dropout,
+                                      plan_dropout=plan_dropout)
+        target = ctrl.target
+    log = log_array(ctrl)
+    vw, vb, st, _ = replay(py, log, target)
+    return RecordedLog(log, target, vw, vb, st)

@@ -8,9 +8,9 @@
 * :class:`MovingAverageMove` -- the period-matched S-curve: the base move averaged over one
   swing period (a box filter, whose transfer function vanishes at the swing frequency).  Its
   acceleration is ``(v_b(t) - v_b(t - T)) / T`` (<= a_max) and its jerk at most ``2 a_max / T``.
-* :class:`GridMove` / :func:`planned_move` -- the minimum-time move (CasADi + IPOPT, on the
-  pendulum model, :func:`traydesign.ocp.planned_transport`) on the base's control grid: it
-  ends with the model's swing at rest, at the price of planning on the model.
+* :class:`GridMove` -- a move whose acceleration is constant on each interval of the base's
+  control grid: how a planner's solved move (e.g. the minimum-time move on the pendulum model)
+  is handed in to be played.  Nothing here plans: the planners solve, the scoreboard hands on.
 * :func:`swing_period` -- the period of the compound pendulum, identified from the
   linearized 3D rigid-body model (not ``2 pi sqrt(l / g)``).
 * :class:`Feedforward` -- plays a move as the pivot acceleration on the base's control grid:
@@ -30,7 +30,7 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from ..models import pendulum3d
+from ..models import hanging_rotation, pendulum3d
 from ..params import TraySystem
 from .base import Observation
 
@@ -169,7 +169,7 @@ def _check_period(T: float) -> None:
 
 class GridMove(_Move):
     """A move whose acceleration is constant on each interval of a grid of ``step`` s:
-    ``accel`` (N,) m/s^2, from rest at the origin; e.g. a plan of :func:`planned_move`."""
+    ``accel`` (N,) m/s^2, from rest at the origin; e.g. a planner's solved move."""
 
     def __init__(self, accel, step: float):
         _check_period(step)
@@ -198,47 +198,6 @@ class GridMove(_Move):
             return self.distance + self._v[-1] * (t - self.duration), float(self._v[-1]), 0.0
         tau, a = t - k * self.step, self.accel[k]
         return float(self._p[k] + self._v[k] * tau + 0.5 * a * tau * tau), float(self._v[k] + a * tau), float(a)
-
-
-#: plans already solved in this process, by :func:`plan_key` (a study solves them once, in
-#: parallel, and hands each worker the ones it needs, see :func:`remember_plan`)
-_PLANS: dict[tuple, GridMove] = {}
-
-
-def plan_key(distance: float, limits: MotionLimits, period: float, control_period: float = 0.04) -> tuple:
-    """What a :func:`planned_move` depends on (floats rounded to 1e-12)."""
-    return (round(float(distance), 12), limits, round(float(period), 12), round(float(control_period), 12))
-
-
-def solve_planned_move(distance: float, limits: MotionLimits, period: float, control_period: float = 0.04) -> GridMove:
-    """The minimum-time move on the control grid for a pendulum of swing ``period`` (s):
-    :func:`traydesign.ocp.planned_transport` on the spherical pendulum of length
-    ``g (period / 2 pi)^2`` under ``limits`` (v, a and the jerk bound), played exactly by a
-    base commanded every ``control_period`` s.  Raises ``ValueError`` if the plan fails.
-    Always solves (2-4 s of IPOPT); :func:`planned_move` reuses a solved plan."""
-    from ..ocp import planned_transport
-    from ..params import GRAVITY
-
-    _check_period(period)
-    length = GRAVITY * (period / (2 * math.pi)) ** 2
-    res = planned_transport(length, distance, control_period, limits.a_max, limits.v_max, limits.j_max)
-    if not res.success:
-        raise ValueError(f"distance: no minimum-time plan for {distance} m ({res.status})")
-    return GridMove(res.u[:, 0], control_period)
-
-
-def remember_plan(move: GridMove, distance: float, limits: MotionLimits, period: float,
-                  control_period: float = 0.04) -> None:
-    """Store a plan solved elsewhere (e.g. in a worker process) for :func:`planned_move`."""
-    _PLANS[plan_key(distance, limits, period, control_period)] = move
-
-
-def planned_move(distance: float, limits: MotionLimits, period: float, control_period: float = 0.04) -> GridMove:
-    """:func:`solve_planned_move`, solved once per process and argument set."""
-    key = plan_key(distance, limits, period, control_period)
-    if key not in _PLANS:
-        _PLANS[key] = solve_planned_move(distance, limits, period, control_period)
-    return _PLANS[key]
 
 
 class ShapedMove(_Move):
@@ -294,15 +253,6 @@ def _swing_jacobian_fn(body) -> ca.Function:
     w_dot, _ = f(Ceq @ (ca.SX.eye(3) + ca.skew(phi)), ca.SX.zeros(3), ca.SX.zeros(3), ca.SX.zeros(3))
     J = ca.substitute(ca.jacobian(w_dot, phi), phi, ca.SX.zeros(3))
     return ca.Function("swing_jacobian", [Ceq], [J], ["C_eq"], ["J"])
-
-
-def hanging_rotation(system: TraySystem) -> np.ndarray:
-    """Orientation ``C`` (3, 3) at which the combined CoM hangs straight below the pivot."""
-    from scipy.spatial.transform import Rotation
-
-    c = system.combined_body.c
-    rot, _ = Rotation.align_vectors([[0.0, 0.0, -1.0]], [c / np.linalg.norm(c)])
-    return rot.as_matrix()
 
 
 def swing_modes(system: TraySystem) -> tuple[np.ndarray, np.ndarray]:
@@ -363,29 +313,26 @@ class Feedforward:
         return a * self.direction
 
 
+#: the moves :func:`make_move` makes: the ruckig move, plain or shaped
+MOVE_KINDS = ("plain", "zv", "zvd", "scurve")
+
+
 def make_move(kind: str, distance: float, limits: MotionLimits, period: float | None = None,
               control_period: float = 0.04, grid: str = "split"):
-    """Move of ``kind`` in ``plain``, ``zv``, ``zvd``, ``scurve``, ``mintime``; ``period`` the
-    swing period (s) the shaping (or the minimum-time plan, :func:`planned_move`) targets.
-    Shaper delays go on the control grid: ``grid='split'`` (:meth:`Shaper.on_grid`) or
-    ``'round'`` (:meth:`Shaper.rounded`); the S-curve window is rounded to the grid."""
+    """Move of ``kind`` in ``plain``, ``zv``, ``zvd``, ``scurve``; ``period`` the swing period (s)
+    the shaping targets.  Shaper delays go on the control grid: ``grid='split'``
+    (:meth:`Shaper.on_grid`) or ``'round'`` (:meth:`Shaper.rounded`); the S-curve window is
+    rounded to the grid.  (A planned move is a planner's :class:`GridMove`.)"""
     if grid not in ("split", "round"):
         raise ValueError(f"grid must be 'split' or 'round', got {grid!r}")
-    if kind == "mintime":
-        if period is None:
-            raise ValueError("period is required for a 'mintime' move")
-        return planned_move(float(distance), limits, float(period), float(control_period))
+    if kind not in MOVE_KINDS:
+        raise ValueError(f"move: unknown kind {kind!r} (choose from {', '.join(MOVE_KINDS)})")
     base = ruckig_move(distance, limits)
     if kind == "plain":
         return base
     if period is None:
         raise ValueError(f"period is required for a {kind!r} move")
-    if kind == "zv":
-        sh = Shaper.zv(period)
-    elif kind == "zvd":
-        sh = Shaper.zvd(period)
-    if kind in ("zv", "zvd"):
-        return ShapedMove(base, sh.on_grid(control_period) if grid == "split" else sh.rounded(control_period))
     if kind == "scurve":
         return MovingAverageMove(base, max(control_period, round(period / control_period) * control_period))
-    raise ValueError(f"move: unknown kind {kind!r} (choose from plain, zv, zvd, scurve, mintime)")
+    sh = Shaper.zv(period) if kind == "zv" else Shaper.zvd(period)
+    return ShapedMove(base, sh.on_grid(control_period) if grid == "split" else sh.rounded(control_period))

@@ -7,34 +7,35 @@ Frames: body (tray) frame for object offsets and contact forces, world (z up) fo
 from __future__ import annotations
 
 import math
-from enum import Enum
+from enum import StrEnum
 
 import casadi as ca
 import numpy as np
 
 from ..contact import ContactGeometry, make_solver
-from ..models import contact_demand, pendulum3d, rk4_step
+from ..models import contact_demand, hanging_rotation, pendulum3d, rk4_step
 from ..params import TraySystem
 
 DEFAULT_MARGIN = 0.005  #: N, required friction margin s_req of every contact (4 % of the paper preset's rest margin)
 
 
-class TrayKind(str, Enum):
+class Solver(StrEnum):
+    """Which NLP and strategy plans: ``blocks`` (:mod:`traydesign.planner.solve`: generator-form
+    forces, block derivatives, certificate-based grid search) or ``facets``
+    (:mod:`traydesign.planner.facets`: the pyramid's facet rows with CasADi's MX derivatives of the
+    whole NLP and a spherical-pendulum seed: the earlier path, kept for side-by-side benchmarks)."""
+
+    BLOCKS = "blocks"
+    FACETS = "facets"
+
+
+class TrayKind(StrEnum):
     """How the tray is held: hanging on its ropes (a 3D pendulum) or rigidly (the holder supplies
-    any wrench).  A ``str`` enum: ``TrayKind("hanging")`` and comparisons with the plain names work."""
+    any wrench).  A ``StrEnum``: ``TrayKind("hanging")`` reads a name (the CLI, plan files) and
+    ``str()`` gives it back."""
 
     HANGING = "hanging"
     STATIC = "static"
-
-
-def hanging_rotation(system: TraySystem) -> np.ndarray:
-    """Orientation ``C`` (3, 3) of the tray at rest: the combined CoM straight below the pivot
-    (no yaw)."""
-    from scipy.spatial.transform import Rotation
-
-    c = system.combined_body.c
-    rot, _ = Rotation.align_vectors([[0.0, 0.0, -1.0]], [c / np.linalg.norm(c)])
-    return rot.as_matrix()
 
 
 def offset_models(system: TraySystem, robust_offset: float = 0.0, directions: int = 4) -> list[tuple[float, float]]:
@@ -54,16 +55,18 @@ def displaced(system: TraySystem, dx: float, dy: float) -> TraySystem:
     return system.with_(offset_x=system.obj.offset_x + dx, offset_y=system.obj.offset_y + dy)
 
 
-def geometry(system: TraySystem, tray: str) -> ContactGeometry:
-    anchors = None if tray == "static" else system.anchor_points_body
+def geometry(system: TraySystem, tray: TrayKind) -> ContactGeometry:
+    """The contact points (and, on a hanging tray, the rope anchors) of ``system``, body frame."""
+    anchors = None if tray == TrayKind.STATIC else system.anchor_points_body
     return ContactGeometry(system.contact_points_body, anchors, system.mu)
 
 
-def rest_margin(system: TraySystem, tray: str = "hanging") -> float:
+def rest_margin(system: TraySystem, tray: TrayKind = TrayKind.HANGING) -> float:
     """``s*`` (N) of the object at rest (the tray hanging at its equilibrium, or held level)."""
     geom = geometry(system, tray)
-    C = np.eye(3) if tray == "static" else hanging_rotation(system)
-    fn = contact_demand(system.tray_body, system.object_body, rigidly_held=(tray == "static"))
+    static = tray == TrayKind.STATIC
+    C = np.eye(3) if static else hanging_rotation(system)
+    fn = contact_demand(system.tray_body, system.object_body, rigidly_held=static)
     _, _, w_obj, w_tot = fn(C, np.zeros(3), np.zeros(3), np.zeros(3))
     return float(make_solver(geom).solve(np.asarray(w_obj).ravel(), np.asarray(w_tot).ravel()).s_star)
 
@@ -72,7 +75,7 @@ def static_friction_limit(system: TraySystem, margin: float = DEFAULT_MARGIN, di
                           a_hi: float = 50.0, tol: float = 1e-10) -> float:
     """Largest pivot acceleration (m/s^2) along ``direction`` that keeps ``s* >= margin`` on a
     rigidly held tray: bisection on the contact SOCP (Clarabel), independent of the OCP."""
-    geom = geometry(system, "static")
+    geom = geometry(system, TrayKind.STATIC)
     solver = make_solver(geom)
     fn = contact_demand(system.tray_body, system.object_body, rigidly_held=True)
     d = np.array([*unit(direction), 0.0])
@@ -145,8 +148,10 @@ def eval_points(zs, v, accel, d3):
     return [(None if z_eval is None else z_eval[j], rd[j], u[j]) for j in range(2 * n)]
 
 
-def demand(m: TraySystem, tray: str):
-    fn = contact_demand(m.tray_body, m.object_body, rigidly_held=(tray == "static"))
+def demand(m: TraySystem, tray: TrayKind):
+    """``(z, r_dot, u) -> (w_object, w_total)`` (body frame) at one evaluation point; ``z`` None
+    on a static tray."""
+    fn = contact_demand(m.tray_body, m.object_body, rigidly_held=(tray == TrayKind.STATIC))
 
     def at(z, rd, u):
         if z is None:
@@ -159,7 +164,7 @@ def demand(m: TraySystem, tray: str):
     return at
 
 
-def planned_margins(m: TraySystem, tray: str, zs, v, accel, d3) -> tuple[np.ndarray, np.ndarray]:
+def planned_margins(m: TraySystem, tray: TrayKind, zs, v, accel, d3) -> tuple[np.ndarray, np.ndarray]:
     """``s*`` (2 n,) of the contact SOCP at the plan's evaluation points and the forces
     (2 n, 3 n_c + n_a) it gives (NaN where it has none)."""
     geom = geometry(m, tray)
@@ -176,6 +181,8 @@ def planned_margins(m: TraySystem, tray: str, zs, v, accel, d3) -> tuple[np.ndar
 
 
 def force_guess(m, tray, zs, v, accel, d3) -> np.ndarray:
+    """Forces (2 n, 3 n_c + n_a; body frame, N) seeding the NLP at the evaluation points: the
+    contact SOCP's, else the least-squares forces of the wrench."""
     geom = geometry(m, tray)
     _, F = planned_margins(m, tray, zs, v, accel, d3)
     bad = ~np.all(np.isfinite(F), axis=1)

@@ -33,10 +33,10 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from ..models import contact_demand, inverse_inertia
+from ..models import contact_demand, hanging_rotation, inverse_inertia
 from ..params import G_WORLD, TraySystem
 from .blocks import BlockNLP
-from .model import TrayKind, geometry, hanging_rotation
+from .model import TrayKind, geometry
 
 FACETS = 8  #: sides of the inscribed friction pyramid (edges of its generator form)
 FORCE_WEIGHT = 1e-6  #: objective weight of the squared generator weights (s/N^2, or (m/s^2)^2/N^2 on a grid)
@@ -118,6 +118,50 @@ def edges(mu: float, angle: float, k: int = FACETS) -> np.ndarray:
     return np.vstack([mu * np.cos(phi), mu * np.sin(phi), np.ones(k)])
 
 
+def pyramid_margins(m: TraySystem, tray: TrayKind, accel: np.ndarray, h: float, direction: np.ndarray) -> np.ndarray:
+    """The largest ``s_req`` (N) the NLP's contact rows admit at each of the ``2 n`` evaluation
+    points of the input ``accel`` (n,) on intervals of ``h`` s along the unit ``direction``
+    (world xy) on model ``m``: per point the LP ``max s`` over generator weights ``lambda >= 0``
+    and tensions ``>= 0`` meeting the object's wrench and the rope balance (``-inf`` where none
+    do).  The states are simulated with the NLP's own RK4 interval."""
+    from scipy.optimize import linprog
+
+    from .model import demand, eval_points, simulate_model
+
+    geom = geometry(m, tray)
+    nc, na = geom.n_c, geom.n_a
+    d3 = np.array([direction[0], direction[1], 0.0])
+    zs = None if tray == TrayKind.STATIC else simulate_model(m, accel, h, d3, SUBSTEPS)
+    v = np.concatenate([[0.0], np.cumsum(accel) * h])
+    at = demand(m, tray)
+    E = edges(m.mu, math.atan2(direction[1], direction[0]))
+    K = np.asarray(geom.contact_map, float)
+    # columns: weights (FACETS nc), tensions (na), s
+    rows_c = np.hstack([K @ np.kron(np.eye(nc), E), np.zeros((6, na)), (K @ np.tile([0.0, 0.0, 1.0 / m.mu], nc))[:, None]])
+    A = rows_c if not na else np.vstack([rows_c, np.hstack([np.zeros((3, FACETS * nc)),
+                                                            np.asarray(geom.rope_directions, float), np.zeros((3, 1))])])
+    c = np.zeros(A.shape[1])
+    c[-1] = -1.0
+    bounds = [(0, None)] * (FACETS * nc + na) + [(None, None)]
+    out = []
+    for z, rd, u in eval_points(zs, v, accel, d3):
+        w_obj, w_tot = at(z, rd, u)
+        b = np.concatenate([np.ravel(w_obj)] + ([np.ravel(w_tot)[3:6]] if na else []))
+        res = linprog(c, A_eq=A, b_eq=b, bounds=bounds, method="highs")
+        out.append(-res.fun if res.status == 0 else (np.inf if res.status == 3 else -np.inf))
+    return np.array(out)
+
+
+def rest_residual(m: TraySystem, accel: np.ndarray, h: float, direction: np.ndarray) -> np.ndarray:
+    """The rest rows of ``m`` on arrival (``|d . C c|`` m, ``|(z x d) . C omega|`` rad/s) after the
+    input ``accel`` (n,) on intervals of ``h`` s, simulated with the NLP's RK4 interval."""
+    from .model import simulate_model
+
+    d3 = np.array([direction[0], direction[1], 0.0])
+    z = simulate_model(m, accel, h, d3, SUBSTEPS)[-1]
+    return np.abs(np.asarray(_rest_fn(m, d3)(z), float).ravel())
+
+
 def _contact_fn(m: TraySystem, tray: TrayKind, d3: np.ndarray, angle: float) -> tuple[ca.Function, int]:
     """``[z (12; hanging only), v, a, s_req, weights] -> wrench residuals`` (6 object rows, N m / N;
     3 rope rows on a hanging tray) and the number of weights."""
@@ -159,6 +203,13 @@ def _rest_fn(m: TraySystem, d3: np.ndarray) -> ca.Function:
     return ca.Function("rest", [z], [ca.vertcat(ca.dot(ca.DM(d3), C @ c), ca.dot(across, C @ z[9:12]))])
 
 
+def banded(m: TraySystem, nominal: TraySystem, direction: np.ndarray) -> bool:
+    """Whether ``m``'s object is displaced from ``nominal``'s across the line of the move along
+    the unit ``direction`` (world xy = body xy at rest): its rest rows are the band :data:`REST_TOL`."""
+    off = np.array([m.obj.offset_x - nominal.obj.offset_x, m.obj.offset_y - nominal.obj.offset_y])
+    return abs(float(off @ np.array([-direction[1], direction[0]]))) > 1e-12
+
+
 def _mirrors(models: list[TraySystem], direction: np.ndarray) -> list[bool]:
     """Whether each model gets the rest rows: the mirror image of an earlier model across the
     line of the move swings exactly like it along the move (its rows would repeat that model's)."""
@@ -174,11 +225,13 @@ def _mirrors(models: list[TraySystem], direction: np.ndarray) -> list[bool]:
 class TransportNLP:
     """The NLP for ``models`` sharing one input on ``n`` intervals: free final time, or a fixed
     ``period`` (the smoothest input on that grid).  Built once; :meth:`solve` may be called
-    again with other margins, bounds on ``T`` and warm starts."""
+    again with other margins, bounds on ``T`` and warm starts.  ``relaxed_rest``: the band
+    :data:`REST_TOL` on arrival for every model (a relaxation of the problem: its optimum is a
+    lower estimate of the exact one's, e.g. where a grid search starts)."""
 
     def __init__(self, models: list[TraySystem], tray: TrayKind, distance: float, direction: np.ndarray, n: int,
                  a_max: float, j_max: float | None, v_max: float | None, period: float | None,
-                 ipopt: dict | None = None):
+                 ipopt: dict | None = None, relaxed_rest: bool = False):
         tray = TrayKind(tray)
         self.models, self.tray, self.n, self.period = models, tray, n, period
         self.distance, self.direction = float(distance), np.asarray(direction, float)
@@ -216,8 +269,7 @@ class TransportNLP:
             nlp.add(cfn, np.hstack(cols))
             if Z is not None and rest:
                 rows = nlp.add(_rest_fn(m, d3), Z[-1][None, :])
-                off = np.array([m.obj.offset_x - models[0].obj.offset_x, m.obj.offset_y - models[0].obj.offset_y])
-                if abs(float(off @ np.array([-self.direction[1], self.direction[0]]))) > 1e-12:
+                if relaxed_rest or banded(m, models[0], self.direction):
                     self.rest_rows.append(rows)
         self.jerk_rows = None
         if j_max is not None:

@@ -3,14 +3,25 @@
 1. Seed: a ZV-shaped trapezoid at the acceleration the static friction limit suggests (no
    solve; the facet path, Solver.FACETS, solves a spherical-pendulum minimum-time problem for it, 2-6 s).
 2. The nominal free-time problem (with the jerk and speed bounds).
-3. Robust: the free-time problem for every model, from the nominal optimum, else from the seed.
-4. On a control grid: ``N = ceil(T_free / period)`` intervals of exactly ``period`` (the free-time
-   optimum with the same bounds, robust if robust), then ``N + 1``, ... .  An attempt counts as
-   infeasible only on IPOPT's infeasibility certificate; any other failure (an iteration cap,
-   a failed restoration) leaves that ``N`` "not established", and the search goes on.  If the
-   first size works, ``N - 1``, ``N - 2``, ... are tried from the found input until one is
-   certified infeasible, :data:`GRID_DOWN_MISSES` in a row are not established, or
-   :data:`GRID_DOWN` sizes were tried (the free-time optimum can be a local one above the grid's).
+3. Robust: the free-time problem for every model, from the nominal optimum, by working sets:
+   the models displaced along the move first, every other model checked at that optimum and
+   added only if it misses a row (:func:`_working`; 8 directions at 3 m: 3 of 9 models solved,
+   18 s instead of 540 s).  Each such solve at most :data:`ROBUST_FIRST_CPU_S` of CPU (from the
+   nominal optimum IPOPT can spend minutes regularising its Hessian), else the whole problem
+   from the seed.
+4. On a control grid: ``N = ceil(T_free / period)`` intervals of exactly ``period``, with
+   ``T_free`` the robust free-time optimum of the problem with the rest band on every model (a
+   relaxation, so a lower estimate; the exact free-time problem has local optima well above the
+   grid's answer), then ``N + 1``, ... ; every size by working sets too.  An attempt counts as infeasible only on IPOPT's
+   infeasibility certificate; any other failure (an iteration cap, a failed restoration, the
+   budget) leaves that ``N`` "not established", and the search goes on.  If the first size
+   works, ``N - 1``, ``N - 2``, ... are tried from the found input until one is certified
+   infeasible, :data:`GRID_DOWN_MISSES` in a row are not established, or :data:`GRID_DOWN`
+   sizes were tried.
+
+Every solve gets what is left of the request's CPU budget (``PlanRequest.budget_s``) as IPOPT's
+``max_cpu_time``; one cut off by it is not established (status :data:`OUT_OF_BUDGET` if the
+budget was spent before it started).
 """
 
 from __future__ import annotations
@@ -18,13 +29,13 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
-from enum import Enum
 
 import numpy as np
 
 from ..params import TraySystem
 from .model import TrayKind, force_guess, simulate_model, static_friction_limit
-from .problem import TransportNLP
+from .problem import REST_TOL, TransportNLP, banded, pyramid_margins, rest_residual
+from .request import MAX_NODES, PlanRequest
 
 #: IPOPT options of the block NLP: adaptive barrier (the robust 4-direction problem: 60
 #: iterations, 107 with the monotone default), tight tolerances, the initial point kept close to
@@ -36,17 +47,18 @@ GRID_TRIES = 6  #: grid sizes tried from the first estimate up
 GRID_DOWN = 12  #: at most this many intervals below a first grid size that worked are tried
 GRID_DOWN_MISSES = 2  #: consecutive sizes not established that end the walk down
 GRID_ATTEMPT_ITER = 400  #: IPOPT iterations of one grid attempt (a cap ends it as "not established")
+#: CPU s of the robust solve from the nominal optimum before the seed is tried (8 directions at
+#: 3 m: Error_In_Step_Computation after 112 iterations and 514 s wall, 4.6 s an iteration of
+#: Hessian regularisation; from the seed 62 iterations, 23 s)
+ROBUST_FIRST_CPU_S = 60.0
+#: IPOPT iterations of a robust solve from the nominal optimum before the seed is tried (they
+#: converge in 20-140; with models whose rest rows nearly repeat the nominal one's, e.g. offsets
+#: of 1.4 mm, one stalled for 506 iterations where the unperturbed seed took 13)
+ROBUST_FIRST_ITER = 200
 INFEASIBLE = "Infeasible_Problem_Detected"
-
-
-class Solver(str, Enum):
-    """Which NLP and strategy plans: ``blocks`` (this module: generator-form forces, block
-    derivatives, certificate-based grid search) or ``facets`` (the pyramid's facet rows with
-    CasADi's MX derivatives of the whole NLP and a spherical-pendulum seed: the earlier path,
-    kept for side-by-side benchmarks)."""
-
-    BLOCKS = "blocks"
-    FACETS = "facets"
+OUT_OF_BUDGET = "Budget_Exhausted"  #: not IPOPT's: the request's CPU budget was spent before the solve
+OK_STATUSES = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+CHECK_TOL = 1e-8  #: N, m, rad/s: how far a model left out of a working set may miss a row (IPOPT's constr_viol_tol)
 
 
 @dataclass(frozen=True)
@@ -63,7 +75,7 @@ class Attempt:
 
     @property
     def ok(self) -> bool:
-        return self.status in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+        return self.status in OK_STATUSES
 
     @property
     def certified_infeasible(self) -> bool:
@@ -87,14 +99,48 @@ class Outcome:
         return sum(a.iterations for a in self.attempts)
 
 
+@dataclass(frozen=True)
+class Budget:
+    """``cpu_s`` CPU seconds of this process from ``start`` (``time.process_time()``); ``None``:
+    unbounded."""
+
+    cpu_s: float | None
+    start: float = field(default_factory=time.process_time)
+
+    def left(self, cap: float | None = None) -> float:
+        """CPU s left (``inf`` if unbounded), at most ``cap``."""
+        left = math.inf if self.cpu_s is None else self.cpu_s - (time.process_time() - self.start)
+        return min(left, math.inf if cap is None else cap)
+
+    def options(self, cap: float | None = None) -> dict:
+        """IPOPT's ``max_cpu_time`` for a solve started now (none if unbounded)."""
+        left = self.left(cap)
+        return {} if math.isinf(left) else {"ipopt.max_cpu_time": max(left, 1e-3)}
+
+
+@dataclass(frozen=True)
+class Move:
+    """What every solve of one request shares: the tray, the move (``distance`` m along the unit
+    ``d``, world xy), its bounds, the required margin (N) and the budget."""
+
+    tray: TrayKind
+    distance: float
+    d: np.ndarray
+    a_max: float
+    j_max: float | None
+    v_max: float | None
+    margin: float
+    budget: Budget
+
+
 def seed_move(system: TraySystem, tray: TrayKind, distance: float, a_max: float, v_max: float | None, n: int,
               direction: np.ndarray, margin: float) -> tuple[np.ndarray, float]:
     """Seed input (n,) and duration (s): bang-bang at the friction-limited acceleration for a static
-    tray; for a hanging one the ZV-shaped trapezoid of :func:`traydesign.ocp.bang_bang_guess`
+    tray; for a hanging one the ZV-shaped trapezoid of :func:`traydesign.planner.bounds.bang_bang_guess`
     (half the swing period between its two halves) at ``min(a_max, max(a_friction, a_max / 4))``,
     scaled to end exactly at ``distance``."""
-    from ..ocp import bang_bang_guess, equivalent_length
     from ..params import GRAVITY
+    from .bounds import bang_bang_guess, equivalent_length
 
     a_fric = static_friction_limit(system, margin, direction)
     if tray == TrayKind.STATIC:
@@ -119,62 +165,125 @@ def resample(accel: np.ndarray, T: float, n: int) -> np.ndarray:
     return np.diff(new) / (T / n)
 
 
-def _solve(what: str, models, tray, distance, d, n, a_max, j_max, v_max, margin, period, accel, T, max_iter):
+def _solve(what: str, mv: Move, models: list[TraySystem], n: int, period: float | None, accel: np.ndarray,
+           T: float, max_iter: int, cap_s: float | None = None, relaxed_rest: bool = False):
     """Build the NLP, seed it with ``accel`` of duration ``T`` (states simulated on every model,
-    forces from the contact SOCP) and solve; returns the solution dict (or None) and the attempt."""
-    prob = TransportNLP(models, tray, distance, d, n, a_max, j_max, v_max, period, {**IPOPT, "ipopt.max_iter": max_iter})
-    h = T / n
-    d3 = np.array([d[0], d[1], 0.0])
-    v = np.concatenate([[0.0], np.cumsum(accel) * h])
-    static = tray == TrayKind.STATIC
-    states = [None if static else simulate_model(m, accel, h, d3) for m in models]
-    forces = [force_guess(m, tray.value, z, v, accel, d3) for m, z in zip(models, states)]
-    x0 = prob.initial_point(accel, T, states, forces, margin)
-    T_range = (0.25 * T, 4.0 * T) if period is None else (n * period, n * period)
+    forces from the contact SOCP) and solve it within the budget (at most ``cap_s`` CPU s);
+    returns the solution dict and the attempt."""
+    if mv.budget.left(cap_s) <= 0:
+        return {"T": T, "accel": np.asarray(accel, float), "states": []}, Attempt(what, n, T, OUT_OF_BUDGET, 0, 0.0, 0.0)
     t0, c0 = time.perf_counter(), time.process_time()
-    out, stats = prob.solve(x0, margin, T_range)
+    prob = TransportNLP(models, mv.tray, mv.distance, mv.d, n, mv.a_max, mv.j_max, mv.v_max, period,
+                        {**IPOPT, "ipopt.max_iter": max_iter, **mv.budget.options(cap_s)}, relaxed_rest=relaxed_rest)
+    h = T / n
+    d3 = np.array([mv.d[0], mv.d[1], 0.0])
+    v = np.concatenate([[0.0], np.cumsum(accel) * h])
+    static = mv.tray == TrayKind.STATIC
+    states = [None if static else simulate_model(m, accel, h, d3) for m in models]
+    forces = [force_guess(m, mv.tray, z, v, accel, d3) for m, z in zip(models, states)]
+    x0 = prob.initial_point(accel, T, states, forces, mv.margin)
+    T_range = (0.25 * T, 4.0 * T) if period is None else (n * period, n * period)
+    out, stats = prob.solve(x0, mv.margin, T_range)
     sol = prob.unpack(out["x"])
     att = Attempt(what, n, sol["T"], str(stats.get("return_status", "")), int(stats.get("iter_count", -1)),
                   time.perf_counter() - t0, time.process_time() - c0)
     return sol, att
 
 
-def solve(models: list[TraySystem], tray: TrayKind, distance: float, d: np.ndarray, n_free: int, a_max: float,
-          j_max, v_max, margin: float, period: float | None, max_iter: int, max_nodes: int,
-          seed_scale: float = 1.0) -> Outcome:
-    """The strategy of the module doc for ``models`` (the nominal one first); ``seed_scale``
-    multiplies the seed input (1; a perturbation for reliability checks)."""
-    tray = TrayKind(tray)
-    args = (tray, distance, d)
-    accel0, T0 = seed_move(models[0], tray, distance, a_max, v_max, n_free, d, margin)
-    accel0 = accel0 * seed_scale
-    attempts: list[Attempt] = []
-    sol, att = _solve("nominal", models[:1], *args, n_free, a_max, j_max, v_max, margin, None, accel0, T0, max_iter)
-    attempts.append(att)
+def along(models: list[TraySystem], d: np.ndarray) -> list[int]:
+    """Indices of the nominal model (first) and of the offset models displaced along the unit
+    ``d`` from it (body frame = world frame at rest, xy): the first working set of a robust solve."""
+    return [0] + [i for i, m in enumerate(models[1:], 1) if not banded(m, models[0], d)]
+
+
+def satisfied(m: TraySystem, nominal: TraySystem, mv: Move, accel: np.ndarray, h: float, relaxed_rest: bool) -> bool:
+    """Whether the input ``accel`` (n,) on intervals of ``h`` s meets every row the NLP would have
+    for model ``m``: the required margin at every evaluation point (the pyramid's LP) and the rest
+    on arrival (its band if ``m`` is off the line of the move or ``relaxed_rest``, else to
+    :data:`CHECK_TOL`)."""
+    if np.min(pyramid_margins(m, mv.tray, accel, h, mv.d)) < mv.margin - CHECK_TOL:
+        return False
+    if mv.tray == TrayKind.STATIC:
+        return True
+    tol = (REST_TOL if relaxed_rest or banded(m, nominal, mv.d) else 0.0) + CHECK_TOL
+    return bool(np.all(rest_residual(m, accel, h, mv.d) <= tol))
+
+
+def _working(what: str, mv: Move, models, n, period, accel, T, max_iter, cap_s=None, relaxed_rest=False):
+    """One problem on ``models`` solved by working sets: the nominal model and those displaced
+    along the move first (:func:`along`); every other model is checked at that optimum
+    (:func:`satisfied`), those that fail are added and the problem is solved again from there.
+    An optimum of a working set that every other model satisfies is a KKT point of the whole
+    problem (the other rows' multipliers zero); a working set certified infeasible certifies the
+    whole problem (it is a relaxation of it).  Each solve at most ``cap_s`` CPU s and ``max_iter``
+    iterations.  Returns the last solution, the attempts and how many models were only checked."""
+    attempts, work = [], along(models, mv.d)
+    while True:
+        label = what if len(work) == len(models) else f"{what} on {len(work)} of {len(models)} models"
+        sol, att = _solve(label, mv, [models[i] for i in work], n, period, accel, T, max_iter, cap_s, relaxed_rest)
+        attempts.append(att)
+        rest = [i for i in range(len(models)) if i not in work]
+        if not att.ok or not rest:
+            return sol, attempts, 0
+        h = sol["T"] / n
+        missing = [i for i in rest if not satisfied(models[i], models[0], mv, sol["accel"], h, relaxed_rest)]
+        if not missing:
+            return sol, attempts, len(rest)
+        work, accel, T = sorted(work + missing), sol["accel"], sol["T"]
+
+
+def _robust(mv: Move, models, n, nominal, seed, max_iter, relaxed_rest):
+    """The robust free-time problem on ``models`` from the ``nominal`` optimum ``(accel, T)`` by
+    working sets (:func:`_working`, each solve at most :data:`ROBUST_FIRST_ITER` iterations and
+    :data:`ROBUST_FIRST_CPU_S` or half the budget left), else from the ``seed``, by working sets
+    too.  Returns the last solution, the attempts and notes."""
+    tag = ", rest relaxed" if relaxed_rest else ""
+    cap = min(ROBUST_FIRST_CPU_S, 0.5 * mv.budget.left())
+    sol, attempts, checked = _working("robust" + tag, mv, models, n, None, *nominal, min(max_iter, ROBUST_FIRST_ITER),
+                                      cap, relaxed_rest)
+    if not attempts[-1].ok:
+        sol, more, checked = _working(f"robust from the seed{tag}", mv, models, n, None, *seed, max_iter, None,
+                                      relaxed_rest)
+        attempts += more
+    notes = [f"{checked} of {len(models)} models met every row at the optimum of the others"] if checked else []
+    return sol, attempts, notes
+
+
+def solve(request: PlanRequest, models: list[TraySystem], d: np.ndarray, n_free: int) -> Outcome:
+    """The strategy of the module doc for ``request`` on ``models`` (the nominal one first, each
+    with its object offset), along the unit ``d`` (world xy), starting on ``n_free`` intervals;
+    ``request.seed_scale`` multiplies the seed input (1; a perturbation for reliability checks)."""
+    r = request
+    mv = Move(r.tray, r.distance, d, r.a_max, r.j_max, r.v_max, r.margin, Budget(r.budget_s))
+    period, max_iter = r.period, r.max_iter
+    accel0, T0 = seed_move(models[0], r.tray, r.distance, r.a_max, r.v_max, n_free, d, r.margin)
+    accel0 = accel0 * r.seed_scale
+    sol, att = _solve("nominal", mv, models[:1], n_free, None, accel0, T0, max_iter)
+    attempts: list[Attempt] = [att]
     if not att.ok:
         return Outcome(sol["accel"], sol["T"] / n_free, False, att.status, attempts)
     best = sol
     if len(models) > 1:
-        rob, att = _solve("robust", models, *args, n_free, a_max, j_max, v_max, margin, None, sol["accel"], sol["T"],
-                          max_iter)
-        attempts.append(att)
-        if not att.ok:  # from the slower, interior seed
-            rob, att = _solve("robust from the seed", models, *args, n_free, a_max, j_max, v_max, margin, None,
-                              accel0, T0, max_iter)
-            attempts.append(att)
-        if not att.ok:
-            return Outcome(rob["accel"], rob["T"] / n_free, False, att.status, attempts)
+        # on a grid the free-time optimum only says where the search starts: the relaxed problem's
+        rob, atts, notes = _robust(mv, models, n_free, (sol["accel"], sol["T"]), (accel0, T0), max_iter,
+                                   relaxed_rest=period is not None)
+        attempts += atts
+        if not atts[-1].ok:
+            return Outcome(rob["accel"], rob["T"] / n_free, False, atts[-1].status, attempts, notes)
         best = rob
+    else:
+        notes = []
     if period is None:
-        return Outcome(best["accel"], best["T"] / n_free, True, attempts[-1].status, attempts)
+        return Outcome(best["accel"], best["T"] / n_free, True, attempts[-1].status, attempts, notes)
     N0 = max(1, math.ceil(best["T"] / period - 1e-6))
-    if N0 > max_nodes:
-        raise ValueError(f"period: {period:g} s puts the {best['T']:.3f} s move on {N0} intervals, more than {max_nodes}")
-    notes = []
+    if N0 > MAX_NODES:
+        raise ValueError(f"period: {period:g} s puts the {best['T']:.3f} s move on {N0} intervals, "
+                         f"more than {MAX_NODES}")
     found = None
-    for N in range(N0, min(N0 + GRID_TRIES, max_nodes + 1)):
-        grid, att = _grid(models, args, N, a_max, j_max, v_max, margin, period, best["accel"], best["T"], max_iter)
-        attempts.append(att)
+    for N in range(N0, min(N0 + GRID_TRIES, MAX_NODES + 1)):
+        grid, atts = _grid(mv, models, N, period, best["accel"], best["T"], max_iter)
+        attempts += atts
+        att = atts[-1]
         if att.ok:
             found = grid
             break
@@ -184,37 +293,37 @@ def solve(models: list[TraySystem], tray: TrayKind, distance: float, d: np.ndarr
     # the first grid size worked: the free-time optimum may be a local one above the grid's, so
     # shorter grids are tried from the found input until one fails
     if N == N0:
-        found = _down(models, args, found, a_max, j_max, v_max, margin, period, max_iter, attempts, notes)
+        found = _down(mv, models, found, period, max_iter, attempts, notes)
     return Outcome(found["accel"], period, True, "Solve_Succeeded", attempts, notes)
 
 
-def _down(models, args, found, a_max, j_max, v_max, margin, period, max_iter, attempts, notes):
+def _down(mv: Move, models, found, period, max_iter, attempts, notes):
     """From a feasible grid input, shorter grids (at most :data:`GRID_DOWN` intervals fewer),
-    each seeded with the shortest found so far; stops at a certified infeasible size or after
-    :data:`GRID_DOWN_MISSES` sizes in a row that are not established."""
+    each seeded with the shortest found so far; stops at a certified infeasible size, after
+    :data:`GRID_DOWN_MISSES` sizes in a row that are not established, or when the budget is spent."""
     start, misses = len(found["accel"]), 0
     N = start - 1
     while N >= 1 and start - N <= GRID_DOWN and misses < GRID_DOWN_MISSES:
-        down, att = _grid(models, args, N, a_max, j_max, v_max, margin, period, found["accel"],
-                          len(found["accel"]) * period, max_iter)
-        attempts.append(att)
+        down, atts = _grid(mv, models, N, period, found["accel"], len(found["accel"]) * period, max_iter)
+        attempts += atts
+        att = atts[-1]
         if att.ok:
             found, misses = down, 0
         else:
             notes.append(_grid_note(N, att))
-            if att.certified_infeasible:
+            if att.certified_infeasible or att.status == OUT_OF_BUDGET:
                 break
             misses += 1
         N -= 1
     return found
 
 
-def _grid(models, args, N, a_max, j_max, v_max, margin, period, accel, T, max_iter):
-    """One grid attempt on ``N`` intervals of ``period``, seeded with ``accel`` of duration ``T``
-    stretched onto it."""
+def _grid(mv: Move, models, N, period, accel, T, max_iter):
+    """One grid size: ``N`` intervals of ``period``, seeded with ``accel`` of duration ``T``
+    stretched onto it, by working sets; returns the solution and the attempts."""
     ag = resample(accel, T, N) * (T / (N * period)) ** 2
-    return _solve(f"grid {N}", models, *args, N, a_max, j_max, v_max, margin, period, ag, N * period,
-                  min(max_iter, GRID_ATTEMPT_ITER))
+    sol, attempts, _ = _working(f"grid {N}", mv, models, N, period, ag, N * period, min(max_iter, GRID_ATTEMPT_ITER))
+    return sol, attempts
 
 
 def _grid_note(N: int, att: Attempt) -> str:

@@ -24,6 +24,12 @@ SECTION_OF = {"param-variation": "VI-A", "swing-attenuation": "VI-B", "integral-
               "liquid-handling": "VII-A"}
 #: the studies whose claims make the paper verdict (Sec. VI and VII)
 PAPER_CLAIM_STUDIES = tuple(SECTION_OF)
+#: the paper's Sec. VI studies in the order the report shows them (each its own section)
+SEC_VI_STUDIES = ("swing-attenuation", "param-variation", "integral-term", "pump-failure")
+#: the paper's studies on the rigid-body simulator: Sec. VI, then the Sec. VII-A motion profiles
+PAPER_STUDIES = SEC_VI_STUDIES + ("hardware-profiles",)
+#: the Sec. VII-A studies on the second engine (in the Sec. VII-A section, after the motion profiles)
+ENGINE_PAPER_STUDIES = ("hardware-slip", "liquid-handling")
 
 #: largest slosh-pendulum angle (deg) at which the report quotes the linear slosh model's wall rise and
 #: spill as results (:mod:`traydesign.slosh`: "a fair model for pendulum angles up to a few tens of
@@ -36,6 +42,17 @@ _GREEK = ((r"\bmu\b", "μ"), (r"\bgamma\b", "γ"), (r"\bsigma\b", "σ"), (r"\bde
 _UNITS = {"m", "s", "N", "m/s^2", "m/s", "ml", "mm", "cm", "deg"}
 #: shown unit and scale of each unit the claims measure in (lengths in mm throughout)
 _SHOWN = {"m": ("mm", 1e3), "m/s^2": ("m/s²", 1.0), "deg": ("°", 1.0)}
+
+
+def collect_claims(summaries: Mapping[str, Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """The paper claims of the studies in ``summaries`` (name -> summary), in the paper's order.
+
+    The studies are the one place where a claim and its rule are defined: each paper study puts
+    ``{"claim", "paper", "measured", "holds"}`` rows in ``summary["claims"]``; the report only
+    gathers them and names the study.
+    """
+    return [{"study": name, **{k: c.get(k) for k in ("claim", "paper", "measured", "holds")}}
+            for name in PAPER_CLAIM_STUDIES if name in summaries for c in summaries[name].get("claims") or []]
 
 
 def pretty(text: str) -> str:

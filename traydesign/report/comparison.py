@@ -8,7 +8,8 @@ The section puts every headline number under both conventions side by side with 
 choices with the ``conventions`` study (each choice alone and removed from paper-code, on the
 nominal LQR run and a = 3 m/s^2).  The figures and the main claims table keep the exact simulation.
 
-Imported by :func:`traydesign.report.build.build_report` when it runs (it builds on that module).
+The paper-code runs are obtained by :func:`obtain_paper_code` (through :func:`.runs.obtain`, like
+every study); the section is :func:`section`.
 """
 
 from __future__ import annotations
@@ -18,9 +19,12 @@ from typing import Any, Callable, Mapping
 from ..conventions import DESCRIPTIONS, PAPER_CODE, label as flag_label
 from . import claims as CL
 from . import figures as F
-from .build import Doc, StudyRun, collect_claims, fmt, obtain
 from .cache import StudyCache
-from .render import Heading, Note, Para, Table
+from .claims import collect_claims
+from .document import Context, Doc
+from .numbers import fmt
+from .render import Note, Para, Table
+from .runs import StudyRun, obtain
 
 #: the studies compared under both conventions (their headline numbers are the paper's Sec. VI)
 COMPARED = ("param-variation", "swing-attenuation", "integral-term", "pump-failure")
@@ -244,9 +248,9 @@ def _effects(doc: Doc, eff: StudyRun | None) -> None:
                                                 f"`data/{EFFECTS}.json`)"))
 
 
-def section(doc: Doc, runs: Mapping[str, StudyRun], paper: Mapping[str, StudyRun]) -> None:
+def section(doc: Doc, ctx: Context) -> None:
     """The section's blocks: tables per compared study, the claims under both, the per-choice effects."""
-    doc.add(Heading(2, TITLE, ANCHOR))
+    runs, paper = ctx.runs, ctx.paper_code
     built = [n for n in COMPARED if slot(n) in paper and runs[n].result is not None]
     exact = {n: runs[n].result.summary for n in built}
     other = {n: paper[slot(n)].result.summary for n in built}

@@ -21,6 +21,7 @@ matplotlib.use("Agg")  # no display, no network; must precede pyplot
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from ..scoreboard import is_accurate, is_safe  # noqa: E402
 from .figcheck import MIN_TEXT_PX, legend_overlaps, place_legends, png_width, smallest_text_px  # noqa: E402
 
 #: colour of each variant, the same in every figure (Okabe-Ito, colour-blind safe)
@@ -36,7 +37,7 @@ PALETTE: dict[str, str] = {
     "reference": "#444444",    # paper values, thresholds, markers
 }
 #: colours for variants the palette does not name (controller candidates), in a fixed order
-_EXTRA = ("#882255", "#44AA99", "#332288", "#999933", "#117733", "#AA4499", "#661100", "#888888")
+EXTRA = ("#882255", "#44AA99", "#332288", "#999933", "#117733", "#AA4499", "#661100", "#888888")
 #: offsets (integral-term study) use one sequential map so 0 -> 5 cm reads as an order
 OFFSET_CMAP = "viridis"
 
@@ -68,7 +69,7 @@ def color(name: str, others: tuple[str, ...] = ()) -> str:
         return PALETTE[name]
     extra = [n for n in others if n not in PALETTE]
     i = extra.index(name) if name in extra else zlib.crc32(name.encode())  # stable across runs
-    return _EXTRA[i % len(_EXTRA)]
+    return EXTRA[i % len(EXTRA)]
 
 
 @dataclass(frozen=True)
@@ -106,7 +107,7 @@ def render(fig, stem: str, title: str, caption: str) -> RenderedFigure:
     return RenderedFigure(stem, title, caption, png, svg, tuple(problems))
 
 
-def _styled(fn):
+def styled(fn):
     """Run a figure function under :data:`STYLE`."""
 
     def wrapper(*args, **kw):
@@ -118,11 +119,13 @@ def _styled(fn):
     return wrapper
 
 
-def _vline(ax, x: float, label: str | None, style: str = "--", color: str | None = None) -> None:
+def vline(ax, x: float, label: str | None, style: str = "--", color: str | None = None) -> None:
+    """A vertical marker at ``x`` (data units of the x axis) in the reference colour unless ``color``."""
     ax.axvline(x, color=color or PALETTE["reference"], linestyle=style, linewidth=1.1, label=label)
 
 
-def _zero(ax) -> None:
+def zero(ax) -> None:
+    """The y = 0 line (where a friction margin becomes a violation)."""
     ax.axhline(0.0, color="black", linewidth=0.9, zorder=1)
 
 
@@ -136,7 +139,7 @@ PARAM_AXES = (("accel", "pivot acceleration a (m/s²)", 1.0),
               ("length", "pendulum length l (m)", 0.30))
 
 
-@_styled
+@styled
 def param_variation(summary: Mapping[str, Any], series: Mapping[str, np.ndarray], *, mu_g: float | None = None):
     """s_min vs a, h and l (one panel each), one line per tray variant; zero line = violation."""
     blocks = [(k, xl, nom) for k, xl, nom in PARAM_AXES if k in summary]
@@ -149,10 +152,10 @@ def param_variation(summary: Mapping[str, Any], series: Mapping[str, np.ndarray]
             if np.all(np.isnan(ys)):
                 continue
             ax.plot(xs, ys, marker=MARKERS[var], markersize=5, color=PALETTE[var], label=LABELS[var])
-        _zero(ax)
-        _vline(ax, nominal, "nominal value", style=":")
+        zero(ax)
+        vline(ax, nominal, "nominal value", style=":")
         if key == "accel" and mu_g is not None:
-            _vline(ax, mu_g, f"μ|g| = {mu_g:.3f} m/s²", style="-.", color=PALETTE["static"])
+            vline(ax, mu_g, f"μ|g| = {mu_g:.3f} m/s²", style="-.", color=PALETTE["static"])
         ax.set_xlabel(xlabel)
         ax.set_ylabel("friction margin s_min (N)")
         ax.set_title(f"s_min vs {xlabel.split(' (')[0]}")
@@ -168,7 +171,7 @@ def param_variation(summary: Mapping[str, Any], series: Mapping[str, np.ndarray]
 #: the integral-term figure starts this long before the stabilizer (the end of the move), s
 TRANSPORT_TAIL_S = 2.0
 
-@_styled
+@styled
 def swing_attenuation(summary: Mapping[str, Any], series: Mapping[str, np.ndarray]):
     """Pivot (top) and tray-CoM (bottom) x-velocity, with and without the LQR."""
     t = series["t"]
@@ -183,8 +186,8 @@ def swing_attenuation(summary: Mapping[str, Any], series: Mapping[str, np.ndarra
     t_stab = summary.get("t_stabilize")
     for ax in (ax_p, ax_t):
         if t_stab is not None:
-            _vline(ax, float(t_stab), f"LQR on (t = {float(t_stab):g} s)")
-        _zero(ax)
+            vline(ax, float(t_stab), f"LQR on (t = {float(t_stab):g} s)")
+        zero(ax)
         ax.legend(loc="upper right")
     ax_p.set_ylabel("pivot velocity ẋ (m/s)")
     ax_t.set_ylabel("tray CoM velocity (m/s)")
@@ -196,7 +199,7 @@ def swing_attenuation(summary: Mapping[str, Any], series: Mapping[str, np.ndarra
     return fig
 
 
-@_styled
+@styled
 def integral_term(summary: Mapping[str, Any], series: Mapping[str, np.ndarray]):
     """Pivot error vs time per CoM offset without / with gamma, and the final error vs offset."""
     t = series["t"]
@@ -215,7 +218,7 @@ def integral_term(summary: Mapping[str, Any], series: Mapping[str, np.ndarray]):
         for off, row, c in zip(offsets, data, shades):
             ax.plot(t[win], 100 * row[win], color=c, label=f"offset {100 * off:g} cm")
         if t_stab is not None:
-            _vline(ax, float(t_stab), f"LQR on (t = {float(t_stab):g} s)")
+            vline(ax, float(t_stab), f"LQR on (t = {float(t_stab):g} s)")
         ax.set_ylim(0, top)
         ax.set_xlim(t0, float(t[-1]))
         ax.set_xlabel("time t (s)")
@@ -226,7 +229,7 @@ def integral_term(summary: Mapping[str, Any], series: Mapping[str, np.ndarray]):
         final = np.array([np.nan if v is None else float(v) for v in summary[key]])
         ax.plot(100 * offsets, 100 * final, marker="o", color=PALETTE[name], label=LABELS[name])
     ax.axhline(25.0, color=PALETTE["reference"], linestyle=":", linewidth=1.1, label="paper: > 25 cm at 5 cm")
-    _zero(ax)
+    zero(ax)
     ax.set_xlabel("object CoM x-offset (cm)")
     ax.set_ylabel("final pivot position error (cm)")
     ax.set_title("Final pivot error vs object offset")
@@ -262,7 +265,7 @@ def _pump_zoom(ax, series: Mapping[str, np.ndarray], t_fail: float, paper: float
     ax.set_title("Around the failure")
 
 
-@_styled
+@styled
 def pump_failure(summary: Mapping[str, Any], series: Mapping[str, np.ndarray], *, t_push: float | None = None):
     """s*(t) of the energy-pumping run (hanging tray) and of the static tray, failure time marked;
     on the right, the last tenths of a second before the failure."""
@@ -276,14 +279,14 @@ def pump_failure(summary: Mapping[str, Any], series: Mapping[str, np.ndarray], *
     if "t_static" in series and "s_star_static" in series:
         ax.plot(series["t_static"], series["s_star_static"], color=PALETTE["static"],
                 label="static tray, same |a|", linestyle="--")
-    _zero(ax)
+    zero(ax)
     if t_fail is not None:
-        _vline(ax, float(t_fail), f"first violation, simulated: t = {float(t_fail):.2f} s",
+        vline(ax, float(t_fail), f"first violation, simulated: t = {float(t_fail):.2f} s",
                color=PALETTE["hanging_lqr"])
     if paper is not None:
-        _vline(ax, float(paper), f"paper: t = {float(paper):.2f} s", style=":")
+        vline(ax, float(paper), f"paper: t = {float(paper):.2f} s", style=":")
     if t_push is not None:
-        _vline(ax, float(t_push), f"pumping law on (t = {float(t_push):g} s)", style="-.", color="#999999")
+        vline(ax, float(t_push), f"pumping law on (t = {float(t_push):g} s)", style="-.", color="#999999")
     ends = [float(series["t"][-1])] + [float(x) for x in (t_fail, paper) if x is not None]
     ax.set_xlim(float(series["t"][0]), max(ends) + 0.04 * max(ends))
     ax.set_xlabel("time t (s)")
@@ -302,7 +305,7 @@ HW_PROFILES = ("slow", "fast")
 HW_OBJECTS = ("cup", "bottle")
 
 
-@_styled
+@styled
 def hardware_profiles(summary: Mapping[str, Any], series: Mapping[str, np.ndarray], *, tray: str = "hanging"):
     """Base and tray x-velocity for the slow/fast profiles (rows) and each object present (columns)."""
     objects = [o for o in HW_OBJECTS if any(f"{p}_{o}_{tray}_t" in series for p in HW_PROFILES)]
@@ -324,9 +327,9 @@ def hardware_profiles(summary: Mapping[str, Any], series: Mapping[str, np.ndarra
                     label="base (pivot)")
             ax.plot(t, series[f"{k}_v_tray"], color=PALETTE[var], label="tray CoM")
             if t_stab.get(prof) is not None:
-                _vline(ax, float(t_stab[prof]), f"LQR on (t = {float(t_stab[prof]):g} s)",
+                vline(ax, float(t_stab[prof]), f"LQR on (t = {float(t_stab[prof]):g} s)",
                        color=PALETTE["reference"])
-            _zero(ax)
+            zero(ax)
             ax.set_title(f"{prof} profile, {obj}")
             if i == 1:
                 ax.set_xlabel("time t (s)")
@@ -370,7 +373,7 @@ def _scoreboard_panels(scens: list[str]) -> list[list[str]]:
     return [g[i:i + n] for g in groups.values() for i in range(0, len(g), n)]
 
 
-@_styled
+@styled
 def scoreboard(summary: Mapping[str, Any], series: Mapping[str, np.ndarray]):
     """Task time / minimum-time bound per candidate (rows) and scenario (columns) as an annotated
     heat map, one panel per task distance; '–' did not settle, '!' settled but s_min < 0 or final
@@ -397,7 +400,7 @@ def scoreboard(summary: Mapping[str, Any], series: Mapping[str, np.ndarray]):
                 if m.get("ratio_to_bound") is not None:
                     ratio[i, j] = float(m["ratio_to_bound"])
                 s_min, err = m.get("s_min"), m.get("final_pivot_error")
-                bad[i, j] = (s_min is not None and s_min < 0) or (err is not None and err >= 0.01)
+                bad[i, j] = (s_min is not None and not is_safe(m)) or (err is not None and not is_accurate(m))
         im = ax.imshow(np.ma.masked_invalid(np.minimum(ratio, RATIO_CLIP)), cmap=cmap, vmin=1.0,
                        vmax=RATIO_CLIP, aspect="auto")
         for i in range(len(cands)):
@@ -422,7 +425,8 @@ def scoreboard(summary: Mapping[str, Any], series: Mapping[str, np.ndarray]):
     return fig
 
 
-def _runs_scenarios(summary: Mapping[str, Any], series: Mapping[str, np.ndarray]) -> list[str]:
+def runs_scenarios(summary: Mapping[str, Any], series: Mapping[str, np.ndarray]) -> list[str]:
+    """The scoreboard's scenarios whose velocity series were recorded (what :func:`controller_runs` can draw)."""
     scens = list(summary.get("scenarios") or [])
     return [s for s in scens if any(k.endswith(f"__{s}__v_tray") for k in series)]
 
@@ -438,18 +442,18 @@ MUTED = "#BBBBBB"
 
 def _label_bound(ax, b: float) -> None:
     """A minimum-time bound as a dotted line with its value written next to it, at the top."""
-    _vline(ax, b, None, style=":")
+    vline(ax, b, None, style=":")
     ax.text(b, 0.97, f" bound {b:.2f} s", transform=ax.get_xaxis_transform(), ha="left", va="top",
             color=PALETTE["reference"])
 
 
-@_styled
+@styled
 def controller_runs(summary: Mapping[str, Any], series: Mapping[str, np.ndarray],
                     highlight: tuple[str, ...] = ()):
     """Pivot (top) and tray (bottom) x-velocity in the scenarios with series (the nominal ones):
     the ``highlight`` candidates (default: the winner and the LQR) in colour, every other candidate
     as a thin grey line, and each scenario's minimum-time bound dotted and labelled with its value."""
-    scens = _runs_scenarios(summary, series)
+    scens = runs_scenarios(summary, series)
     if not scens:
         raise KeyError("<candidate>__<scenario>__v_tray")
     cands = [c for c in (summary.get("candidates") or []) if any(k.startswith(f"{c}__") for k in series)]
@@ -476,7 +480,7 @@ def controller_runs(summary: Mapping[str, Any], series: Mapping[str, np.ndarray]
                 b = float(bounds[sc])
                 axes[i][j].set_xlim(0.0, min(float(axes[i][j].get_xlim()[1]), 2.5 * b + 2.0))
                 _label_bound(axes[i][j], b)
-            _zero(axes[i][j])
+            zero(axes[i][j])
         axes[0][j].set_title(f"{sc}: pivot x-velocity")
         axes[1][j].set_title(f"{sc}: tray CoM x-velocity")
         axes[1][j].set_xlabel("time t (s)")
@@ -501,7 +505,7 @@ def _waiter_states(summary: Mapping[str, Any], series: Mapping[str, np.ndarray])
     return series["tick_state"][np.clip(idx, 0, len(series["tick_t"]) - 1)].astype(int), names
 
 
-@_styled
+@styled
 def waiter_path(summary: Mapping[str, Any], series: Mapping[str, np.ndarray]):
     """Top-down view: room, people, home, the base's path coloured by state and the pivot's path."""
     fig, ax = plt.subplots(figsize=(6.6, 5.4))
@@ -534,7 +538,7 @@ def waiter_path(summary: Mapping[str, Any], series: Mapping[str, np.ndarray]):
     return fig
 
 
-@_styled
+@styled
 def waiter_timeline(summary: Mapping[str, Any], series: Mapping[str, np.ndarray]):
     """State timeline, tray swing and friction margin s* over the demo."""
     fig, axes = plt.subplots(3, 1, figsize=(8.0, 6.0), sharex=True, gridspec_kw={"height_ratios": [0.6, 1.5, 1.5]})
@@ -559,14 +563,14 @@ def waiter_timeline(summary: Mapping[str, Any], series: Mapping[str, np.ndarray]
     axes[1].set_ylabel("swing (°)")
     axes[1].legend(loc="upper right")
     axes[2].plot(t, series["s_star"], color=PALETTE["hanging_lqr"])
-    _zero(axes[2])
+    zero(axes[2])
     axes[2].set_ylabel("s* (N)")
     axes[2].set_xlabel("time t (s)")
     fig.tight_layout()
     return fig
 
 
-@_styled
+@styled
 def waiter_camera(summary: Mapping[str, Any], series: Mapping[str, np.ndarray]):
     """The camera still (as Fig. 10): hand-up masks black, hand-down white, the target green."""
     fig, ax = plt.subplots(figsize=(6.4, 4.8))
@@ -582,7 +586,7 @@ def waiter_camera(summary: Mapping[str, Any], series: Mapping[str, np.ndarray]):
 
 
 # --------------------------------------------------------------------------- fastest transport
-@_styled
+@styled
 def fastest_transport(summary: Mapping[str, Any], series: Mapping[str, np.ndarray]):
     """t_min vs a_max (hanging and static tray, per preset and distance), the rope-length
     sweep, and the robust plan's planned vs simulated s*(t)."""
@@ -621,7 +625,7 @@ def fastest_transport(summary: Mapping[str, Any], series: Mapping[str, np.ndarra
         if "robust__t_sim_worst" in series:
             ax.plot(series["robust__t_sim_worst"], series["robust__s_sim_worst"], color=worst,
                     label="simulated, least-margin model")
-        _zero(ax)
+        zero(ax)
         ax.set_xlabel("time t (s)")
         ax.set_ylabel("friction margin s* (N)")
         ax.set_title("Robust plan: planned vs simulated s*")

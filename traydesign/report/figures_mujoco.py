@@ -10,7 +10,7 @@ from typing import Any, Mapping
 import matplotlib.pyplot as plt
 import numpy as np
 
-from .figures import LABELS, PALETTE, _styled
+from .figures import LABELS, PALETTE, styled
 
 _FLOOR_MM = 1e-5  #: mm, where bars of (numerically) zero slip are drawn on the log axis
 #: legend text of the mark on a run whose object left the tray (its distance is then a fall, not an error)
@@ -23,7 +23,7 @@ def _mark_left(ax, x, y_mm) -> None:
         ax.scatter(x, y_mm, marker="x", s=60, color="black", linewidths=1.6, zorder=6, label=LEFT_TRAY)
 
 
-@_styled
+@styled
 def crosscheck(summary: Mapping[str, Any], series: Mapping[str, np.ndarray]):
     """Object slip vs traydesign's s_min, one marker per grid point: MuJoCo (filled) and the
     Coulomb block driven by the rigid model's contact forces (open)."""
@@ -56,7 +56,7 @@ def crosscheck(summary: Mapping[str, Any], series: Mapping[str, np.ndarray]):
     return fig
 
 
-@_styled
+@styled
 def object_error(summary: Mapping[str, Any], series: Mapping[str, np.ndarray]):
     """Largest object error per profile/object/tray: ideal base, then each swept sigma (log scale)."""
     res, sig = summary["results"], summary["sigmas"]
@@ -94,7 +94,7 @@ def object_error(summary: Mapping[str, Any], series: Mapping[str, np.ndarray]):
     return fig
 
 
-@_styled
+@styled
 def slosh(summary: Mapping[str, Any], series: Mapping[str, np.ndarray]):
     """Free-surface rise at the cup wall vs time on both trays (fast profile), against the freeboard."""
     fig, ax = plt.subplots(figsize=(7.5, 4.2))
@@ -112,7 +112,7 @@ def slosh(summary: Mapping[str, Any], series: Mapping[str, np.ndarray]):
     return fig
 
 
-@_styled
+@styled
 def object_error_vs_sigma(summary: Mapping[str, Any], series: Mapping[str, np.ndarray]):
     """Object error vs vibration RMS, one line per profile/object (solid static, dashed hanging)."""
     res, sig = summary["results"], np.asarray(summary["sigmas"], dtype=float)

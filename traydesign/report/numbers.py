@@ -9,7 +9,7 @@
   and µs for the same quantity.
 
 Measured timings are machine-dependent: a section shows them only through ``Doc.timing`` (the
-report's one timings table), see :mod:`traydesign.report.build`.
+report's one timings table), see :mod:`traydesign.report.document`.
 """
 
 from __future__ import annotations

@@ -10,6 +10,10 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from . import figures as F
+from .cache import CachedResult
+from .document import Doc, data_link
+from .numbers import fmt
+from .render import Para, Table
 
 #: what each uncertain parameter is, with its unit (for axis labels and tables)
 PARAM_LABELS = {"mu": "friction coefficient μ", "noise_sigma": "measurement noise σ (m)",
@@ -32,7 +36,7 @@ def _cands(summary: Mapping[str, Any]) -> list[str]:
     return list(summary.get("candidates") or summary["results"])
 
 
-@F._styled
+@F.styled
 def rates(summary: Mapping[str, Any], series: Mapping[str, np.ndarray]):
     """Per candidate: P(slide), P(unsettled) and P(fail) with Wilson 95 % intervals."""
     cands = _cands(summary)
@@ -43,7 +47,7 @@ def rates(summary: Mapping[str, Any], series: Mapping[str, np.ndarray]):
         ci = np.array([summary["results"][c][key + "_ci95"] for c in cands])
         err = [np.maximum(p - ci[:, 0], 0), np.maximum(ci[:, 1] - p, 0)]  # round-off never makes one negative
         ax.errorbar(p, y, xerr=err, fmt=marker, capsize=3, label=label,
-                    color=F._EXTRA[j], markersize=5)
+                    color=F.EXTRA[j], markersize=5)
     ax.set_yticks(range(len(cands)), cands)
     ax.invert_yaxis()
     ax.set_xlim(-0.02, 1.02)
@@ -54,7 +58,7 @@ def rates(summary: Mapping[str, Any], series: Mapping[str, np.ndarray]):
     return fig
 
 
-@F._styled
+@F.styled
 def task_times(summary: Mapping[str, Any], series: Mapping[str, np.ndarray]):
     """Empirical CDF of the task time per candidate; unsettled samples never arrive, so a curve
     tops out at 1 - P(unsettled)."""
@@ -70,7 +74,7 @@ def task_times(summary: Mapping[str, Any], series: Mapping[str, np.ndarray]):
     ax.axhline(0.95, color=F.PALETTE["reference"], linestyle=":", linewidth=1.0, label="95 %")
     end = (summary.get("task") or {}).get("duration_s")
     if end:  # settling must hold for the last second of the run, so nothing settles after end - 1
-        F._vline(ax, end - 1.0, "latest possible task time (end of run - 1 s)", ":")
+        F.vline(ax, end - 1.0, "latest possible task time (end of run - 1 s)", ":")
         ax.set_xlim(0, end)
     ax.set_ylim(0, 1.02)
     ax.set_xlabel("task time: settled from (s)")
@@ -81,7 +85,7 @@ def task_times(summary: Mapping[str, Any], series: Mapping[str, np.ndarray]):
     return fig
 
 
-@F._styled
+@F.styled
 def s_min_vs_parameter(summary: Mapping[str, Any], series: Mapping[str, np.ndarray]):
     """``s_min`` of every sample against each candidate's most influential parameter."""
     cands = _cands(summary)
@@ -97,7 +101,7 @@ def s_min_vs_parameter(summary: Mapping[str, Any], series: Mapping[str, np.ndarr
         rho = summary["sensitivity"][c][par]
         ax.scatter(P[:, names.index(par)], np.where(np.isfinite(s), s, np.nan), s=9,
                    color=F.color(c, tuple(sorted(cands))), alpha=0.75)
-        F._zero(ax)
+        F.zero(ax)
         ax.set_xlabel(param_label(par))
         ax.set_title(f"{c}: Spearman ρ = {rho:+.2f}", fontsize=9.5)
     axes[0][0].set_ylabel("s_min (N)")
@@ -110,8 +114,6 @@ def ties(summary: Mapping[str, Any], series: Mapping[str, np.ndarray]) -> str:
     """A sentence for each group of candidates with the same P(slide), P(unsettled) and P(fail):
     whether they fail in the same samples, and what separates them (median task time, the 5th
     percentile of s_min)."""
-    from .numbers import fmt
-
     groups: dict[tuple, list[str]] = {}
     for c in _cands(summary):
         res = summary["results"][c]
@@ -132,11 +134,8 @@ def ties(summary: Mapping[str, Any], series: Mapping[str, np.ndarray]) -> str:
     return " ".join(out)
 
 
-def section(doc, r) -> None:
-    """Figures and the summary table of the ``robustness`` study into ``doc`` (a report Doc)."""
-    from .build import _data_link, fmt
-    from .render import Para, Table
-
+def section(doc: Doc, r: CachedResult) -> None:
+    """Figures and the summary table of the ``robustness`` study into ``doc``."""
     s = r.summary
     task = s.get("task", {})
     doc.add(Para(f"{s['samples']} situations drawn from the uncertainty model (seed {s['seed']}), the same for every "
@@ -179,4 +178,4 @@ def section(doc, r) -> None:
     tie = ties(s, r.series)
     if tie:
         doc.add(Para(tie))
-    doc.add(_data_link(r.name))
+    doc.add(data_link(r.name))

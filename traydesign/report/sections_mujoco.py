@@ -13,6 +13,8 @@ from typing import Any, Mapping, Sequence
 
 from . import claims as CL
 from . import figures_mujoco as FM
+from .cache import CachedResult
+from .document import Doc, data_link
 from .figures import LABELS
 from .numbers import fmt, fmt_fixed
 from .render import Para, Table
@@ -24,10 +26,6 @@ OUTSIDE_MODEL = "outside the model"
 def _mm(x_m: Any, digits: int = 3) -> str:
     """A length given in m, printed in mm (no unit: the column header has it)."""
     return fmt(None if x_m is None else 1e3 * float(x_m), digits)
-
-
-def _link(name: str) -> Para:
-    return Para(f"Numbers: `data/{name}.json`.")
 
 
 def _param(x: Any) -> str:
@@ -80,7 +78,7 @@ def _convergence(conv: Mapping[str, Any], label: Mapping[str, str]) -> tuple[str
                        caption=f"Convergence of MuJoCo's slip in its time step ({tol})")
 
 
-def sec_crosscheck(doc, r) -> None:
+def sec_crosscheck(doc: Doc, r: CachedResult) -> None:
     s = r.summary
     pts = s["points"]
     label = {p["case"]: case_label(p) for p in pts}
@@ -123,14 +121,14 @@ def sec_crosscheck(doc, r) -> None:
         doc.add(conv_table)
     if s.get("claims"):
         doc.add(Para("The cross-check's own checks (not claims of the paper):"), checks_table(s["claims"]))
-    doc.add(_link(r.name))
+    doc.add(data_link(r.name))
 
 
 def _combo(p: str, o: str, t: str | None = None) -> str:
     return f"{p} profile, {o}" + (f", {t} tray" if t else "")
 
 
-def sec_hardware_slip(doc, r) -> None:
+def sec_hardware_slip(doc: Doc, r: CachedResult) -> None:
     s = r.summary
     bm, sig, res = s["base_model"], s["sigmas"], s["results"]
     m = s.get("sigma_match")
@@ -166,7 +164,7 @@ def sec_hardware_slip(doc, r) -> None:
     rows += [[fmt(x, 3)] + [cell(res[p][o][t], i) for p, o, t in combos] for i, x in enumerate(sig)]
     doc.add(Table(["lagging base's vibration σ (m/s²)"] + [f"{_combo(p, o, t)} (mm)" for p, o, t in combos], rows,
                   caption="Largest object error on the tray, per base (rows) and combination (columns)"),
-            _link(r.name))
+            data_link(r.name))
 
 
 def _liquid_row(profile: str, base: str, tray: str, v: Mapping[str, Any]) -> list[str]:
@@ -175,7 +173,7 @@ def _liquid_row(profile: str, base: str, tray: str, v: Mapping[str, Any]) -> lis
             OUTSIDE_MODEL if out else _mm(v["peak_height_m"]), OUTSIDE_MODEL if out else fmt(v["spilled_ml"], 3)]
 
 
-def sec_liquid(doc, r) -> None:
+def sec_liquid(doc: Doc, r: CachedResult) -> None:
     s = r.summary
     freeboards = sorted({v["freeboard_m"] for trays in s["sweep"].values() for v in trays.values()})
     doc.add(Para(f"{fmt(s['fill_ml'], 3, 'ml')} of water in the cup as the first slosh mode (an equivalent "
@@ -202,8 +200,4 @@ def sec_liquid(doc, r) -> None:
                      "for angles up to a few tens of degrees); their wall rise and spill are not results, only a "
                      "sign that the liquid moves far more than on the other runs (the model's numbers are in the "
                      "data file)."))
-    doc.add(_link(r.name))
-
-
-#: study name -> section function (the report shows them under "Other studies")
-SECTIONS = {"mujoco-crosscheck": sec_crosscheck, "hardware-slip": sec_hardware_slip, "liquid-handling": sec_liquid}
+    doc.add(data_link(r.name))

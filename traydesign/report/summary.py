@@ -60,7 +60,7 @@ def runner_up(board_module: Any, summary: Mapping[str, Any]) -> tuple[str | None
     """The candidate the scoreboard's own rule picks when the winner is left out, and why it lost
     (``(None, "")`` when the study module exposes no rule)."""
     pick = getattr(board_module, "pick_winner", None)
-    qualifies = getattr(board_module, "qualifies", None)
+    from ..scoreboard import qualifies
     infeasible = getattr(board_module, "infeasible_scenarios", None)
     res, scens, win = summary.get("results") or {}, list(summary.get("scenarios") or []), summary.get("winner")
     rest = {c: r for c, r in res.items() if c != win}

@@ -29,8 +29,10 @@ from typing import Any, Callable
 import numpy as np
 
 from ..controllers.base import Observation
+from ..engine import SimResult
+from ..models import tray_line_swing_rad
 from ..params import TraySystem
-from ..sim import SimResult, simulate
+from ..sim import simulate
 from .base import Base, go_home, rot
 from .camera import Detector, Frame, SyntheticDetector, camera_pose, render
 from .fsm import FOLLOW, HOME, RETREAT, SERVE, STATES, WaiterFSM
@@ -51,7 +53,7 @@ def make_evaluator(controller: str, system: TraySystem, law: str = "compiled", p
     ``codegen_law``) for ``system``: ``law="compiled"`` emits and builds the C library (into
     ``build_dir``; by default a temporary folder, removed once the library is loaded) and binds
     it, ``"python"`` evaluates the same CasADi step in Python."""
-    from ..codegen import CompiledStep, PythonStep, build_step, default_options
+    from ..codegen import PythonStep, build_step, default_options
     from ..codegen import emit
 
     if law not in LAWS:
@@ -63,18 +65,16 @@ def make_evaluator(controller: str, system: TraySystem, law: str = "compiled", p
         return PythonStep(spec)
     # only the shared library the binding loads (`make` in the folder builds the example and bench)
     if build_dir is not None:
-        emit.emit(spec, system, build_dir)
-        return CompiledStep(emit.build(build_dir, (emit.LIBRARY,)))
+        emit.generate(spec, system, build_dir)
+        return emit.load(emit.build(build_dir, (emit.LIBRARY,)))
     with tempfile.TemporaryDirectory(prefix="traydesign-waiter-") as tmp:  # the loaded library outlives its file
-        emit.emit(spec, system, tmp)
-        return CompiledStep(emit.build(tmp, (emit.LIBRARY,)))
+        emit.generate(spec, system, tmp)
+        return emit.load(emit.build(tmp, (emit.LIBRARY,)))
 
 
-def swing_deg(r_tray: np.ndarray, r_pivot: np.ndarray) -> float:
-    """Angle between the pivot-to-tray line and straight down, degrees."""
-    d = np.asarray(r_tray, float) - np.asarray(r_pivot, float)
-    n = float(np.linalg.norm(d))
-    return math.degrees(math.acos(max(-1.0, min(1.0, -d[2] / n)))) if n > 0 else math.nan
+def _swing_deg(obs: Observation) -> float:
+    """The swing the waiter sees at ``obs``: :func:`traydesign.models.tray_line_swing_rad` in degrees."""
+    return math.degrees(tray_line_swing_rad(obs.r_tray_world, obs.r_pivot_world))
 
 
 TICK_FIELDS = ("t", "state", "base_x", "base_y", "yaw", "v_cmd_x", "v_cmd_y", "omega_cmd", "alpha_x",
@@ -156,14 +156,14 @@ class WaiterController:
         else:
             cmd_v, cmd_w = np.zeros(2), 0.0
         if before == SERVE and dec.state != SERVE:
-            self.serves[-1].update(t_done=t, swing_deg_at_done=swing_deg(obs.r_tray_world, obs.r_pivot_world))
+            self.serves[-1].update(t_done=t, swing_deg_at_done=_swing_deg(obs))
         base.command(cmd_v, cmd_w, vp)
         if dec.target is not None and frame is not None:
             target = _person_under(frame, dec.target.mask)
         c = dec.command
         self.ticks.append((t, STATES.index(dec.state), *base_xy, base.yaw, *cmd_v, cmd_w,
                            math.nan if c is None else c.alpha_x, math.nan if c is None else c.distance,
-                           swing_deg(obs.r_tray_world, obs.r_pivot_world), target, status))
+                           _swing_deg(obs), target, status))
         self._t_tick = t
 
     def _arrive(self, t, obs, vp, frame, dec) -> int:
@@ -179,7 +179,7 @@ class WaiterController:
         self.serves.append({"person": p.id if p else None, "person_index": who,
                             "t_hand_up": p.interval_start(t) if p else None, "t_follow": self._t_follow,
                             "t_arrive": t, "t_done": None, "distance_at_serve_m": dec.command.distance,
-                            "swing_deg_at_arrive": swing_deg(obs.r_tray_world, obs.r_pivot_world),
+                            "swing_deg_at_arrive": _swing_deg(obs),
                             "swing_deg_at_done": None, "s_min": None})
         return who
 
@@ -227,9 +227,8 @@ class DemoResult:
 
     @property
     def swing_deg(self) -> np.ndarray:
-        """Tray swing per simulator step (angle of the pivot-to-tray line from straight down), deg."""
-        d = self.sim.r_tray - self.sim.r
-        return np.degrees(np.arccos(np.clip(-d[:, 2] / np.linalg.norm(d, axis=1), -1.0, 1.0)))
+        """Tray swing per simulator step (:func:`traydesign.models.tray_line_swing_rad`), deg."""
+        return np.degrees(tray_line_swing_rad(self.sim.r_tray, self.sim.r))
 
     def frame(self, k: int) -> Frame:
         """The camera's frame (without depth noise) at simulator step ``k``."""
@@ -282,4 +281,4 @@ def run_demo(scene: Scene, system: TraySystem, controller: str = DEFAULT_CONTROL
 
 
 __all__ = ["DEFAULT_CONTROLLER", "LAWS", "DemoResult", "WaiterController", "make_evaluator", "run_demo",
-           "swing_deg", "HOME", "FOLLOW", "SERVE", "RETREAT"]
+           "HOME", "FOLLOW", "SERVE", "RETREAT"]

@@ -39,7 +39,7 @@ from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
-from ..params import parse_toml, read_text_file
+from ..params import check_table, parse_toml, read_text_file
 
 #: limits that bound the work before it starts
 MAX_PEOPLE = 16
@@ -280,12 +280,7 @@ def _choice(name: str, v: Any, choices) -> str:
 
 def _person(i: int, d: Any, seen: set) -> Person:
     n = f"person[{i}]"
-    if not isinstance(d, dict):
-        raise ValueError(f"{n}: must be a table")
-    allowed = {f.name for f in fields(Person)}
-    for k in d:
-        if k not in allowed:
-            raise ValueError(f"{n}.{k}: unknown key")
+    check_table(n, d, {f.name for f in fields(Person)})
     for k in ("id", "position"):
         if k not in d:
             raise ValueError(f"{n}.{k}: missing")
@@ -330,13 +325,7 @@ def from_dict(data: dict) -> Scene:
             seen: set = set()
             kwargs["people"] = tuple(_person(i, d, seen) for i, d in enumerate(val))
         elif key in _SCHEMA:
-            if not isinstance(val, dict):
-                raise ValueError(f"{key}: must be a table")
-            sub = {}
-            for k, v in val.items():
-                if k not in _SCHEMA[key]:
-                    raise ValueError(f"{key}.{k}: unknown key")
-                sub[k] = _SCHEMA[key][k](f"{key}.{k}", v)
+            sub = {k: _SCHEMA[key][k](f"{key}.{k}", v) for k, v in check_table(key, val, _SCHEMA[key]).items()}
             kwargs[key] = _CLASSES[key](**sub)
         else:
             raise ValueError(f"{key}: unknown key")

@@ -27,8 +27,8 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from .models import DELTA_HANGING, contact_demand, pendulum3d, rk4_step, spherical
-from .params import GRAVITY, TraySystem
+from ..models import DELTA_HANGING, contact_demand, pendulum3d, rk4_step, spherical
+from ..params import GRAVITY, TraySystem
 
 
 @dataclass(frozen=True)

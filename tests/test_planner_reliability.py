@@ -1,0 +1,169 @@
+"""The planner's budget and search strategy: a request cut off by its CPU budget is "not
+established" (never infeasible), the grid search starts from the relaxed free-time problem,
+robust problems are solved by working sets of models, and a first robust solve that fails
+falls back to the seed."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from traydesign.params import preset
+from traydesign.planner import PlanRequest, TrayKind, plan
+from traydesign.planner import problem as PR
+from traydesign.planner import solve as S
+from traydesign.planner.model import displaced, offset_models
+
+PAPER = preset("paper")
+X = np.array([1.0, 0.0])
+
+
+def _fake(statuses: dict, seen: list, T_free: float = 2.0):
+    """A stand-in for one IPOPT solve: the status by the attempt's name (default success)."""
+    def fake(what, mv, models, n, period, accel, T, max_iter, cap_s=None, relaxed_rest=False):
+        seen.append({"what": what, "models": len(models), "cap_s": cap_s, "relaxed": relaxed_rest, "T": T})
+        T_sol = T_free if period is None else n * period
+        return ({"T": T_sol, "accel": np.zeros(n), "states": []},
+                S.Attempt(what, n, T_sol, statuses.get(what, "Solve_Succeeded"), 5, 0.0, 0.0))
+    return fake
+
+
+def test_a_spent_budget_leaves_the_plan_not_established_without_solving():
+    out = plan(PlanRequest(PAPER, 0.5, TrayKind.HANGING, a_max=2.0, n=20, budget_s=1e-9))
+    assert out.status == "solver_failed" and not out.accepted
+    assert [a.status for a in out.attempts] == [S.OUT_OF_BUDGET] and out.iterations == 0
+    assert "not established within the CPU budget" in out.message
+
+
+def test_ipopts_cpu_limit_is_not_established_and_the_search_goes_on(monkeypatch):
+    seen = []
+    monkeypatch.setattr(S, "_solve", _fake({"grid 50": "Maximum_CpuTime_Exceeded", "grid 51": S.INFEASIBLE}, seen))
+    request = PlanRequest(PAPER, 1.0, TrayKind.HANGING, a_max=1.0, j_max=5.0, v_max=1.0, period=0.04)
+    out = S.solve(request, [PAPER], X, 40)
+    assert out.ok and len(out.accel) == 52
+    assert out.notes == ["50 intervals: not established (Maximum_CpuTime_Exceeded)",
+                         "51 intervals: infeasible (IPOPT's certificate)"]
+
+
+def test_the_walk_down_stops_when_the_budget_is_spent(monkeypatch):
+    seen = []
+    monkeypatch.setattr(S, "_solve", _fake({"grid 49": S.OUT_OF_BUDGET}, seen))
+    request = PlanRequest(PAPER, 1.0, TrayKind.HANGING, a_max=1.0, j_max=5.0, v_max=1.0, period=0.04)
+    out = S.solve(request, [PAPER], X, 40)
+    assert [s["what"] for s in seen] == ["nominal", "grid 50", "grid 49"]
+    assert out.ok and len(out.accel) == 50 and out.notes == [f"49 intervals: not established ({S.OUT_OF_BUDGET})"]
+
+
+def test_budget_options_are_what_is_left():
+    assert S.Budget(None).options() == {} and math.isinf(S.Budget(None).left())
+    b = S.Budget(100.0)
+    left = b.options()["ipopt.max_cpu_time"]
+    assert 0 < left <= 100.0
+    assert b.options(cap=5.0)["ipopt.max_cpu_time"] == 5.0
+    assert S.Budget(-1.0).left() < 0 and S.Budget(-1.0).options()["ipopt.max_cpu_time"] > 0
+
+
+def test_the_request_refuses_a_bad_budget():
+    for bad in (0.0, -1.0, math.nan, "5"):
+        with pytest.raises(ValueError, match="budget_s"):
+            PlanRequest(PAPER, 1.0, budget_s=bad).validate()
+
+
+def test_a_grid_search_starts_from_the_relaxed_free_time_problem(monkeypatch):
+    seen = []
+    monkeypatch.setattr(S, "_solve", _fake({}, seen))
+    models = [PAPER, displaced(PAPER, 0.05, 0.0), displaced(PAPER, -0.05, 0.0)]
+    S.solve(PlanRequest(PAPER, 1.0, a_max=1.0, period=0.04), models, X, 40)
+    assert [(s["what"], s["relaxed"]) for s in seen[:2]] == [("nominal", False), ("robust, rest relaxed", True)]
+    assert all(not s["relaxed"] for s in seen[2:]) and seen[2]["what"] == "grid 50"
+    seen.clear()
+    S.solve(PlanRequest(PAPER, 1.0, a_max=1.0), models, X, 40)  # free time: the exact problem is the answer
+    assert [(s["what"], s["relaxed"]) for s in seen] == [("nominal", False), ("robust", False)]
+
+
+def test_the_first_working_set_is_the_nominal_model_and_those_along_the_move():
+    models = [displaced(PAPER, dx, dy) for dx, dy in offset_models(PAPER, 0.05, 8)]
+    assert S.along(models, X) == [0, 1, 5]
+    assert S.along(models, np.array([0.0, 1.0])) == [0, 3, 7]
+
+
+def test_models_that_miss_a_row_join_the_working_set(monkeypatch):
+    seen = []
+    monkeypatch.setattr(S, "_solve", _fake({}, seen, T_free=2.5))
+    models = [displaced(PAPER, dx, dy) for dx, dy in offset_models(PAPER, 0.05, 8)]
+    checked = []
+
+    def satisfied(m, nominal, mv, accel, h, relaxed_rest):
+        i = models.index(m)
+        checked.append(i)
+        return i not in (3, 7) or len(checked) > 6  # the models across the move miss a row at first
+    monkeypatch.setattr(S, "satisfied", satisfied)
+    out = S.solve(PlanRequest(PAPER, 1.0, a_max=1.0), models, X, 40)
+    assert [(s["what"], s["models"]) for s in seen] == [("nominal", 1), ("robust on 3 of 9 models", 3),
+                                                         ("robust on 5 of 9 models", 5)]
+    assert checked[:6] == [2, 3, 4, 6, 7, 8] and checked[6:] == [2, 4, 6, 8]
+    assert seen[1]["cap_s"] == seen[2]["cap_s"] == S.ROBUST_FIRST_CPU_S
+    assert out.ok and out.notes == ["4 of 9 models met every row at the optimum of the others"]
+
+
+def test_working_sets_give_the_whole_problems_optimum():
+    """The same minimum time as the problem with every model at once, and the left-out models
+    meet the margin by the pyramid's LP, which never exceeds the cone's (contact SOCP) margin."""
+    from traydesign.planner.model import planned_margins, simulate_model
+
+    models = [displaced(PAPER, dx, dy) for dx, dy in offset_models(PAPER, 0.02, 4)]
+    request = PlanRequest(PAPER, 0.5, a_max=1.0, n=16, robust_offset=0.02, directions=4)
+    mv = S.Move(request.tray, 0.5, X, 1.0, None, None, request.margin, S.Budget(None))
+    a0, T0 = S.seed_move(PAPER, TrayKind.HANGING, 0.5, 1.0, None, 16, X, request.margin)
+    nom, att = S._solve("nominal", mv, models[:1], 16, None, a0, T0, 3000)
+    whole, att_w = S._solve("robust", mv, models, 16, None, nom["accel"], nom["T"], 3000)
+    work, atts, checked = S._working("robust", mv, models, 16, None, nom["accel"], nom["T"], 3000)
+    assert att_w.ok and atts[-1].ok and checked > 0
+    assert abs(work["T"] - whole["T"]) < 1e-6
+    h = work["T"] / 16
+    for m in models:
+        s_pyr = PR.pyramid_margins(m, TrayKind.HANGING, work["accel"], h, X)
+        zs = simulate_model(m, work["accel"], h, np.array([1.0, 0.0, 0.0]))
+        v = np.concatenate([[0.0], np.cumsum(work["accel"]) * h])
+        s_cone = planned_margins(m, TrayKind.HANGING, zs, v, work["accel"], np.array([1.0, 0.0, 0.0]))[0]
+        assert np.all(s_pyr >= request.margin - 1e-6)
+        assert np.all(s_pyr <= s_cone + 1e-6)
+
+
+def test_a_robust_solve_cut_off_from_the_nominal_optimum_falls_back_to_the_seed(monkeypatch):
+    seen = []
+    monkeypatch.setattr(S, "_solve", _fake({"robust": "Maximum_CpuTime_Exceeded"}, seen))
+    models = [PAPER, displaced(PAPER, 0.05, 0.0)]
+    request = PlanRequest(PAPER, 1.0, a_max=1.0)
+    out = S.solve(request, models, X, 40)
+    assert [s["what"] for s in seen] == ["nominal", "robust", "robust from the seed"]
+    assert seen[2]["cap_s"] is None and out.ok
+    seed_accel, seed_T = S.seed_move(PAPER, TrayKind.HANGING, 1.0, 1.0, None, 40, X, request.margin)
+    assert seen[2]["T"] == pytest.approx(seed_T)
+
+
+def test_the_relaxed_problem_bands_every_models_rest_rows():
+    models = [PAPER, displaced(PAPER, 0.02, 0.0), displaced(PAPER, 0.0, 0.02)]
+    exact = PR.TransportNLP(models, TrayKind.HANGING, 0.5, X, 6, 1.0, None, None, None)
+    relaxed = PR.TransportNLP(models, TrayKind.HANGING, 0.5, X, 6, 1.0, None, None, None, relaxed_rest=True)
+    assert len(exact.rest_rows) == 1 and len(relaxed.rest_rows) == 3  # only the one across the move is banded
+    for r in relaxed.rest_rows:
+        np.testing.assert_array_equal(relaxed.ubg[r], PR.REST_TOL)
+    assert np.all(exact.lbg[exact.rest_rows[0]] == -PR.REST_TOL)
+
+
+def test_the_relaxed_free_time_is_a_lower_estimate_and_the_grid_plan_replays():
+    """On a small grid plan: the relaxed free-time optimum is below the grid's answer, the grid
+    answer is feasible on every planned model in replay (s_min >= 0), and the size below it is
+    either certified infeasible or reported as not established."""
+    request = PlanRequest(PAPER, 0.5, TrayKind.HANGING, a_max=1.0, j_max=5.0, v_max=1.0, robust_offset=0.02,
+                          directions=2, n=20, period=0.08)
+    out = plan(request)
+    assert out.accepted and all(c.s_min >= 0 for c in out.checks) and len(out.checks) == 3
+    relaxed = next(a for a in out.attempts if a.what == "robust, rest relaxed")
+    assert relaxed.T <= out.T + 1e-9
+    below = [a for a in out.attempts if a.what == f"grid {len(out.accel) - 1}"]
+    assert below and not below[-1].ok
+    assert any(n.startswith(f"{len(out.accel) - 1} intervals: ") for n in out.notes)

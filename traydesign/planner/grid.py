@@ -1,0 +1,56 @@
+"""The scoreboard's non-sliding move: the robust plan on the base's control grid, along +x (world
+frame), for the object at its place and displaced ahead and behind it (body frame x).
+
+Whoever plays such a move asks :func:`solve_grid_move` for it and hands the answer on; nothing
+here remembers a solved plan.
+"""
+
+from __future__ import annotations
+
+from ..params import TraySystem
+from .model import DEFAULT_MARGIN, TrayKind, displaced, offset_models, rest_margin
+from .transport import plan
+from .request import PlanRequest
+
+GRID_DIRECTIONS = 2  #: the scoreboard's plans: the object displaced along the move (where its offset is)
+#: a grid plan whose object would not keep the margin at rest at the requested offset is made
+#: robust to this fraction of the largest offset that does (room for the move's accelerations)
+REACH_FRACTION = 0.8
+
+
+def robust_reach(system: TraySystem, robust_offset: float, directions: int = GRID_DIRECTIONS,
+                 margin: float = DEFAULT_MARGIN, tol: float = 1e-4) -> float:
+    """``robust_offset`` (m) if the object keeps ``margin`` at rest at every offset model of it,
+    else :data:`REACH_FRACTION` of the largest offset that does (bisection to ``tol`` m on the
+    rest margin, Clarabel; 0 if not even the nominal object keeps it)."""
+    def ok(r):
+        return all(rest_margin(displaced(system, dx, dy)) >= margin for dx, dy in offset_models(system, r, directions))
+
+    if ok(robust_offset):
+        return float(robust_offset)
+    if not ok(0.0):
+        return 0.0
+    lo, hi = 0.0, float(robust_offset)
+    while hi - lo > tol:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if ok(mid) else (lo, mid)
+    return REACH_FRACTION * lo
+
+
+def solve_grid_move(system: TraySystem, distance: float, limits, control_period: float = 0.04,
+                    robust_offset: float = 0.05, margin: float = DEFAULT_MARGIN):
+    """The robust non-sliding plan along +x under ``limits`` (``v_max``, ``a_max``, ``j_max``)
+    on the control grid, for the object at its place and ``robust_offset`` ahead and behind it
+    (:data:`GRID_DIRECTIONS`; less where the object would not keep the margin at rest there,
+    :func:`robust_reach`), as a :class:`~traydesign.controllers.shaping.GridMove` with the offset
+    it is robust to as ``robust_offset_m``; ``ValueError`` if it is not accepted."""
+    from ..controllers.shaping import GridMove
+
+    reach = robust_reach(system, robust_offset, GRID_DIRECTIONS, margin)
+    answer = plan(PlanRequest(system, distance, TrayKind.HANGING, (1.0, 0.0), limits.a_max, limits.j_max,
+                              limits.v_max, margin, reach, directions=GRID_DIRECTIONS, period=control_period))
+    if not answer.accepted:
+        raise ValueError(f"distance: no accepted non-sliding plan for {distance} m ({answer.status}: {answer.message})")
+    move = GridMove(answer.accel, control_period)
+    move.robust_offset_m = reach
+    return move

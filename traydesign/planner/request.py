@@ -1,0 +1,167 @@
+"""What the friction-constrained planner is asked: :class:`PlanRequest`, its limits and the checks
+made before any solve (bad arguments, a move no grid of :data:`MAX_NODES` intervals resolves, an
+object that slides at rest).
+
+Frames: the move's ``direction`` is a horizontal unit vector in the world frame (z up); object
+offsets are in the tray's body frame.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from ..params import GRAVITY, TraySystem
+from .model import DEFAULT_MARGIN, Solver, TrayKind, rest_margin, unit
+
+MAX_DISTANCE = 20.0  #: m, longest accepted move (the problem grows with it)
+MAX_NODES = 400  #: largest number of intervals
+MAX_ACCEL = 100.0  #: m/s^2, largest accepted a_max (and input of a loaded plan)
+MAX_PLAN_S = 600.0  #: s, longest plan a file may hold
+MAX_PERIOD = 1.0  #: s, longest control period a plan is put on
+MAX_ROBUST_OFFSET = 0.15  #: m
+ROBUST_DIRECTIONS = (2, 4, 8)  #: offset models around the nominal one (2: along body x only)
+#: the longest shooting interval of a hanging-tray plan, as a fraction of the swing period
+#: (RK4 on half of it, a swing phase of 0.63 rad a step, and friction checked at both ends)
+INTERVAL_PER_SWING = 0.2
+
+
+@dataclass(frozen=True)
+class PlanRequest:
+    """One request for the minimum-time non-sliding rest-to-rest move (see :mod:`traydesign.planner`).
+
+    Attributes
+    ----------
+    system : TraySystem
+        What the plan believes (the nominal object position).
+    distance : float
+        m, along the horizontal unit ``direction`` (world xy).
+    tray : TrayKind
+    direction : tuple of 2 floats
+        Horizontal direction of the move (world frame; normalized by the planner).
+    a_max, j_max, v_max : float
+        Bounds on the pivot acceleration (m/s^2), its change per interval over the interval
+        length (m/s^3) and the pivot speed (m/s); ``None``: unbounded.
+    margin : float
+        Required friction margin ``s_req`` of every contact (N).
+    robust_offset : float
+        ``R`` (m): plan for the object at the nominal position and displaced by ``R`` in
+        ``directions`` (2, 4 or 8) directions at once.
+    n : int, optional
+        Intervals of the free-time solve (default: about 20 per second of the move, at least 30).
+    period : float, optional
+        Put the plan on a control grid of this interval (s): the smoothest feasible input on
+        ``N`` intervals of exactly ``period``, ``N`` up from the free-time optimum's.
+    accept : bool
+        Replay every planned model on the full simulator and reject the plan if it fails.
+    max_iter : int
+        IPOPT iterations per solve.
+    solver : Solver
+        The block NLP (default) or the facet NLP with MX derivatives (the earlier path).
+    seed_scale : float
+        The seed input is scaled by this (1; a perturbation for reliability checks).
+    budget_s : float, optional
+        CPU seconds (this process) all the request's solves may take together; a solve cut off
+        by it leaves the plan not established (``solver_failed``), never infeasible.  ``None``:
+        unbounded.
+    """
+
+    system: TraySystem
+    distance: float
+    tray: TrayKind = TrayKind.HANGING
+    direction: tuple[float, float] = (1.0, 0.0)
+    a_max: float = 1.0
+    j_max: float | None = None
+    v_max: float | None = None
+    margin: float = DEFAULT_MARGIN
+    robust_offset: float = 0.0
+    directions: int = 4
+    n: int | None = None
+    period: float | None = None
+    accept: bool = True
+    max_iter: int = 3000
+    solver: Solver = Solver.BLOCKS
+    seed_scale: float = 1.0
+    budget_s: float | None = None
+
+    def validate(self) -> None:
+        """``ValueError`` with one line naming the field if the request is malformed or asks for
+        more than the limits allow (before any solve)."""
+        if not isinstance(self.tray, TrayKind):
+            raise ValueError(f"tray must be a TrayKind ({', '.join(k.value for k in TrayKind)}), got {self.tray!r}")
+        if not isinstance(self.solver, Solver):
+            raise ValueError(f"solver must be a Solver ({', '.join(s.value for s in Solver)}), got {self.solver!r}")
+        for name, val, hi in (("distance", self.distance, MAX_DISTANCE), ("a_max", self.a_max, MAX_ACCEL)):
+            if isinstance(val, bool) or not (isinstance(val, (int, float)) and math.isfinite(val) and 0 < val <= hi):
+                raise ValueError(f"{name} must be a number in (0, {hi:g}], got {val!r}")
+        period = self.period
+        for name, val in (("j_max", self.j_max), ("v_max", self.v_max), ("period", period),
+                          ("budget_s", self.budget_s)):
+            if val is not None and not (isinstance(val, (int, float)) and math.isfinite(val) and val > 0):
+                raise ValueError(f"{name} must be positive, got {val!r}")
+        if period is not None and period > MAX_PERIOD:
+            raise ValueError(f"period must be at most {MAX_PERIOD:g} s, got {period!r}")
+        if period is not None and 2 * math.sqrt(self.distance / self.a_max) / period > MAX_NODES:
+            # no move beats bang-bang at a_max: refused before the free-time solve, not after it
+            raise ValueError(f"period: {period:g} s puts even a bang-bang move "
+                             f"({2 * math.sqrt(self.distance / self.a_max):.3f} s) on more than {MAX_NODES} intervals")
+        margin, offset = self.margin, self.robust_offset
+        if not (isinstance(margin, (int, float)) and math.isfinite(margin) and margin >= 0):
+            raise ValueError(f"margin must be a non-negative number (N), got {margin!r}")
+        if not (isinstance(offset, (int, float)) and 0 <= offset <= MAX_ROBUST_OFFSET):
+            raise ValueError(f"robust_offset must be in [0, {MAX_ROBUST_OFFSET:g}] m, got {offset!r}")
+        if self.tray == TrayKind.STATIC and offset:
+            raise ValueError("robust_offset: a static tray does not tilt; plan it nominally")
+        if self.directions not in ROBUST_DIRECTIONS:
+            raise ValueError(f"directions must be one of {ROBUST_DIRECTIONS}, got {self.directions!r}")
+        n = self.n
+        if n is not None and (isinstance(n, bool) or int(n) != n or not 8 <= n <= MAX_NODES):
+            raise ValueError(f"n must be an integer in [8, {MAX_NODES}], got {n!r}")
+        reach_move(self.system, self.tray, self.distance, self.a_max, self.v_max, n)
+        unit(self.direction)
+
+
+def bang_bang_time(distance: float, a_max: float, v_max: float | None = None) -> float:
+    """Lower bound (s) on any rest-to-rest move over ``distance`` (m) with ``|a| <= a_max``
+    (m/s^2) and ``|v| <= v_max`` (m/s): the bang-bang move, or the trapezoid at ``v_max``."""
+    if v_max is not None and v_max < math.sqrt(distance * a_max):
+        return distance / v_max + v_max / a_max
+    return 2.0 * math.sqrt(distance / a_max)
+
+
+def max_interval(system: TraySystem, tray: TrayKind) -> float:
+    """Longest shooting interval (s) the OCP resolves: :data:`INTERVAL_PER_SWING` of the swing
+    period of the equivalent point pendulum (a static tray has no swing: :data:`MAX_PLAN_S`)."""
+    if tray == TrayKind.STATIC:
+        return MAX_PLAN_S
+    from .bounds import equivalent_length
+
+    return INTERVAL_PER_SWING * 2 * math.pi * math.sqrt(equivalent_length(system) / GRAVITY)
+
+
+def reach_move(system: TraySystem, tray: TrayKind, distance: float, a_max: float, v_max: float | None,
+               n: int | None = None) -> None:
+    """``ValueError`` (before any solve) if even the bang-bang lower bound on the move's duration
+    needs more than ``n`` (default :data:`MAX_NODES`) intervals of :func:`max_interval`, or is
+    longer than :data:`MAX_PLAN_S`."""
+    T_lb = bang_bang_time(distance, a_max, v_max)
+    cap = min(MAX_PLAN_S, (n or MAX_NODES) * max_interval(system, tray))
+    if T_lb > cap:
+        speed = "" if v_max is None else f" and {v_max:g} m/s"
+        key = "a_max" if v_max is None or v_max >= math.sqrt(distance * a_max) else "v_max"
+        limit = (f"the longest plan, {MAX_PLAN_S:g} s" if cap == MAX_PLAN_S else
+                 f"{n or MAX_NODES} intervals of at most {max_interval(system, tray):.3f} s ({cap:.1f} s)")
+        raise ValueError(f"{key}: at {a_max:g} m/s^2{speed} the {distance:g} m move takes at least {T_lb:.1f} s "
+                         f"(bang-bang), more than {limit}")
+
+
+def feasibility(system: TraySystem, tray: TrayKind, margin: float, models: list[TraySystem]) -> str | None:
+    """A one-line reason the request cannot have a plan, found without solving, or ``None``."""
+    for m in models:
+        s = rest_margin(m, tray)
+        if not s >= margin:
+            where = "" if (m.obj.offset_x, m.obj.offset_y) == (system.obj.offset_x, system.obj.offset_y) else \
+                f" (object at offset {m.obj.offset_x:+.3f}, {m.obj.offset_y:+.3f} m)"
+            what = "slides at rest" if s < 0 else "has less margin at rest than required"
+            return f"margin: the object {what}{where}: s* = {s:.4f} N < {margin:g} N (mu = {m.mu:g})"
+    return None

@@ -1,0 +1,32 @@
+"""The scoreboard: the transport controllers the ``controllers`` and ``robustness`` studies compare,
+on equal terms, and the rules that judge them.
+
+* :mod:`.candidates` -- the :class:`Task`, the belief a candidate designs on
+  (:class:`ControllerModel`), the typed candidates (a :class:`Move` and a :class:`Stabilizer`;
+  :meth:`Candidate.parse` reads a name such as ``ruckig-zv+mpc``) and :func:`build`;
+* :mod:`.loop` -- the ideal and the hardware-like loop around a candidate (:func:`wrap_loop`);
+* :mod:`.plans` -- the planned moves a board needs, solved by the planners and handed to
+  :func:`build` (:func:`plan_request`, :func:`solve_plan`);
+* :mod:`.scenarios` -- the scenarios as data (:data:`KINDS`, :func:`scenario`);
+* :mod:`.rules` -- :func:`settle_time`, the pass rule :func:`qualifies` and the winner rule
+  :func:`pick_winner`.
+
+Layer: above the planners (the plans step calls them), below the studies and the report.
+"""
+
+from .candidates import (CANDIDATES, FASTEST_CANDIDATES, FASTEST_ROBUST_OFFSET, FIELD, NAMES, Candidate,
+                         ControllerModel, Move, MoveKind, Stabilizer, StabilizerKind, Task, build)
+from .loop import NOISE_STD, Loop, Timed, hardware_estimator, wrap_loop
+from .plans import (FastestRequest, MinTimeRequest, MoveRequest, NoPlan, board_requests, build_solving_plan, plan_from,
+                    plan_request, solve_candidate_plan, solve_plan)
+from .rules import (RULE, SETTLE_HOLD, SETTLE_POSITION, SETTLE_SPEED, infeasible_scenarios, is_accurate, is_safe,
+                    pick_winner, qualifies, settle_time)
+from .scenarios import KIND_NAMES, KINDS, Scenario, ScenarioKind, calibrated_start, scenario, scenario_kind, scenario_name
+
+__all__ = ["CANDIDATES", "FASTEST_CANDIDATES", "FASTEST_ROBUST_OFFSET", "FIELD", "KINDS", "KIND_NAMES", "NAMES",
+           "NOISE_STD", "RULE", "SETTLE_HOLD", "SETTLE_POSITION", "SETTLE_SPEED", "Candidate", "ControllerModel",
+           "FastestRequest", "Loop", "MinTimeRequest", "Move", "MoveKind", "MoveRequest", "NoPlan", "Scenario",
+           "ScenarioKind", "Stabilizer", "StabilizerKind", "Task", "Timed", "board_requests", "build", "build_solving_plan",
+           "calibrated_start", "hardware_estimator", "infeasible_scenarios", "is_accurate", "is_safe", "pick_winner",
+           "plan_from", "plan_request", "qualifies", "scenario", "scenario_kind", "scenario_name", "settle_time",
+           "solve_candidate_plan", "solve_plan", "wrap_loop"]

@@ -1,0 +1,141 @@
+"""The plans step: the planned moves a board needs, solved by the planners and handed on.
+
+A ``mintime`` or ``fastest`` candidate plays a move a planner solves before the run
+(:meth:`~traydesign.scoreboard.candidates.Move.planned`).  :func:`plan_request` says which one a
+candidate needs for a task and a belief -- a :class:`MinTimeRequest` or a :class:`FastestRequest`,
+frozen and hashable, so that a board solves each distinct plan once (:func:`board_requests`) --
+and :func:`solve_plan` solves it (in any process: requests and plans pickle, so a study solves
+them in parallel and hands each run the plan it needs).  Nothing is kept between calls.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+
+from ..controllers.base import Controller
+from ..controllers.shaping import GridMove, MotionLimits
+from ..params import GRAVITY, TraySystem
+from .candidates import FASTEST_ROBUST_OFFSET, Candidate, ControllerModel, MoveKind, Task, build
+
+
+@dataclass(frozen=True)
+class MinTimeRequest:
+    """The minimum-time rest-to-rest move of ``distance`` (m, +x) on the control grid of
+    ``control_period`` (s) under ``limits`` (v, a and the jerk bound) for the spherical pendulum
+    of swing ``period`` (s, length ``g (period / 2 pi)^2``), tray at rest on arrival."""
+
+    distance: float
+    limits: MotionLimits
+    period: float
+    control_period: float
+
+    def __post_init__(self):
+        for name in ("distance", "period", "control_period"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"{name} must be a positive number, got {v!r}")
+
+
+@dataclass(frozen=True)
+class FastestRequest:
+    """The fastest move of ``distance`` (m, +x) on the control grid of ``control_period`` (s)
+    under ``limits`` that keeps the friction margin on the believed ``system`` and on the object
+    displaced by ``robust_offset`` (m) ahead and behind its place."""
+
+    system: TraySystem
+    distance: float
+    limits: MotionLimits
+    control_period: float
+    robust_offset: float = FASTEST_ROBUST_OFFSET
+
+
+MoveRequest = MinTimeRequest | FastestRequest
+
+
+@dataclass(frozen=True)
+class NoPlan:
+    """A robust non-sliding plan the planner did not accept: the one-line ``reason``.  The
+    candidate that needed it has nothing to run and fails its scenario."""
+
+    reason: str
+
+
+def plan_request(candidate: Candidate, task: Task, model: ControllerModel) -> MoveRequest | None:
+    """The plan ``candidate`` needs for ``task`` under the belief ``model`` (``None``: its move
+    is not planned).  The minimum-time move is planned at the believed period, the robust one
+    on the believed system (:attr:`~.candidates.ControllerModel.believed_system`)."""
+    kind = candidate.move.kind
+    if kind is MoveKind.MINTIME:
+        return MinTimeRequest(task.distance, task.limits, model.period, task.control_period)
+    if kind is MoveKind.FASTEST:
+        return FastestRequest(model.believed_system, task.distance, task.limits, task.control_period)
+    return None
+
+
+def board_requests(candidates: Iterable[Candidate],
+                   settings: Iterable[tuple[Task, ControllerModel]]) -> list[MoveRequest]:
+    """Every distinct plan the ``candidates`` need over the ``(task, belief)`` ``settings``, each
+    once, the robust (slowest) ones first."""
+    settings = list(settings)
+    found = dict.fromkeys(r for c in candidates for task, model in settings
+                          if (r := plan_request(c, task, model)) is not None)
+    return sorted(found, key=lambda r: not isinstance(r, FastestRequest))
+
+
+def solve_plan(request: MoveRequest) -> GridMove | NoPlan:
+    """Solve ``request`` (always; 2-4 s of IPOPT for a minimum-time move, 0.5-3 min for a robust
+    one) as a :class:`~traydesign.controllers.shaping.GridMove` on its grid.  A robust plan the
+    planner does not accept is a :class:`NoPlan`; a minimum-time plan that fails raises
+    ``ValueError``."""
+    if isinstance(request, MinTimeRequest):
+        from ..planner.bounds import planned_transport
+
+        lim = request.limits
+        length = GRAVITY * (request.period / (2 * math.pi)) ** 2
+        res = planned_transport(length, request.distance, request.control_period, lim.a_max, lim.v_max, lim.j_max)
+        if not res.success:
+            raise ValueError(f"distance: no minimum-time plan for {request.distance} m ({res.status})")
+        return GridMove(res.u[:, 0], request.control_period)
+    if isinstance(request, FastestRequest):
+        from ..planner import solve_grid_move
+
+        try:
+            return solve_grid_move(request.system, request.distance, request.limits, request.control_period,
+                                   request.robust_offset)
+        except ValueError as exc:
+            return NoPlan(str(exc))
+    raise ValueError(f"plan: not a plan request: {request!r}")
+
+
+def plan_from(plans: Mapping[MoveRequest, GridMove | NoPlan], candidate: Candidate, task: Task,
+              model: ControllerModel) -> GridMove | NoPlan | None:
+    """The plan of ``plans`` (solved by :func:`solve_plan`) that ``candidate`` needs for ``task``
+    under ``model``; ``None`` if it needs none, ``ValueError`` if it was not solved."""
+    request = plan_request(candidate, task, model)
+    if request is None:
+        return None
+    if request not in plans:
+        raise ValueError(f"plan: the {candidate.name} candidate's plan was not solved ({request})")
+    return plans[request]
+
+
+def solve_candidate_plan(candidate: Candidate, task: Task, model: ControllerModel) -> GridMove | None:
+    """Solve now the plan ``candidate`` needs for ``task`` under ``model`` (``None`` if it needs
+    none); ``ValueError`` if the planner finds none."""
+    request = plan_request(candidate, task, model)
+    if request is None:
+        return None
+    plan = solve_plan(request)
+    if isinstance(plan, NoPlan):
+        raise ValueError(plan.reason)
+    return plan
+
+
+def build_solving_plan(candidate: Candidate, task: Task, model: ControllerModel,
+                       mpc_options: dict | None = None) -> tuple[Controller, dict]:
+    """:func:`~traydesign.scoreboard.candidates.build` with the candidate's plan solved now
+    (:func:`solve_candidate_plan`; seconds for a minimum-time move, minutes for a robust one):
+    for a single run.  A board solves its plans once instead (:func:`board_requests`)."""
+    return build(candidate, task, model, mpc_options, plan=solve_candidate_plan(candidate, task, model))
