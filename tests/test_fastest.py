@@ -335,3 +335,14 @@ def test_the_request_takes_the_enums_and_the_cli_the_names(monkeypatch):
     with pytest.raises(ValueError, match="^solver must be a Solver"):
         plan(PlanRequest(STATIC, 0.2, STATIC_TRAY, solver="facets"))
     assert TrayKind("static") is STATIC_TRAY and f"{STATIC_TRAY}" == "static"
+
+
+def test_cli_budget_cuts_a_plan_off_as_not_established(capsys):
+    """A plan cut off by ``--budget`` exits 1 as not established (never infeasible); a budget that
+    is not a positive number is refused by name before any solve."""
+    rc = main(["plan", "fastest", "--robust-offset", "0.05", "--budget", "0.05", "--json"])
+    out = json.loads(capsys.readouterr().out)
+    assert rc == 1 and out["status"] == "solver_failed" and not out["accepted"]
+    assert "budget" in out["message"] and "infeasible" not in out["message"]
+    for bad in ("0", "-1", "nan"):
+        assert "budget" in one_line_error(["plan", "fastest", "--budget", bad])

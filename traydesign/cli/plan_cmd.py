@@ -42,6 +42,9 @@ def register(sub) -> None:
                    help="shooting intervals (default about 20 per second of the move; 8..400)")
     f.add_argument("--period", type=positive_float("period"), default=None, metavar="S",
                    help="put the plan on a control grid of this interval, s (e.g. 0.04 for 25 Hz; at most 1 s and 400 intervals)")
+    f.add_argument("--budget", type=positive_float("budget"), default=None, metavar="S",
+                   help="CPU seconds all the solves may take together (default: no limit); a plan cut off by it is "
+                        "reported not established (exit 1), never infeasible")
     f.add_argument("--save", default=None, metavar="FILE", help="write the plan (input sequence and metadata) as JSON")
     f.add_argument("--json", action="store_true", help="print one JSON object")
     f.set_defaults(func=run)
@@ -49,7 +52,7 @@ def register(sub) -> None:
 
 #: the planner's argument names as this command's options, so every error names the option
 OPTION_NAMES = {"a_max": "a-max", "j_max": "jerk-max", "v_max": "v-max", "robust_offset": "robust-offset",
-                "directions": "robust-directions", "n": "intervals"}
+                "directions": "robust-directions", "n": "intervals", "budget_s": "budget"}
 PROG = "traydesign plan fastest"
 
 
@@ -84,7 +87,7 @@ def _run(args) -> int:
     margin = DEFAULT_MARGIN if args.margin is None else args.margin
     request = PlanRequest(system, args.distance, TrayKind(args.tray), (math.cos(rad), math.sin(rad)), args.a_max,
                           args.jerk_max, args.v_max, margin, args.robust_offset, args.robust_directions,
-                          args.intervals, args.period)
+                          args.intervals, args.period, budget_s=args.budget)
     answer = plan(request)
     saved = save is not None and answer.status in ("optimal", "rejected")
     if saved:
