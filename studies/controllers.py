@@ -126,7 +126,9 @@ def _bound_task(args: tuple) -> dict:
 
 def peak_swing_deg(rotvec: np.ndarray) -> float:
     """Largest tilt of the tray's normal from vertical along the run (degrees), from the
-    rotation vectors (N, 3) of the run (scipy's rotation matrices: the scoreboard's numbers)."""
+    rotation vectors (N, 3) of the run.  The matrices are scipy's, not the result's
+    :attr:`~traydesign.engine.SimResult.tray_tilt_deg_max` (:func:`traydesign.models.so3_exp_rows`):
+    the two differ by round-off, and the scoreboard's published numbers were made with these."""
     from scipy.spatial.transform import Rotation
 
     return float(np.degrees(np.max(tray_tilt_rad(Rotation.from_rotvec(rotvec).as_matrix()))))

@@ -93,7 +93,7 @@ def test_no_planned_move_beats_the_bound(transport_1m):
     period = swing_period(SYSTEM)
     for kind in ("plain", "zv", "zvd", "scurve"):
         assert make_move(kind, 1.0, LIMITS, period).duration > transport_1m.T
-    assert solve_plan(MinTimeRequest(1.0, LIMITS, period, 0.04)).duration > transport_1m.T
+    assert solve_plan(MinTimeRequest(1.0, LIMITS, ControllerModel(SYSTEM).length, 0.04)).duration > transport_1m.T
 
 
 def test_no_candidate_beats_the_bound_in_the_simulator(transport_1m):

@@ -192,7 +192,7 @@ def test_a_board_solves_each_distinct_plan_once_and_the_requests_travel():
     assert reqs == fast + mint
     beliefs = {(sc.task.distance, sc.model.system, sc.model.length_scale) for sc in scens}
     assert len(fast) == len(beliefs) == 8  # 4 beliefs (nominal, height, 0.8, 1.2 length) x 2 distances
-    assert len(mint) == 8 and len(set(r.period for r in mint)) == 4
+    assert len(mint) == 8 and len(set(r.length for r in mint)) == 4
     for r in reqs:
         back = pickle.loads(pickle.dumps(r))
         assert back == r and hash(back) == hash(r)

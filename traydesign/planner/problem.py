@@ -118,20 +118,32 @@ def edges(mu: float, angle: float, k: int = FACETS) -> np.ndarray:
     return np.vstack([mu * np.cos(phi), mu * np.sin(phi), np.ones(k)])
 
 
-def pyramid_margins(m: TraySystem, tray: TrayKind, accel: np.ndarray, h: float, direction: np.ndarray) -> np.ndarray:
+def simulate_states(m: TraySystem, tray: TrayKind, accel: np.ndarray, h: float, direction: np.ndarray):
+    """The states of model ``m`` at the knots of the input ``accel`` (n,) on intervals of ``h`` s
+    along the unit ``direction`` (world xy), with the NLP's own RK4 interval; ``None`` for a
+    static tray (it does not move)."""
+    from .model import simulate_model
+
+    d3 = np.array([direction[0], direction[1], 0.0])
+    return None if tray == TrayKind.STATIC else simulate_model(m, accel, h, d3, SUBSTEPS)
+
+
+def pyramid_margins(m: TraySystem, tray: TrayKind, accel: np.ndarray, h: float, direction: np.ndarray,
+                    zs: np.ndarray | None = None) -> np.ndarray:
     """The largest ``s_req`` (N) the NLP's contact rows admit at each of the ``2 n`` evaluation
     points of the input ``accel`` (n,) on intervals of ``h`` s along the unit ``direction``
     (world xy) on model ``m``: per point the LP ``max s`` over generator weights ``lambda >= 0``
     and tensions ``>= 0`` meeting the object's wrench and the rope balance (``-inf`` where none
-    do).  The states are simulated with the NLP's own RK4 interval."""
+    do).  ``zs``: the states at the knots (:func:`simulate_states`; simulated here if not given)."""
     from scipy.optimize import linprog
 
-    from .model import demand, eval_points, simulate_model
+    from .model import demand, eval_points
 
     geom = geometry(m, tray)
     nc, na = geom.n_c, geom.n_a
     d3 = np.array([direction[0], direction[1], 0.0])
-    zs = None if tray == TrayKind.STATIC else simulate_model(m, accel, h, d3, SUBSTEPS)
+    if zs is None:
+        zs = simulate_states(m, tray, accel, h, direction)
     v = np.concatenate([[0.0], np.cumsum(accel) * h])
     at = demand(m, tray)
     E = edges(m.mu, math.atan2(direction[1], direction[0]))
@@ -152,14 +164,11 @@ def pyramid_margins(m: TraySystem, tray: TrayKind, accel: np.ndarray, h: float, 
     return np.array(out)
 
 
-def rest_residual(m: TraySystem, accel: np.ndarray, h: float, direction: np.ndarray) -> np.ndarray:
-    """The rest rows of ``m`` on arrival (``|d . C c|`` m, ``|(z x d) . C omega|`` rad/s) after the
-    input ``accel`` (n,) on intervals of ``h`` s, simulated with the NLP's RK4 interval."""
-    from .model import simulate_model
-
+def rest_residual(m: TraySystem, z_end: np.ndarray, direction: np.ndarray) -> np.ndarray:
+    """The rest rows of ``m`` on arrival (``|d . C c|`` m, ``|(z x d) . C omega|`` rad/s) at the
+    state ``z_end`` on arrival (the last of :func:`simulate_states`)."""
     d3 = np.array([direction[0], direction[1], 0.0])
-    z = simulate_model(m, accel, h, d3, SUBSTEPS)[-1]
-    return np.abs(np.asarray(_rest_fn(m, d3)(z), float).ravel())
+    return np.abs(np.asarray(_rest_fn(m, d3)(z_end), float).ravel())
 
 
 def _contact_fn(m: TraySystem, tray: TrayKind, d3: np.ndarray, angle: float) -> tuple[ca.Function, int]:

@@ -34,7 +34,7 @@ import numpy as np
 
 from ..params import TraySystem
 from .model import TrayKind, force_guess, simulate_model, static_friction_limit
-from .problem import REST_TOL, TransportNLP, banded, pyramid_margins, rest_residual
+from .problem import REST_TOL, TransportNLP, banded, pyramid_margins, rest_residual, simulate_states
 from .request import MAX_NODES, PlanRequest
 
 #: IPOPT options of the block NLP: adaptive barrier (the robust 4-direction problem: 60
@@ -201,12 +201,13 @@ def satisfied(m: TraySystem, nominal: TraySystem, mv: Move, accel: np.ndarray, h
     for model ``m``: the required margin at every evaluation point (the pyramid's LP) and the rest
     on arrival (its band if ``m`` is off the line of the move or ``relaxed_rest``, else to
     :data:`CHECK_TOL`)."""
-    if np.min(pyramid_margins(m, mv.tray, accel, h, mv.d)) < mv.margin - CHECK_TOL:
+    zs = simulate_states(m, mv.tray, accel, h, mv.d)  # once, for both kinds of row
+    if np.min(pyramid_margins(m, mv.tray, accel, h, mv.d, zs)) < mv.margin - CHECK_TOL:
         return False
-    if mv.tray == TrayKind.STATIC:
+    if zs is None:  # a static tray: no rest rows
         return True
     tol = (REST_TOL if relaxed_rest or banded(m, nominal, mv.d) else 0.0) + CHECK_TOL
-    return bool(np.all(rest_residual(m, accel, h, mv.d) <= tol))
+    return bool(np.all(rest_residual(m, zs[-1], mv.d) <= tol))
 
 
 def _working(what: str, mv: Move, models, n, period, accel, T, max_iter, cap_s=None, relaxed_rest=False):

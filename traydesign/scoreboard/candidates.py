@@ -62,7 +62,7 @@ FASTEST_ROBUST_OFFSET = 0.05
 MPC_STATE_STEPS = "blocks"
 MPC_ITER_BUDGET = 40
 #: a handed-in plan must end this close (m) to the task's distance
-PLAN_DISTANCE_TOL = 1e-3
+PLAN_FIT_TOL = 1e-3
 
 
 @dataclass(frozen=True)
@@ -176,7 +176,7 @@ class Move:
                              "(traydesign.scoreboard.solve_plan)")
         if not isinstance(plan, GridMove):
             raise ValueError(f"plan: expected a solved GridMove for the {self.name} move, got {plan!r}")
-        if abs(plan.step - task.control_period) > 1e-12 or abs(plan.distance - task.distance) > PLAN_DISTANCE_TOL:
+        if abs(plan.step - task.control_period) > 1e-12 or abs(plan.distance - task.distance) > PLAN_FIT_TOL:
             raise ValueError(f"plan: a plan of {plan.distance:g} m on a {plan.step:g} s grid does not fit the task "
                              f"({task.distance:g} m on a {task.control_period:g} s grid)")
         return plan

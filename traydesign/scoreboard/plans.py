@@ -10,13 +10,12 @@ them in parallel and hands each run the plan it needs).  Nothing is kept between
 
 from __future__ import annotations
 
-import math
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 
 from ..controllers.base import Controller
 from ..controllers.shaping import GridMove, MotionLimits
-from ..params import GRAVITY, TraySystem
+from ..params import TraySystem
 from .candidates import FASTEST_ROBUST_OFFSET, Candidate, ControllerModel, MoveKind, Task, build
 
 
@@ -24,18 +23,13 @@ from .candidates import FASTEST_ROBUST_OFFSET, Candidate, ControllerModel, MoveK
 class MinTimeRequest:
     """The minimum-time rest-to-rest move of ``distance`` (m, +x) on the control grid of
     ``control_period`` (s) under ``limits`` (v, a and the jerk bound) for the spherical pendulum
-    of swing ``period`` (s, length ``g (period / 2 pi)^2``), tray at rest on arrival."""
+    of ``length`` (m: the belief's :attr:`~.candidates.ControllerModel.length`), tray at rest on
+    arrival.  The planner checks the numbers (:func:`traydesign.planner.bounds.planned_transport`)."""
 
     distance: float
     limits: MotionLimits
-    period: float
+    length: float
     control_period: float
-
-    def __post_init__(self):
-        for name in ("distance", "period", "control_period"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise ValueError(f"{name} must be a positive number, got {v!r}")
 
 
 @dataclass(frozen=True)
@@ -64,11 +58,11 @@ class NoPlan:
 
 def plan_request(candidate: Candidate, task: Task, model: ControllerModel) -> MoveRequest | None:
     """The plan ``candidate`` needs for ``task`` under the belief ``model`` (``None``: its move
-    is not planned).  The minimum-time move is planned at the believed period, the robust one
+    is not planned).  The minimum-time move is planned at the believed length, the robust one
     on the believed system (:attr:`~.candidates.ControllerModel.believed_system`)."""
     kind = candidate.move.kind
     if kind is MoveKind.MINTIME:
-        return MinTimeRequest(task.distance, task.limits, model.period, task.control_period)
+        return MinTimeRequest(task.distance, task.limits, model.length, task.control_period)
     if kind is MoveKind.FASTEST:
         return FastestRequest(model.believed_system, task.distance, task.limits, task.control_period)
     return None
@@ -93,8 +87,7 @@ def solve_plan(request: MoveRequest) -> GridMove | NoPlan:
         from ..planner.bounds import planned_transport
 
         lim = request.limits
-        length = GRAVITY * (request.period / (2 * math.pi)) ** 2
-        res = planned_transport(length, request.distance, request.control_period, lim.a_max, lim.v_max, lim.j_max)
+        res = planned_transport(request.length, request.distance, request.control_period, lim.a_max, lim.v_max, lim.j_max)
         if not res.success:
             raise ValueError(f"distance: no minimum-time plan for {request.distance} m ({res.status})")
         return GridMove(res.u[:, 0], request.control_period)
