@@ -31,7 +31,7 @@ from traydesign.controllers.shaping import MotionLimits, swing_period
 from traydesign.params import preset
 from traydesign.parallel import pmap
 from traydesign.planner.bounds import equivalent_length, min_time_transport
-from traydesign.scoreboard import (CANDIDATES, FASTEST_CANDIDATES, KIND_NAMES, RULE, SETTLE_SPEED, Candidate,
+from traydesign.scoreboard import (CANDIDATES, KIND_NAMES, RULE, SETTLE_SPEED, Candidate,
                                    NoPlan, Scenario, Task, board_requests, build, hardware_estimator,
                                    infeasible_scenarios, is_accurate, is_safe, pick_winner, plan_from, scenario,
                                    scenario_kind, settle_time, solve_plan, wrap_loop)
@@ -44,10 +44,11 @@ TITLE = "Controller scoreboard: LQR, MPC, ruckig and planned moves vs the minimu
 
 #: candidates the scoreboard runs only when asked (``config(opt_in=...)``, ``traydesign study
 #: controllers --opt-in NAME``): the nonlinear MPC ties the linear one in every scenario and took
-#: most of the study's time (a nonlinear program per control step); the robust non-sliding plan +
-#: MPC needs 8 robust contact-force OCPs (one per belief and distance) of 0.5-3 min of IPOPT each,
-#: against about 17 s for the rest of the study
-OPT_IN = ("mpc-nl",) + FASTEST_CANDIDATES
+#: most of the study's time (a nonlinear program per control step).  (The robust non-sliding plans
+#: are on the board: their 10 robust contact-force OCPs, one per belief, start and distance, take
+#: most of the study's time; the re-planning moves add a re-planner per run and a re-plan every 5
+#: periods, a few seconds a run.)
+OPT_IN = ("mpc-nl",)
 #: ``traydesign study controllers`` options (see :func:`config`)
 OPTIONS = ("opt_in",)
 
@@ -153,6 +154,8 @@ def _run_task(args: tuple) -> dict:
     res = simulate(sc.system, outer, duration=sc.duration, dt=cfg["dt"], initial_rotvec=sc.rotvec,
                    target_world=task.target_world)
     out = transport_metrics(res, task, timed, info)
+    if "replanning" in info:  # the re-plans of the run (counts and iterations: no measured time)
+        out["replan"] = info["replanning"].summary(timings=False)
     series = {}
     if cfg.get("series") and sc.kind.name == "nominal":
         key = f"{cand.name}__{sc.name}"

@@ -3,7 +3,10 @@ and how long the task takes, over the uncertainty the real robot sees.
 
 N situations are drawn from the uncertainty model (:mod:`traydesign.uncertainty`: object
 offset, mass and height, friction, true rope length vs the model, tray position noise and
-latency, initial swing, the base's acceleration limit).  Every candidate runs the same N
+latency, initial swing, the base's acceleration limit): by default the built-in ``hardware``
+model (Table I's measured friction, well above the 0.1 the controllers believe), and in the
+report also ``design-point`` (the paper's Sec. VI friction, mu = 0.1 +-20 %, where the margins
+are small; :data:`REPORT_RUNS`).  Every candidate runs the same N
 situations (common random numbers: sample ``i`` has the seed :func:`sample_seed` ``(seed, i)``,
 which fixes its parameters and its measurement noise), each on the full tray-object simulator in
 the scoreboard's transport task (:mod:`traydesign.studies.controllers`: move ``distance`` m along +x under
@@ -34,6 +37,7 @@ on every executor (the config travels with each task, whatever the process start
 from __future__ import annotations
 
 import math
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -53,16 +57,20 @@ TITLE = "Monte Carlo robustness of the controllers under uncertainty (P(slide), 
 #: options of ``traydesign study robustness`` passed to :func:`config`
 OPTIONS = ("samples", "seed", "candidates", "distance", "duration", "uncertainty")
 
-#: the scoreboard's winner (ruckig-zv+mpc), its fastest nominal candidate (mintime+mpc, which lets
-#: the 5 cm offset object slide), the paper's LQR and the plain MPC
-DEFAULT_CANDIDATES = ("ruckig-zv+mpc", "mintime+mpc", "lqr", "mpc")
+#: the scoreboard's winner (fastest+mpc, the robust non-sliding plan), the best candidate without a
+#: planner (ruckig-zv+mpc), the fastest nominal one (mintime+mpc, which lets the 5 cm offset object
+#: slide) and the paper's LQR
+DEFAULT_CANDIDATES = ("fastest+mpc", "ruckig-zv+mpc", "mintime+mpc", "lqr")
 QUICK_CANDIDATES = ("lqr", "ruckig-zv+lqr")
-REPORT_SAMPLES = 100  #: samples the report runs (the CLI's default too; --samples for more)
+REPORT_SAMPLES = 400  #: samples the report runs per uncertainty model (the CLI's default too; --samples for more)
 QUICK_SAMPLES = 20
 MAX_SAMPLES = 100_000  #: upper limit of --samples (about a day of one core per candidate)
 MAX_DISTANCE = 10.0  #: m, upper limit of --distance
 MAX_DURATION = 120.0  #: s, upper limit of --duration (simulated time per run)
 N_WORST = 5  #: worst samples listed per candidate
+#: the report's runs of this study besides its default one (run name -> options of :func:`config`):
+#: the same candidates and samples under the paper's Sec. VI design point, where they differ
+REPORT_RUNS = {"design-point": {"uncertainty": "design-point"}}
 Z95 = 1.959963984540054  #: two-sided 95 % standard normal quantile
 
 
@@ -78,9 +86,11 @@ def _duration(distance: float, quick: bool = False) -> float:
 
 def config(quick: bool = False, samples: int | None = None, seed: int | None = None,
            candidates: list[str] | tuple[str, ...] | None = None, distance: float | None = None,
-           duration: float | None = None, uncertainty: str | dict | None = None) -> dict:
+           duration: float | None = None, uncertainty: str | Path | dict | None = None) -> dict:
     """The study's configuration; options given override the defaults (``ValueError`` on bad
-    ones).  ``uncertainty``: a TOML path or a model dict (default: the built-in model)."""
+    ones).  ``uncertainty``: a built-in model's name (:data:`traydesign.uncertainty.MODELS`), a
+    TOML path or a model dict (default: :data:`traydesign.uncertainty.DEFAULT_MODEL`); the config
+    holds the model as used, whichever way it was named."""
     n = (QUICK_SAMPLES if quick else REPORT_SAMPLES) if samples is None else samples
     if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= MAX_SAMPLES:
         raise ValueError(f"samples must be an integer in 1..{MAX_SAMPLES}, got {n!r}")
@@ -309,7 +319,9 @@ def table(summary: dict) -> str:
     """Per candidate: P(slide), P(unsettled), P(fail) with Wilson 95 % intervals, task time
     percentiles, the most influential parameter."""
     n = summary["samples"]
-    lines = [f"{n} samples (seed {summary['seed']}, executor {summary['executor']}); intervals: Wilson 95 %",
+    model = unc.name_of(summary["uncertainty"]) or "of a file"
+    lines = [f"{n} samples (seed {summary['seed']}, executor {summary['executor']}, uncertainty model {model}); "
+             "intervals: Wilson 95 %",
              f"{'candidate':14s} {'P(slide)':>20s} {'P(unsettled)':>20s} {'P(fail)':>20s} "
              f"{'task p50':>8s} {'p95':>6s} {'max':>6s}  most influential: on s_min; on failing (spearman rho)"]
     for c in summary["candidates"]:

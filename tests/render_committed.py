@@ -63,7 +63,9 @@ def main(argv: list[str] | None = None) -> int:
             raise SystemExit(2)
         return res
 
-    def obtain(name, mod, cache_, quick, force, jobs, progress, log, conventions=None):
+    def obtain(name, mod, cache_, quick, force, jobs, progress, log, conventions=None, variant=None):
+        if variant is not None:
+            return load(R.variant_slot(name, variant)), True
         return load(name if conventions in (None, "exact") else f"{name}.{conventions}"), True
 
     def codegen_summary(cache_, quick, force, log, winner=None):

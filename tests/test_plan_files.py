@@ -3,14 +3,12 @@
 from __future__ import annotations
 
 import json
-import os
-import threading
 
 import numpy as np
 import pytest
 
 from clirun import one_line_error
-from traydesign.cli import main
+from fifo import fed_fifo
 from traydesign.params import preset
 from traydesign.planner import PlanRequest, TrayKind, load_plan, pivot_end, plan
 from traydesign.planner.files import MAX_PLAN_BYTES
@@ -97,22 +95,7 @@ def test_a_large_or_deeply_nested_plan_file_is_refused_unparsed(tmp_path, capsys
 
 
 def test_a_fifo_is_not_read(tmp_path, capsys):
-    fifo = tmp_path / "plan.fifo"
-    os.mkfifo(fifo)
-
-    def writer():  # feeds a reader that opens the FIFO (so a regression fails instead of hanging)
-        fd = os.open(fifo, os.O_WRONLY)
-        os.write(fd, b"{}")
-        os.close(fd)
-
-    t = threading.Thread(target=writer, daemon=True)
-    t.start()
-    try:
+    with fed_fifo(tmp_path / "plan.fifo") as fifo:
         with pytest.raises(ValueError, match="plan: .* not a regular file"):
             load_plan(fifo)
         assert "not a regular file" in one_line_error(["simulate", "--plan", str(fifo)])
-    finally:
-        if t.is_alive():  # release the writer's open() if nothing read the FIFO
-            fd = os.open(fifo, os.O_RDONLY | os.O_NONBLOCK)
-            t.join(5)
-            os.close(fd)

@@ -115,7 +115,7 @@ def test_working_sets_give_the_whole_problems_optimum():
 
     models = [displaced(PAPER, dx, dy) for dx, dy in offset_models(PAPER, 0.02, 4)]
     request = PlanRequest(PAPER, 0.5, a_max=1.0, n=16, robust_offset=0.02, directions=4)
-    mv = S.Move(request.tray, 0.5, X, 1.0, None, None, request.margin, S.Budget(None))
+    mv = S.Move(request.tray, 0.5, X, 1.0, None, None, request.margin, S.Budget(None), request.start)
     a0, T0 = S.seed_move(PAPER, TrayKind.HANGING, 0.5, 1.0, None, 16, X, request.margin)
     nom, att = S._solve("nominal", mv, models[:1], 16, None, a0, T0, 3000)
     whole, att_w = S._solve("robust", mv, models, 16, None, nom["accel"], nom["T"], 3000)

@@ -54,7 +54,7 @@ def test_report_section_draws_its_figures(reference_dir, reference):
     doc = Doc()
     from traydesign.report.robustness import section
 
-    section(doc, CachedResult("robustness", reference, series, {}, {}, reference_dir))
+    section(doc, [CachedResult("robustness", reference, series, {}, {}, reference_dir)])
     assert [f.stem for f in doc.figures] == ["robustness_rates", "robustness_task_times", "robustness_sensitivity"]
     assert doc.warnings == []
     assert all(f.png.startswith(b"\x89PNG") for f in doc.figures)

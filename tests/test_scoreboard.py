@@ -124,14 +124,19 @@ def test_candidate_names_are_the_published_ones_and_round_trip():
     name of its (move, stabilizer) pair and parsed back into the same pair."""
     assert board.NAMES == ("lqr", "lqr-noint", "mpc", "mpc-nl", "ruckig", "ruckig-zv", "ruckig-zvd", "ruckig-scurve",
                            "ruckig-zv+lqr", "ruckig-zvd+lqr", "ruckig-zv+mpc", "mintime", "mintime+lqr",
-                           "mintime+mpc", "fastest+mpc")
-    assert CANDIDATES == board.NAMES[:-1] and board.FASTEST_CANDIDATES == ("fastest+mpc",)
+                           "mintime+mpc", "fastest+mpc", "mintime-replan+mpc", "fastest-replan+mpc")
+    assert CANDIDATES == board.NAMES and board.REPLAN_CANDIDATES == board.NAMES[-2:]
     for c in board.FIELD:
         assert Candidate.parse(c.name) is c and pickle.loads(pickle.dumps(c)) == c
     assert Candidate.parse("ruckig-zv+mpc") == Candidate(Move(MoveKind.ZV), Stabilizer(StabilizerKind.MPC))
     assert Candidate.parse("lqr") == Candidate(Move(MoveKind.PLAIN), Stabilizer(StabilizerKind.LQR))
     assert Candidate.parse("ruckig") == Candidate(Move(MoveKind.PLAIN))
-    assert [c.name for c in board.FIELD if c.move.planned] == ["mintime", "mintime+lqr", "mintime+mpc", "fastest+mpc"]
+    assert [c.name for c in board.FIELD if c.move.planned] == ["mintime", "mintime+lqr", "mintime+mpc", "fastest+mpc",
+                                                               "mintime-replan+mpc", "fastest-replan+mpc"]
+    assert Candidate.parse("fastest-replan+mpc") == Candidate(Move(MoveKind.FASTEST, replan=True),
+                                                              Stabilizer(StabilizerKind.MPC))
+    with pytest.raises(ValueError, match="move: only a planned move re-plans, not 'zv'"):
+        Move(MoveKind.ZV, replan=True)
     for bad in ("pid", "ruckig+lqr", "ZV", "", None):
         with pytest.raises(ValueError, match="candidate: unknown candidate"):
             Candidate.parse(bad)
@@ -180,8 +185,8 @@ def test_a_planned_move_is_handed_in_and_must_fit_the_task(mintime_plan):
 
 
 def test_a_board_solves_each_distinct_plan_once_and_the_requests_travel():
-    """One request per distinct belief and distance (the nominal, hardware and disturbed scenarios
-    share the nominal belief), the robust kind first; requests and scenarios survive pickling
+    """One request per distinct belief, start and distance (the nominal and hardware scenarios
+    share the nominal belief; the disturbed one plans from its measured start), the robust kind first; requests and scenarios survive pickling
     (how the parallel workers receive them) equal and with the same hash."""
     cfg = study.config()
     scens = [study._scenario(cfg, k, d) for d in cfg["distances"] for k in cfg["kinds"]]
@@ -190,9 +195,11 @@ def test_a_board_solves_each_distinct_plan_once_and_the_requests_travel():
     fast = [r for r in reqs if isinstance(r, board.FastestRequest)]
     mint = [r for r in reqs if isinstance(r, board.MinTimeRequest)]
     assert reqs == fast + mint
-    beliefs = {(sc.task.distance, sc.model.system, sc.model.length_scale) for sc in scens}
-    assert len(fast) == len(beliefs) == 8  # 4 beliefs (nominal, height, 0.8, 1.2 length) x 2 distances
-    assert len(mint) == 8 and len(set(r.length for r in mint)) == 4
+    beliefs = {(sc.task.distance, sc.model.system, sc.model.length_scale, sc.model.start) for sc in scens}
+    # 5 beliefs (nominal, nominal from the disturbed start, height, 0.8, 1.2 length) x 2 distances
+    assert len(fast) == len(beliefs) == 10
+    assert len(mint) == 10 and len(set(r.length for r in mint)) == 4
+    assert sum(r.delta0 != (0.0, 0.0, -1.0) for r in mint) == sum(not r.start.at_rest for r in fast) == 2
     for r in reqs:
         back = pickle.loads(pickle.dumps(r))
         assert back == r and hash(back) == hash(r)
@@ -356,9 +363,9 @@ def test_opt_in_candidates_join_the_field_only_when_asked():
     from clirun import assert_one_line_error, run_cli
 
     assert not set(study.OPT_IN) & set(study.config()["candidates"])
-    assert "fastest+mpc" in study.OPT_IN and "mpc-nl" in study.OPT_IN
-    full = study.config(opt_in=("fastest+mpc",))["candidates"]
-    assert full == study.config()["candidates"] + ["fastest+mpc"]
+    assert {"fastest+mpc", "fastest-replan+mpc"} <= set(study.config()["candidates"]) and study.OPT_IN == ("mpc-nl",)
+    full = study.config(opt_in=("mpc-nl",))["candidates"]
+    assert full == study.config()["candidates"] + ["mpc-nl"]
     assert study.config(True, opt_in=["mpc-nl"])["candidates"] == study.config(True)["candidates"] + ["mpc-nl"]
     with pytest.raises(ValueError, match="opt_in: 'lqr' is not an opt-in candidate"):
         study.config(opt_in=("lqr",))

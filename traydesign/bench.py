@@ -49,7 +49,7 @@ Sections
     velocity RMS error, lag and gain at the swing frequency; for the move, each in the loop, its
     median settle time and the runs that never settled).
 
-The other sections (``mpc``, ``studies``, ``ocp``, ``blas``, ``fastest``) say what they time in
+The other sections (``mpc``, ``studies``, ``ocp``, ``blas``, ``fastest``, ``replan``) say what they time in
 their functions' docstrings; ``traydesign bench --help`` lists every section in order.
 """
 
@@ -368,27 +368,51 @@ def bench_mpc_section(cfg: BenchConfig, passes: int = 3) -> dict[str, Any]:
             "mpc_python_failed_solves": ws.failed, "mpc_python_stopped_solves": ws.truncated}
 
 
-@section("studies")
-def bench_studies_section(cfg: BenchConfig) -> dict[str, Any]:
-    """``traydesign study controllers`` (the full scoreboard, all cores, a fresh output folder):
-    its wall and CPU time (s) and the closed-loop simulation steps it ran.  The study's summary
-    itself holds no wall times."""
+#: the studies section: samples of each robustness run (the study's default candidates, all cores)
+ROBUSTNESS_BENCH_SAMPLES = 100
+
+
+def _time_study(name: str, config: dict | None = None) -> tuple[float, float]:
+    """Wall and CPU time (s, this process and its workers) of one study run into a fresh folder."""
     import tempfile
 
     from . import study
 
-    mod = study.get("controllers")
-    conf = mod.config()
-    steps = sum(int(round(conf["duration"][f"{d:g}"] / conf["dt"])) for d in conf["distances"]) * len(
-        conf["kinds"]) * len(conf["candidates"])
     cpu0 = os.times()
     with tempfile.TemporaryDirectory(prefix="traydesign-bench-study-") as tmp:
-        _, wall = study.run_study("controllers", tmp, progress=False)
+        _, wall = study.run_study(name, tmp, progress=False, config=config)
     cpu1 = os.times()
-    cpu = sum(getattr(cpu1, k) - getattr(cpu0, k) for k in ("user", "system", "children_user", "children_system"))
-    return {"controllers_study_s": wall, "controllers_study_cpu_s": cpu, "controllers_closed_loop_steps": steps,
-            "controllers_runs": len(conf["kinds"]) * len(conf["distances"]) * len(conf["candidates"]),
-            "controllers_study_jobs": os.cpu_count()}
+    return wall, sum(getattr(cpu1, k) - getattr(cpu0, k) for k in ("user", "system", "children_user",
+                                                                   "children_system"))
+
+
+@section("studies")
+def bench_studies_section(cfg: BenchConfig) -> dict[str, Any]:
+    """``traydesign study controllers`` (the full scoreboard, all cores, a fresh output folder):
+    its wall and CPU time (s) and the closed-loop simulation steps it ran; and the robustness
+    study under each built-in uncertainty model (:data:`traydesign.uncertainty.MODELS`) with
+    :data:`ROBUSTNESS_BENCH_SAMPLES` samples of its default candidates: wall and CPU time and the
+    wall time per 100 samples per candidate (``robustness_<model>_*``, ``-`` as ``_``).  The
+    studies' summaries themselves hold no wall times."""
+    from . import study, uncertainty
+
+    conf = study.get("controllers").config()
+    steps = sum(int(round(conf["duration"][f"{d:g}"] / conf["dt"])) for d in conf["distances"]) * len(
+        conf["kinds"]) * len(conf["candidates"])
+    wall, cpu = _time_study("controllers")
+    out = {"controllers_study_s": wall, "controllers_study_cpu_s": cpu, "controllers_closed_loop_steps": steps,
+           "controllers_runs": len(conf["kinds"]) * len(conf["distances"]) * len(conf["candidates"]),
+           "controllers_study_jobs": os.cpu_count()}
+    rob = study.get("robustness")
+    out["robustness_models"] = list(uncertainty.MODELS)
+    for model in uncertainty.MODELS:
+        rcfg = rob.config(samples=ROBUSTNESS_BENCH_SAMPLES, uncertainty=model)
+        wall, cpu = _time_study("robustness", rcfg)
+        pre = f"robustness_{model.replace('-', '_')}_"
+        out |= {pre + "study_s": wall, pre + "study_cpu_s": cpu, pre + "samples": rcfg["samples"],
+                pre + "candidates": len(rcfg["candidates"]),
+                pre + "s_per_100_samples_per_candidate": wall * 100 / rcfg["samples"] / len(rcfg["candidates"])}
+    return out
 
 
 @section("waiter")
@@ -488,6 +512,59 @@ def bench_ocp(cfg: BenchConfig) -> dict[str, Any]:
         out[f"ocp_{key}_T_s"] = Ts
     out["ocp_T_max_difference_s"] = max(abs(a - b) for a, b in zip(out["ocp_exact_T_s"], out["ocp_lbfgs_T_s"]))
     out["ocp_speedup"] = {f"{d:g}m": out[f"ocp_exact_{d:g}m_s"] / out[f"ocp_lbfgs_{d:g}m_s"] for d in OCP_DISTANCES}
+    return out
+
+
+#: the replan section: the scoreboard's 1 m minimum-time plan believed 20 % long, re-planned every
+#: 5 periods on the true (shorter) swing
+REPLAN_DISTANCE, REPLAN_LENGTH_SCALE = 1.0, 1.2
+
+
+@section("replan")
+def bench_replan(cfg: BenchConfig) -> dict[str, Any]:
+    """The shrinking-horizon re-plan (:mod:`traydesign.planner.replan`) warm-started from the
+    current plan beside the same re-plan started cold (zero input), on the same states: the
+    scoreboard's 1 m minimum-time plan on a model 20 % too long, played on the true swing and
+    re-planned every 5 periods.  CPU seconds per re-plan (median, worst), IPOPT iterations, how
+    many met their deadline of 20 iterations and the cold / warm ratio of the medians; and the
+    time of building the re-planner (once per plan)."""
+    from .params import preset
+    from .planner.bounds import equivalent_length, planned_transport
+    from .planner.replan import ReplanSettings, ShrinkingHorizon, SwingState
+    from .scoreboard.replan import REPLAN
+
+    true = equivalent_length(preset(cfg.preset))
+    believed = true * REPLAN_LENGTH_SCALE
+    plan = planned_transport(believed, REPLAN_DISTANCE, 0.04, 1.0, 1.0, 5.0).u[:, 0]
+    n = len(plan)
+    t0 = time.process_time()
+    sh = ShrinkingHorizon(believed, REPLAN_DISTANCE, 0.04, n, 1.0, 1.0, 5.0, REPLAN)
+    build_s = time.process_time() - t0
+    loose = ShrinkingHorizon(believed, REPLAN_DISTANCE, 0.04, n, 1.0, 1.0, 5.0,
+                             ReplanSettings(REPLAN.every, 500, None, REPLAN.min_remaining))
+    truth = ShrinkingHorizon(true, REPLAN_DISTANCE, 0.04, n, 1.0, 1.0, 5.0, REPLAN)  # its model steps the truth
+    s, a = SwingState(0.0, 0.0, (0.0, 0.0, -1.0), (0.0, 0.0, 0.0)).vector(), plan.copy()
+    rows = {"warm": [], "cold": []}
+    for j in range(n):
+        if j and j % REPLAN.every == 0 and n - j >= REPLAN.min_remaining:
+            st = SwingState(s[0], s[1], tuple(s[2:5]), tuple(s[5:8]))
+            for key, warm in (("warm", True), ("cold", False)):
+                r = loose.solve(j, st, a, warm=warm)
+                rows[key].append((r.cpu_s, r.iterations, r.ok))
+            kept = sh.solve(j, st, a)  # what the scoreboard's move does: 20 iterations at most
+            if kept.ok:
+                a[j:] = kept.accel
+        s = truth.predict(SwingState(s[0], s[1], tuple(s[2:5]), tuple(s[5:8])), a[j:j + 1])[-1]
+    out: dict[str, Any] = {"replan_build_cpu_s": build_s, "replan_plan_intervals": n,
+                           "replan_deadline_iterations": REPLAN.max_iter, "replan_every_periods": REPLAN.every}
+    for key, rr in rows.items():
+        cpu = [c for c, _, _ in rr]
+        out[f"replan_{key}_cpu_s_median"] = float(np.median(cpu))
+        out[f"replan_{key}_cpu_s_worst"] = max(cpu)
+        out[f"replan_{key}_iterations"] = [i for _, i, _ in rr]
+        out[f"replan_{key}_within_deadline"] = sum(ok and i <= REPLAN.max_iter for _, i, ok in rr)
+    out["replan_solves"] = len(rows["warm"])
+    out["replan_cold_over_warm"] = out["replan_cold_cpu_s_median"] / out["replan_warm_cpu_s_median"]
     return out
 
 
@@ -948,6 +1025,11 @@ def format_text(res: dict[str, Any]) -> str:
     if "controllers_study_s" in res:
         lines.append(f"study controllers: {res['controllers_study_s']:.1f} s wall, {res['controllers_study_cpu_s']:.1f} s "
                      f"CPU, {res['controllers_closed_loop_steps']} closed-loop steps in {res['controllers_runs']} runs")
+    for model in res.get("robustness_models", ()):
+        pre = f"robustness_{model.replace('-', '_')}_"
+        lines.append(f"study robustness under {model}: {res[pre + 'samples']} samples x {res[pre + 'candidates']} "
+                     f"candidates in {res[pre + 'study_s']:.1f} s wall, {res[pre + 'study_cpu_s']:.1f} s CPU: "
+                     f"{res[pre + 's_per_100_samples_per_candidate']:.1f} s per 100 samples per candidate")
     if "fastest_sweep" in res:
         lines.append("non-sliding minimum-time plans, block path vs facet path (wall / CPU s, iterations; "
                      f"each request within {FASTEST_BUDGET_S:g} CPU s):")
@@ -998,8 +1080,16 @@ def format_text(res: dict[str, Any]) -> str:
     if "blas_ratio_2_over_1" in res:
         lines.append(f"MPC QP build in 2 workers: BLAS 1 thread {res['blas_qp_build_ms_1_thread']:.1f} ms, "
                      f"2 threads {res['blas_qp_build_ms_2_threads']:.1f} ms: {res['blas_ratio_2_over_1']:.1f}x")
+    if "replan_cold_over_warm" in res:
+        lines.append(f"re-plan of the rest of a 1 m move ({res['replan_solves']} re-plans, every "
+                     f"{res['replan_every_periods']} periods): warm {res['replan_warm_cpu_s_median'] * 1e3:.0f} ms "
+                     f"(worst {res['replan_warm_cpu_s_worst'] * 1e3:.0f}), cold "
+                     f"{res['replan_cold_cpu_s_median'] * 1e3:.0f} ms (worst {res['replan_cold_cpu_s_worst'] * 1e3:.0f}): "
+                     f"{res['replan_cold_over_warm']:.1f}x; within {res['replan_deadline_iterations']} iterations: "
+                     f"warm {res['replan_warm_within_deadline']}, cold {res['replan_cold_within_deadline']} of "
+                     f"{res['replan_solves']}; re-planner built in {res['replan_build_cpu_s']:.2f} s CPU")
     known = {"step", "contact", "nominal", "engines", "environment", "codegen", "codegen-mpc", "waiter",
-             "executors", "fastest", "estimator", "mpc", "studies", "ocp", "blas"}
+             "executors", "fastest", "estimator", "mpc", "studies", "ocp", "blas", "replan"}
     extra = [n for n in res.get("sections", []) if n not in known]
     if extra:
         lines.append(f"other sections: {', '.join(extra)} (see --json)")

@@ -1,7 +1,8 @@
 """Uncertainty model of the robustness study: what the real robot may see, as declared distributions.
 
-A model is a TOML file; every field is a table with ``dist`` and that distribution's
-parameters, and fields left out keep the built-in default (:data:`DEFAULT_TOML`)::
+A model is a built-in one, by name (:data:`MODELS`: ``hardware``, the default, and
+``design-point``), or a TOML file; every field is a table with ``dist`` and that distribution's
+parameters, and fields a file leaves out keep the default model's (:data:`DEFAULT_TOML`)::
 
     preset = "paper"                                   # the nominal system (what the controllers believe)
     [com_offset]      dist = "disk",     radius = 0.05 # object base centre on the tray, body x/y, m
@@ -38,6 +39,7 @@ preset; the simulated system, the loop and the initial state get the sampled val
 from __future__ import annotations
 
 import math
+import os
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -49,7 +51,8 @@ from . import limits, params
 from .params import TraySystem
 
 DEFAULT_TOML = """\
-# traydesign robustness: the built-in uncertainty model (SI units; angles in degrees)
+# traydesign robustness: the built-in uncertainty model "hardware", the default (SI units; angles in
+# degrees): the paper's system as the real robot of Sec. VII sees it, with Table I's measured friction
 preset = "paper"          # nominal system: what every controller is designed for
 
 [com_offset]              # object base centre on the tray, body x/y (m): uniform over a disk
@@ -101,6 +104,37 @@ dist = "uniform"
 low = 0.8
 high = 1.2
 """
+
+DESIGN_POINT_TOML = """\
+# traydesign robustness: the built-in uncertainty model "design-point" (SI units; angles in degrees):
+# the paper's Sec. VI simulation point, mu = 0.1 ("fairly slippery", below every friction Table I
+# measured), where the hanging tray's margin at the planned a = 1 m/s^2 is small.  Chosen with a probe
+# of 100 samples (seed 0) of the default candidates: under "hardware" none slid; here they slide in
+# 8 to 13 % of the samples and differ, the object's offset from the centre driving s_min most.
+preset = "paper"          # nominal system: Sec. VI-A's (0.2 m disk, 10 cm box, mu = 0.1, l = 0.3 m)
+
+[mu]                      # object-tray friction: Sec. VI's mu = 0.1 (what the controllers believe) +-20 %,
+dist = "uniform"          # the relative spread of the other physical fields.  In the probe, mu = 0.1 alone
+low = 0.08                # gave P(slide) 0.10 to 0.15 and 0.06 .. 0.14 gave 0.17 to 0.26: the candidates
+high = 0.12               # differ at either; +-20 % keeps friction one cause among several
+
+# Every other field is the "hardware" model's: the same robot, loop and object.  Sec. VI's nominal
+# values are at their centres (a 0.5 kg box, h = 10 cm, l = 0.3 m: length ratio 1) and Sec. VI
+# centres the box, where a placed object is off by up to the model's 5 cm.  The base's acceleration
+# limit stays 0.8 .. 1.2 m/s^2 about the planned 1 m/s^2: in the probe, a limit of 1 .. 2 m/s^2 moved
+# P(slide) by 2 samples in 100 at most (the margin depends on the planned acceleration, not on the
+# base's headroom).
+"""
+
+#: the built-in models by name (``--uncertainty NAME``), each a TOML model (fields left out:
+#: the default model's, as for a file)
+MODELS: dict[str, str] = {"hardware": DEFAULT_TOML, "design-point": DESIGN_POINT_TOML}
+#: what each built-in model stands for (help texts, the report)
+ABOUT: dict[str, str] = {"hardware": "Table I's measured friction, the real robot of Sec. VII",
+                         "design-point": "the paper's Sec. VI friction ('fairly slippery'), where the margins "
+                                         "are small"}
+#: the model used when none is given
+DEFAULT_MODEL = "hardware"
 
 #: field -> (range low, range high, integer?, unit, why the range); ``length_ratio``'s range is
 #: that of the true length over the nominal one (:func:`field_range`); order = draw stream
@@ -341,14 +375,41 @@ def _check_on_tray(model: Uncertainty, nom: TraySystem) -> None:
 
 
 def default() -> Uncertainty:
-    return parse({})
+    """The default model (:data:`DEFAULT_MODEL`)."""
+    return builtin(DEFAULT_MODEL)
 
 
-def load(path: str | Path | None, dt: float | None = None) -> Uncertainty:
-    """The model in TOML file ``path`` (fields left out: the built-in default); ``None``: the
-    default.  ``dt``: as in :func:`parse`."""
-    if path is None:
-        return parse({}, dt=dt)
-    p = Path(path)
+def builtin(name: str, dt: float | None = None) -> Uncertainty:
+    """The built-in model called ``name`` (:data:`MODELS`); ``ValueError`` naming the choices
+    otherwise.  ``dt``: as in :func:`parse`."""
+    if name not in MODELS:
+        raise ValueError(f"uncertainty: unknown built-in model {name!r} (choose from {', '.join(MODELS)})")
+    return parse(tomllib.loads(MODELS[name]), dt=dt)
+
+
+def name_of(model: Uncertainty | dict[str, Any]) -> str | None:
+    """The name of the built-in model equal to ``model`` (a model or its :meth:`~Uncertainty.as_dict`),
+    or ``None`` for any other model."""
+    d = model.as_dict() if isinstance(model, Uncertainty) else model
+    return next((n for n in MODELS if builtin(n).as_dict() == d), None)
+
+
+def load(source: str | Path | None, dt: float | None = None) -> Uncertainty:
+    """The model ``source`` names: a built-in model's name (:data:`MODELS`), else the TOML file
+    at that path (fields left out: the default model's); ``None``: the default model.  A file
+    named like a built-in model is read as ``./NAME``.  ``ValueError`` (one line, starting
+    ``uncertainty:``) for a name that is neither, an unreadable file or an invalid model.
+    ``dt``: as in :func:`parse`."""
+    if source is None:
+        return builtin(DEFAULT_MODEL, dt)
+    if isinstance(source, str) and source in MODELS:
+        return builtin(source, dt)
+    p = Path(source)
+    try:
+        missing = str(source).strip() != "" and not os.path.lexists(p)
+    except (OSError, ValueError):  # a NUL byte or the like: read_text_file names what is wrong
+        missing = False
+    if missing:
+        raise ValueError(f"uncertainty: {source!r} is neither a built-in model ({', '.join(MODELS)}) nor a file")
     data = params.parse_toml(params.read_text_file("uncertainty", p), f"uncertainty: {p}")
     return parse(data, dt=dt)

@@ -16,9 +16,9 @@ def register(sub) -> None:
     p.add_argument("--controller", default="lqr",
                    help="controller to generate: lqr, lqr-noint, mpc (the controllers study's MPC, solved "
                         "by daqp, which is bundled and linked statically), a scoreboard candidate with a move "
-                        "and a stabilizer, its move planned for --distance: ruckig-zv+mpc (the controllers "
-                        "study's winner), ruckig-zv+lqr, ruckig-zvd+lqr, mintime+lqr, mintime+mpc, fastest+mpc "
-                        "(the robust non-sliding plan of traydesign.planner, then the MPC), or a module "
+                        "and a stabilizer, its move planned for --distance: fastest+mpc (the robust non-sliding plan "
+                        "of traydesign.planner, then the MPC), ruckig-zv+mpc, ruckig-zv+lqr, ruckig-zvd+lqr, "
+                        "mintime+lqr, mintime+mpc (the re-planning ones as their first plan), or a module "
                         "traydesign.controllers.NAME with codegen_law (default lqr)")
     p.add_argument("--distance", type=positive_float("distance", maximum=1e4), default=None, metavar="M",
                    help="planned controllers only: the move the plan is made for, m (default 1)")

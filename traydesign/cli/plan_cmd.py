@@ -45,6 +45,13 @@ def register(sub) -> None:
     f.add_argument("--budget", type=positive_float("budget"), default=None, metavar="S",
                    help="CPU seconds all the solves may take together (default: no limit); a plan cut off by it is "
                         "reported not established (exit 1), never infeasible")
+    f.add_argument("--from-state", default=None, metavar="FILE",
+                   help="plan from the tray's measured state instead of its hanging rest: a JSON file "
+                        '{"tilt_rotvec_rad": [x, y, z], "omega_body_radps": [x, y, z]} (the turn from the hanging rest, '
+                        "world frame, and the angular velocity, tray frame; the pivot at rest)")
+    f.add_argument("--start-tilt", type=float_arg("start-tilt", -60.0, True, 60.0), default=None,
+                   metavar="DEG", help="plan from the tray at rest tilted DEG degrees from its hanging rest about the "
+                                       "horizontal axis across the move (positive: its centre of mass behind the pivot)")
     f.add_argument("--save", default=None, metavar="FILE", help="write the plan (input sequence and metadata) as JSON")
     f.add_argument("--json", action="store_true", help="print one JSON object")
     f.set_defaults(func=run)
@@ -73,7 +80,7 @@ def run(args) -> int:
 
 
 def _run(args) -> int:
-    from ..planner import DEFAULT_MARGIN, PlanRequest, TrayKind, plan
+    from ..planner import DEFAULT_MARGIN, REST, PlanRequest, TrayKind, TrayStart, load_start, plan
     from ..planner.request import MAX_NODES
 
     save = None if args.save is None else out_file("save", args.save)  # refused before any work
@@ -82,12 +89,20 @@ def _run(args) -> int:
     if args.intervals is not None and args.period is not None:
         raise ValueError("intervals: not with --period (the control grid sets the number of intervals: "
                          "the move's duration over the period)")
-    system = load_system(args, tray=args.tray)
+    if args.from_state is not None and args.start_tilt is not None:
+        raise ValueError("start-tilt: not with --from-state (the state file says how the tray starts)")
     rad = math.radians(args.direction)
+    start = REST
+    if args.from_state is not None:
+        start = load_start(args.from_state)
+    elif args.start_tilt:
+        start = TrayStart((-math.sin(rad) * math.radians(args.start_tilt), math.cos(rad) * math.radians(args.start_tilt),
+                           0.0))
+    system = load_system(args, tray=args.tray)
     margin = DEFAULT_MARGIN if args.margin is None else args.margin
     request = PlanRequest(system, args.distance, TrayKind(args.tray), (math.cos(rad), math.sin(rad)), args.a_max,
                           args.jerk_max, args.v_max, margin, args.robust_offset, args.robust_directions,
-                          args.intervals, args.period, budget_s=args.budget)
+                          args.intervals, args.period, budget_s=args.budget, start=start)
     answer = plan(request)
     saved = save is not None and answer.status in ("optimal", "rejected")
     if saved:

@@ -330,7 +330,7 @@ def run_plan(args) -> int:
     meta = {"experiment": "plan", "plan": str(args.plan), "stabilize": stabilize}
     plant = _plant(args, system, tray)
     res = _with_progress(args, n, lambda cb: replay(plant, plan.u_world, plan.interval, args.dt, stabilizer=stab,
-                                                    duration=duration, target_world=target,
+                                                    duration=duration, start=plan.start, target_world=target,
                                                     stop_on_violation=args.stop_on_violation, progress=cb, meta=meta))
     out = {"engine": res.meta["engine"], **res.summary(), **_plan_fields(args, plan, system, tray, stabilize,
                                                                            duration, res)}

@@ -6,6 +6,7 @@ import sys
 from pathlib import Path
 
 from .. import limits
+from ..uncertainty import ABOUT, DEFAULT_MODEL
 from .common import count_arg, path_arg, print_json
 from .common import out_dir as check_out_dir
 
@@ -31,20 +32,23 @@ def register(sub) -> None:
     add_executor_args(p)
     g = p.add_argument_group("robustness study options")
     g.add_argument("--samples", type=count_arg("samples", limits.SAMPLES), default=None, metavar="N",
-                   help=f"Monte Carlo samples (default 100, --quick 20; at most {limits.SAMPLES.text()})")
+                   help=f"Monte Carlo samples (default 400, --quick 20; at most {limits.SAMPLES.text()})")
     g.add_argument("--seed", type=int, default=None, metavar="S", help="study seed (default 0)")
     g.add_argument("--candidates", default=None, metavar="A,B",
-                   help="comma-separated candidates (default ruckig-zv+mpc,mintime+mpc,lqr,mpc)")
+                   help="comma-separated candidates (default fastest+mpc,ruckig-zv+mpc,mintime+mpc,lqr)")
     g.add_argument("--distance", type=float, default=None, metavar="M", help="transport distance, m (default 1)")
     g.add_argument("--duration", type=float, default=None, metavar="S",
                    help="simulated time per run, s (default 11 + distance: the scoreboard's; at most 120)")
-    g.add_argument("--uncertainty", type=path_arg("uncertainty"), default=None, metavar="FILE",
-                   help="uncertainty model, TOML (default: the built-in model; see traydesign.uncertainty)")
+    g.add_argument("--uncertainty", type=path_arg("uncertainty"), default=None, metavar="NAME|FILE",
+                   help="uncertainty model: a built-in one, "
+                        + ", ".join(f"{n} ({about}{', the default' if n == DEFAULT_MODEL else ''})"
+                                    for n, about in ABOUT.items())
+                        + ", or a TOML file (fields it leaves out: the default's; a file named like a built-in "
+                          "model: ./NAME); see traydesign.uncertainty")
     g = p.add_argument_group("controllers study options")
     g.add_argument("--opt-in", dest="opt_in", default=None, metavar="A,B",
                    help="comma-separated candidates the scoreboard runs only when asked: mpc-nl (the nonlinear "
-                        "MPC, a nonlinear program per step), fastest+mpc (8 robust contact-force plans, several "
-                        "minutes of IPOPT)")
+                        "MPC, a nonlinear program per step)")
     p.set_defaults(func=run)
 
 

@@ -238,6 +238,9 @@ def plan_for(controller: str, system: TraySystem, options: "StepOptions", distan
         move = Feedforward(move, options.period)
         kind = (f"time-optimal ruckig move shaped by {move_kind.value.upper()} for the {period:.4g} s swing period "
                 "(traydesign.controllers.shaping.make_move), its velocity at the end of each period")
+    if candidate.move.replan:
+        kind += ("; the scoreboard re-plans its rest from the measured state every few periods in Python "
+                 "(traydesign.scoreboard.replan): that is not part of this step, which plays the plan as solved")
     v = move.velocity_at_ticks()
     v[-1] = 0.0  # rest-to-rest: the solver leaves ~1e-10 here
     return PlanSpec(v, float(distance), options.period, {

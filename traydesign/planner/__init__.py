@@ -8,19 +8,19 @@
   evaluation (:mod:`.model`), a block-structured NLP for IPOPT (:mod:`.blocks`), the transport
   NLP in generator form (:mod:`.problem`), the solve strategy (:mod:`.solve`), the earlier facet
   NLP kept to compare (:mod:`.facets`), the compiled stage functions' cache (:mod:`.native`),
-  the acceptance replay on the full simulator (:mod:`.accept`), plan files (:mod:`.files`) and
+  the acceptance replay on the full simulator (:mod:`.accept`), plan and state files (:mod:`.files`) and
   the scoreboard's robust move on the control grid (:mod:`.grid`).
 
 The names below are the package's public interface.
 """
 
 from .accept import PlanPlayer, ReplayCheck, check, judge, replay
-from .files import SavedPlan, load_plan, pivot_end
+from .files import SavedPlan, load_plan, load_start, pivot_end
 from .grid import robust_reach, solve_grid_move
-from .model import DEFAULT_MARGIN, Solver, TrayKind
+from .model import DEFAULT_MARGIN, REST, Solver, TrayKind, TrayStart
 from .transport import FastestPlan, plan
 from .request import PlanRequest
 
-__all__ = ["DEFAULT_MARGIN", "FastestPlan", "PlanPlayer", "PlanRequest", "ReplayCheck", "SavedPlan", "Solver",
-           "TrayKind", "check", "judge", "load_plan", "pivot_end", "plan", "replay", "robust_reach",
-           "solve_grid_move"]
+__all__ = ["DEFAULT_MARGIN", "REST", "FastestPlan", "PlanPlayer", "PlanRequest", "ReplayCheck", "SavedPlan",
+           "Solver", "TrayKind", "TrayStart", "check", "judge", "load_plan", "load_start", "pivot_end", "plan", "replay",
+           "robust_reach", "solve_grid_move"]

@@ -14,7 +14,7 @@ import numpy as np
 
 from ..models import com_swing_rad, hanging_rotation, so3_exp, so3_log
 from ..params import TraySystem
-from .model import TrayKind
+from .model import REST, TrayKind, TrayStart
 
 REST_SPEED = 0.01  #: m/s, tray CoM speed relative to the pivot that counts as at rest
 ACCEPT_DT = 0.01  #: s, simulator step of the acceptance replay
@@ -48,10 +48,11 @@ class PlanPlayer:
 
 
 def replay(plant, u_world: np.ndarray, interval: float, dt: float = ACCEPT_DT, tail: float = TAIL_S,
-           stabilizer=None, duration: float | None = None, **run_kwargs):
+           stabilizer=None, duration: float | None = None, start: TrayStart = REST, **run_kwargs):
     """Play the plan open loop on ``plant`` (either engine: a :class:`traydesign.sim.Plant` or a
-    :class:`traydesign.sim_mujoco.MujocoPlant`) from the tray's own hanging equilibrium (level
-    for a static tray), then ``stabilizer``, a controller switched on at the plan's end, if given;
+    :class:`traydesign.sim_mujoco.MujocoPlant`) from ``start`` (:class:`~.model.TrayStart`: the
+    tray's own hanging equilibrium by default; level for a static tray), then ``stabilizer``, a
+    controller switched on at the plan's end, if given;
     ``run_kwargs`` go to :func:`traydesign.engine.run`.  Returns the
     :class:`~traydesign.engine.SimResult`."""
     from ..controllers.base import Schedule
@@ -60,8 +61,11 @@ def replay(plant, u_world: np.ndarray, interval: float, dt: float = ACCEPT_DT, t
     player = PlanPlayer(u_world, interval, dt)
     ctrl = player if stabilizer is None else Schedule([(0.0, player), (player.duration, stabilizer)])
     dur = duration if duration is not None else math.ceil((player.duration + tail) / dt - 1e-9) * dt
-    rv = None if plant.mode == TrayKind.STATIC.value else so3_log(hanging_rotation(plant.system))
-    return run(plant, ctrl, dur, dt, rest_rotvec=rv, **run_kwargs)
+    if plant.mode == TrayKind.STATIC.value:
+        return run(plant, ctrl, dur, dt, **run_kwargs)
+    moved = {} if start.at_rest else {"initial_rotvec": np.array(start.tilt_rotvec),
+                                      "initial_omega_body": np.array(start.omega_body)}
+    return run(plant, ctrl, dur, dt, rest_rotvec=so3_log(hanging_rotation(plant.system)), **moved, **run_kwargs)
 
 
 def replay_rigid(system: TraySystem, u_world: np.ndarray, interval: float, tray: TrayKind = TrayKind.HANGING,
@@ -105,7 +109,7 @@ def judge(system: TraySystem, result, duration: float, tray: TrayKind = TrayKind
 
 
 def check(system: TraySystem, u_world: np.ndarray, interval: float, tray: TrayKind = TrayKind.HANGING,
-          dt: float = ACCEPT_DT, tail: float = TAIL_S) -> ReplayCheck:
-    """:func:`replay` the plan on ``system`` and :func:`judge` it."""
-    res = replay_rigid(system, u_world, interval, tray, dt=dt, tail=tail)
+          dt: float = ACCEPT_DT, tail: float = TAIL_S, start: TrayStart = REST) -> ReplayCheck:
+    """:func:`replay` the plan on ``system`` from ``start`` and :func:`judge` it."""
+    res = replay_rigid(system, u_world, interval, tray, dt=dt, tail=tail, start=start)
     return judge(system, res, len(u_world) * interval, tray)

@@ -236,7 +236,7 @@ GRID_ATTEMPT_ITER = 40
 
 def planned_transport(length: float, distance: float, period: float, a_max: float = 1.0, v_max: float = 1.0,
                       j_max: float | None = None, n_free: int = 80, substeps: int = 3, max_extra: int = 5,
-                      max_iter: int = 3000) -> OCPResult:
+                      max_iter: int = 3000, delta0=DELTA_HANGING, delta_dot0=(0.0, 0.0, 0.0)) -> OCPResult:
     """The fastest rest-to-rest transport that a base commanded every ``period`` s can play exactly.
 
     Two solves: the minimum time ``T*`` with a free final time on ``n_free`` intervals (under
@@ -245,7 +245,9 @@ def planned_transport(length: float, distance: float, period: float, a_max: floa
     squared input increments) that still ends at rest; ``N`` grows by one (at most
     ``max_extra`` times) if that grid problem fails (or is not solved within
     :data:`GRID_ATTEMPT_ITER` iterations, the last attempt excepted).  Same model and constraints as
-    :func:`min_time_transport`; ``length`` is the pendulum length the plan believes (m).
+    :func:`min_time_transport`, from the same start (``delta0``, ``delta_dot0``: the tray's
+    direction and its rate, world frame; hanging still by default); ``length`` is the pendulum
+    length the plan believes (m).
     Returns the grid solution (``T = N period``); ``info['T_free']`` holds ``T*``.
     """
     for name, val in (("distance", distance), ("length", length), ("period", period), ("a_max", a_max),
@@ -255,9 +257,9 @@ def planned_transport(length: float, distance: float, period: float, a_max: floa
     if j_max is not None and not (math.isfinite(j_max) and j_max > 0):
         raise ValueError(f"j_max must be positive, got {j_max}")
     # the free-time solves give T* and a seed; the grid problem's own optimum fixes the input
-    free = min_time_transport(length, distance, a_max, v_max, n=n_free, substeps=substeps, max_iter=max_iter,
-                              hessian="limited-memory")
-    x0, target = spherical_state(), np.array([distance, 0.0, 0.0])
+    free = min_time_transport(length, distance, a_max, v_max, delta0, delta_dot0, n=n_free, substeps=substeps,
+                              max_iter=max_iter, hessian="limited-memory")
+    x0, target = spherical_state(delta=delta0, delta_dot=delta_dot0), np.array([distance, 0.0, 0.0])
     if j_max is not None and free.success:  # re-solve with the jerk bound, seeded with the unbounded solution
         free = _min_time_rest(length, x0, target, a_max, v_max, n_free, substeps, free.T * 1.05, free.u, max_iter,
                               j_max=j_max, hessian="limited-memory")

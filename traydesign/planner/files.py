@@ -1,5 +1,14 @@
-"""Plan files: a plan's input sequence and metadata as JSON (written by
-:meth:`traydesign.planner.transport.FastestPlan.save`) and read back as bounded, checked input.
+"""Plan files and state files, read back as bounded, checked input.
+
+A plan file holds a plan's input sequence and metadata as JSON (written by
+:meth:`traydesign.planner.transport.FastestPlan.save`).  A state file holds the tray's state a
+plan starts from (:class:`~traydesign.planner.model.TrayStart`), as JSON::
+
+    {"tilt_rotvec_rad": [0.0, 0.1745, 0.0], "omega_body_radps": [0.0, 0.0, 0.0]}
+
+``tilt_rotvec_rad``: the turn about the pivot from the hanging rest (rotation vector, rad, world
+frame); ``omega_body_radps``: the tray's angular velocity (rad/s, tray frame); either may be left
+out (zero).  A plan file carries its start in the same form under ``start``.
 
 Frames: ``direction`` is a horizontal unit vector in the world frame; ``accel_mps2`` the pivot
 acceleration along it (m/s^2) on intervals of ``interval_s`` s.
@@ -15,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from ..params import TraySystem, from_dict
-from .model import TrayKind
+from .model import REST, TrayKind, TrayStart
 from .request import MAX_ACCEL, MAX_DISTANCE, MAX_NODES, MAX_PERIOD, MAX_PLAN_S
 
 PLAN_FORMAT = "traydesign-plan"  #: the ``format`` field of a plan file
@@ -51,6 +60,40 @@ class SavedPlan(PivotInput):
     accel: np.ndarray
     interval: float
     meta: dict
+    start: TrayStart = REST
+
+
+#: largest state file read (a few numbers)
+MAX_STATE_BYTES = 1 << 16
+START_FIELDS = ("tilt_rotvec_rad", "omega_body_radps")  #: the fields of a start state, in files
+
+
+def start_from_dict(data, source: str = "start") -> TrayStart:
+    """The :class:`~traydesign.planner.model.TrayStart` of a state table (the fields of
+    :data:`START_FIELDS`, each a list of 3 JSON numbers; a missing one is zero); ``ValueError``
+    naming ``source`` and the field."""
+    from ..params import check_table
+
+    check_table(source, data, START_FIELDS)
+    vals = []
+    for key in START_FIELDS:
+        raw = data.get(key, [0.0, 0.0, 0.0])
+        if not isinstance(raw, list) or len(raw) != 3:
+            raise ValueError(f"{source}.{key}: must be a list of 3 numbers")
+        vals.append(tuple(_number(source, f"{key}[{i}]", v) for i, v in enumerate(raw)))
+    try:
+        return TrayStart(*vals)
+    except ValueError as exc:
+        raise ValueError(f"{source}: {exc}") from None
+
+
+def load_start(path: str | Path) -> TrayStart:
+    """Read a state file (see the module doc): a regular UTF-8 file of at most
+    :data:`MAX_STATE_BYTES`; ``ValueError`` naming the file and what is wrong."""
+    from ..params import parse_json, read_text_file
+
+    data = parse_json(read_text_file("state", path, MAX_STATE_BYTES), f"state: {path}")
+    return start_from_dict(data, f"state: {path}")
 
 
 #: largest plan file read (a 400-interval plan with its checks and system is ~40 KiB)
@@ -59,9 +102,11 @@ MAX_PLAN_BYTES = 1 << 20
 PLAN_END_TOL = 1e-4
 
 
-def _number(path, key: str, val) -> float:
+def _number(source, key: str, val) -> float:
+    """``val`` as a float if it is a finite JSON number; else ``ValueError`` naming ``source``
+    (e.g. ``plan: FILE``) and ``key``."""
     if isinstance(val, bool) or not isinstance(val, (int, float)) or not math.isfinite(val):
-        raise ValueError(f"plan: {path}: {key} must be a finite number, got {json.dumps(val)[:40]}")
+        raise ValueError(f"{source}: {key} must be a finite number, got {json.dumps(val)[:40]}")
     return float(val)
 
 
@@ -86,12 +131,12 @@ def load_plan(path: str | Path) -> SavedPlan:
         raise ValueError(f"plan: {path}: accel_mps2 must be a non-empty list of numbers")
     if len(raw) > MAX_NODES:
         raise ValueError(f"plan: {path}: accel_mps2 has {len(raw)} intervals, more than {MAX_NODES}")
-    accel = np.array([_number(path, f"accel_mps2[{i}]", a) for i, a in enumerate(raw)])
-    interval = _number(path, "interval_s", data["interval_s"])
-    distance = _number(path, "distance_m", data["distance_m"])
+    accel = np.array([_number(f"plan: {path}", f"accel_mps2[{i}]", a) for i, a in enumerate(raw)])
+    interval = _number(f"plan: {path}", "interval_s", data["interval_s"])
+    distance = _number(f"plan: {path}", "distance_m", data["distance_m"])
     if not isinstance(direction, list) or len(direction) != 2:
         raise ValueError(f"plan: {path}: direction must be a list of 2 numbers (a horizontal unit vector)")
-    direction = tuple(_number(path, f"direction[{i}]", v) for i, v in enumerate(direction))
+    direction = tuple(_number(f"plan: {path}", f"direction[{i}]", v) for i, v in enumerate(direction))
     tray = data["tray"]
     names = [k.value for k in TrayKind]
     if not isinstance(tray, str) or tray not in names:
@@ -117,7 +162,8 @@ def load_plan(path: str | Path) -> SavedPlan:
         raise ValueError(f"plan: {path}: accel_mps2 does not return the pivot to rest (final speed {v_end:+.3g} m/s)")
     if abs(p_end - distance) > PLAN_END_TOL:
         raise ValueError(f"plan: {path}: accel_mps2 moves the pivot {p_end:.6g} m, not distance_m = {distance:g} m")
-    return SavedPlan(system, TrayKind(tray), (direction[0], direction[1]), distance, accel, interval, data)
+    start = REST if data.get("start") is None else start_from_dict(data["start"], f"plan: {path}: start")
+    return SavedPlan(system, TrayKind(tray), (direction[0], direction[1]), distance, accel, interval, data, start)
 
 
 def pivot_end(accel: np.ndarray, interval: float) -> tuple[float, float]:

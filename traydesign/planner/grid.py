@@ -8,7 +8,7 @@ here remembers a solved plan.
 from __future__ import annotations
 
 from ..params import TraySystem
-from .model import DEFAULT_MARGIN, TrayKind, displaced, offset_models, rest_margin
+from .model import DEFAULT_MARGIN, REST, TrayKind, TrayStart, displaced, offset_models, rest_margin, start_margin
 from .transport import plan
 from .request import PlanRequest
 
@@ -19,12 +19,17 @@ REACH_FRACTION = 0.8
 
 
 def robust_reach(system: TraySystem, robust_offset: float, directions: int = GRID_DIRECTIONS,
-                 margin: float = DEFAULT_MARGIN, tol: float = 1e-4) -> float:
-    """``robust_offset`` (m) if the object keeps ``margin`` at rest at every offset model of it,
-    else :data:`REACH_FRACTION` of the largest offset that does (bisection to ``tol`` m on the
-    rest margin, Clarabel; 0 if not even the nominal object keeps it)."""
+                 margin: float = DEFAULT_MARGIN, tol: float = 1e-4, start: TrayStart = REST,
+                 a_max: float = 1.0) -> float:
+    """``robust_offset`` (m) if the object keeps ``margin`` at rest at every offset model of it
+    (and, from a swinging ``start``, at the start under the best first input up to ``a_max``,
+    :func:`~traydesign.planner.model.start_margin`), else :data:`REACH_FRACTION` of the largest
+    offset that does (bisection to ``tol`` m, Clarabel; 0 if not even the nominal object keeps it)."""
+    def keeps(m):
+        return rest_margin(m) >= margin and (start.at_rest or start_margin(m, start, (1.0, 0.0), a_max) >= margin)
+
     def ok(r):
-        return all(rest_margin(displaced(system, dx, dy)) >= margin for dx, dy in offset_models(system, r, directions))
+        return all(keeps(displaced(system, dx, dy)) for dx, dy in offset_models(system, r, directions))
 
     if ok(robust_offset):
         return float(robust_offset)
@@ -38,17 +43,19 @@ def robust_reach(system: TraySystem, robust_offset: float, directions: int = GRI
 
 
 def solve_grid_move(system: TraySystem, distance: float, limits, control_period: float = 0.04,
-                    robust_offset: float = 0.05, margin: float = DEFAULT_MARGIN):
+                    robust_offset: float = 0.05, margin: float = DEFAULT_MARGIN, start: TrayStart = REST):
     """The robust non-sliding plan along +x under ``limits`` (``v_max``, ``a_max``, ``j_max``)
-    on the control grid, for the object at its place and ``robust_offset`` ahead and behind it
-    (:data:`GRID_DIRECTIONS`; less where the object would not keep the margin at rest there,
-    :func:`robust_reach`), as a :class:`~traydesign.controllers.shaping.GridMove` with the offset
-    it is robust to as ``robust_offset_m``; ``ValueError`` if it is not accepted."""
+    on the control grid from ``start`` (the hanging rest by default), for the object at its place
+    and ``robust_offset`` ahead and behind it (:data:`GRID_DIRECTIONS`; less where the object would
+    not keep the margin at rest or at the start there, :func:`robust_reach`), as a
+    :class:`~traydesign.controllers.shaping.GridMove` with the offset it is robust to as
+    ``robust_offset_m``; ``ValueError`` if it is not accepted."""
     from ..controllers.shaping import GridMove
 
-    reach = robust_reach(system, robust_offset, GRID_DIRECTIONS, margin)
+    reach = robust_reach(system, robust_offset, GRID_DIRECTIONS, margin, start=start, a_max=limits.a_max)
     answer = plan(PlanRequest(system, distance, TrayKind.HANGING, (1.0, 0.0), limits.a_max, limits.j_max,
-                              limits.v_max, margin, reach, directions=GRID_DIRECTIONS, period=control_period))
+                              limits.v_max, margin, reach, directions=GRID_DIRECTIONS, period=control_period,
+                              start=start))
     if not answer.accepted:
         raise ValueError(f"distance: no accepted non-sliding plan for {distance} m ({answer.status}: {answer.message})")
     move = GridMove(answer.accel, control_period)

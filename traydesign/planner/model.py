@@ -7,14 +7,16 @@ Frames: body (tray) frame for object offsets and contact forces, world (z up) fo
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from enum import StrEnum
 
 import casadi as ca
 import numpy as np
 
 from ..contact import ContactGeometry, make_solver
-from ..models import contact_demand, hanging_rotation, pendulum3d, rk4_step
-from ..params import TraySystem
+from ..models import contact_demand, hanging_rotation, pendulum3d, rk4_step, so3_exp
+from ..params import GRAVITY, TraySystem
+from .bounds import equivalent_length
 
 DEFAULT_MARGIN = 0.005  #: N, required friction margin s_req of every contact (4 % of the paper preset's rest margin)
 
@@ -36,6 +38,103 @@ class TrayKind(StrEnum):
 
     HANGING = "hanging"
     STATIC = "static"
+
+
+#: rad, largest tilt of a start state from the hanging rest (the swing models hold below 60 deg)
+MAX_START_TILT = math.radians(60.0)
+#: rad/s, largest angular speed of a start state (ten times the paper tray's swing frequency)
+MAX_START_RATE = 60.0
+
+
+def _vec3(name: str, v) -> tuple[float, float, float]:
+    try:
+        a = np.asarray(v, float)
+    except (TypeError, ValueError):
+        a = np.zeros(0)
+    if a.shape != (3,) or not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} must be 3 finite numbers, got {v!r}")
+    return (float(a[0]), float(a[1]), float(a[2]))
+
+
+@dataclass(frozen=True)
+class TrayStart:
+    """The tray's state when a plan starts, relative to its hanging rest: turned about the pivot by
+    ``tilt_rotvec`` (rad, world frame) from each model's own hanging equilibrium and turning at
+    ``omega_body`` (rad/s, tray frame); the pivot at rest.  The default is the rest.
+
+    Relative to the rest because that is what a loop measures against its calibration: a model
+    with the object elsewhere hangs elsewhere, and the same measured swing is a swing about its
+    own rest (:meth:`state`).  The engines start the same way (``rest_rotvec`` turned by
+    ``initial_rotvec``, :meth:`traydesign.engine.PlantProtocol.reset`)."""
+
+    tilt_rotvec: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    omega_body: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    def __post_init__(self):
+        tilt, rate = _vec3("tilt_rotvec", self.tilt_rotvec), _vec3("omega_body", self.omega_body)
+        if not np.linalg.norm(tilt) <= MAX_START_TILT:
+            raise ValueError(f"tilt_rotvec: a start tilted {math.degrees(np.linalg.norm(tilt)):.1f} deg from rest, "
+                             f"more than {math.degrees(MAX_START_TILT):g} deg")
+        if not np.linalg.norm(rate) <= MAX_START_RATE:
+            raise ValueError(f"omega_body: a start turning at {np.linalg.norm(rate):.3g} rad/s, more than "
+                             f"{MAX_START_RATE:g} rad/s")
+        object.__setattr__(self, "tilt_rotvec", tilt)
+        object.__setattr__(self, "omega_body", rate)
+
+    @property
+    def at_rest(self) -> bool:
+        return not (any(self.tilt_rotvec) or any(self.omega_body))
+
+    def rotation(self, m: TraySystem) -> np.ndarray:
+        """``C`` (3, 3; world from tray) of model ``m`` at the start: ``exp(tilt) C_rest``."""
+        return so3_exp(np.array(self.tilt_rotvec)) @ hanging_rotation(m)
+
+    def state(self, m: TraySystem) -> np.ndarray:
+        """The planner's pendulum state ``z = [vec(C) (column-major), omega (body)]`` (12,) of
+        model ``m`` at the start."""
+        return np.concatenate([self.rotation(m).ravel(order="F"), self.omega_body])
+
+    def com_direction(self, m: TraySystem) -> tuple[np.ndarray, np.ndarray]:
+        """The unit direction from the pivot to ``m``'s combined CoM (world frame) and its rate
+        (1/s): the spherical pendulum's ``delta`` and ``delta_dot`` at the start."""
+        c = np.asarray(m.combined_body.c, float)
+        C = self.rotation(m)
+        return C @ c / np.linalg.norm(c), C @ np.cross(self.omega_body, c) / np.linalg.norm(c)
+
+    def across_speed(self, m: TraySystem, direction) -> float:
+        """m/s: the amplitude of ``m``'s CoM speed (relative to the pivot) in its swing across the
+        line of the move along ``direction`` (world xy), which no input along the move can stop
+        (small-swing estimate: ``|c| sqrt((w0 th)^2 + th_dot^2)`` of the swing about the move's
+        axis, ``w0`` the equivalent pendulum's frequency)."""
+        d = np.array([*unit(direction), 0.0])
+        c = np.asarray(m.combined_body.c, float)
+        length = float(np.linalg.norm(c))
+        delta, rate = self.com_direction(m)
+        rest = hanging_rotation(m) @ c / length
+        across = np.cross([0.0, 0.0, 1.0], d)
+        theta = float((delta - rest) @ across)
+        theta_dot = float(rate @ across)
+        w0 = math.sqrt(GRAVITY / equivalent_length(m))
+        return length * math.hypot(w0 * theta, theta_dot)
+
+    def along(self, direction) -> "TrayStart":
+        """This start with its swing across the move along ``direction`` (world xy) taken out: the
+        tilt's and the angular velocity's components about the world axis ``d`` dropped (what a
+        straight-line move can steer; the swing across it is left to a stabilizer).  The angular
+        velocity is taken to the world frame at the tilt alone (an offset object's small turn at
+        rest is neglected there)."""
+        d = np.array([*unit(direction), 0.0])
+        tilt = np.array(self.tilt_rotvec)
+        w = so3_exp(tilt) @ np.array(self.omega_body)
+        tilt, w = tilt - (tilt @ d) * d, w - (w @ d) * d
+        return TrayStart(tuple(tilt), tuple(so3_exp(tilt).T @ w))
+
+    def as_dict(self) -> dict:
+        """The state file's fields (:func:`traydesign.planner.files.load_start`)."""
+        return {"tilt_rotvec_rad": list(self.tilt_rotvec), "omega_body_radps": list(self.omega_body)}
+
+
+REST = TrayStart()  #: the hanging rest
 
 
 def offset_models(system: TraySystem, robust_offset: float = 0.0, directions: int = 4) -> list[tuple[float, float]]:
@@ -69,6 +168,38 @@ def rest_margin(system: TraySystem, tray: TrayKind = TrayKind.HANGING) -> float:
     fn = contact_demand(system.tray_body, system.object_body, rigidly_held=static)
     _, _, w_obj, w_tot = fn(C, np.zeros(3), np.zeros(3), np.zeros(3))
     return float(make_solver(geom).solve(np.asarray(w_obj).ravel(), np.asarray(w_tot).ravel()).s_star)
+
+
+def start_margin(system: TraySystem, start: TrayStart, direction, a_max: float, tol: float = 1e-6) -> float:
+    """The best ``s*`` (N) any first input can give the object at the hanging tray's ``start``:
+    the largest, over pivot accelerations ``a`` in ``[-a_max, a_max]`` along ``direction`` (world
+    xy), of the contact SOCP's margin at the start state with the pivot at rest.  ``s*`` is
+    concave in ``a`` (the optimal value of a concave maximisation whose constraints are affine in
+    the wrench, which is affine in ``a``), so a golden-section search finds the maximum and a
+    value below the required margin proves that no plan from ``start`` exists."""
+    geom = geometry(system, TrayKind.HANGING)
+    solver, at = make_solver(geom), demand(system, TrayKind.HANGING)
+    z, d3 = start.state(system), np.array([*unit(direction), 0.0])
+
+    def s_at(a: float) -> float:
+        w_obj, w_tot = at(z, np.zeros(3), a * d3)
+        s = solver.solve(w_obj, w_tot).s_star
+        return s if math.isfinite(s) else -math.inf
+
+    lo, hi = -a_max, a_max
+    r = (math.sqrt(5) - 1) / 2
+    x1, x2 = hi - r * (hi - lo), lo + r * (hi - lo)
+    f1, f2 = s_at(x1), s_at(x2)
+    while hi - lo > tol * max(a_max, 1.0):
+        if f1 < f2:
+            lo, x1, f1 = x1, x2, f2
+            x2 = lo + r * (hi - lo)
+            f2 = s_at(x2)
+        else:
+            hi, x2, f2 = x2, x1, f1
+            x1 = hi - r * (hi - lo)
+            f1 = s_at(x1)
+    return max(f1, f2, s_at(-a_max), s_at(a_max))
 
 
 def static_friction_limit(system: TraySystem, margin: float = DEFAULT_MARGIN, direction=(1.0, 0.0),
@@ -130,9 +261,12 @@ def step_fn(system: TraySystem, substeps: int) -> ca.Function:
 
 
 # --------------------------------------------------------------------------- evaluation of an input
-def simulate_model(m: TraySystem, accel: np.ndarray, h: float, d3: np.ndarray, substeps: int = 2) -> np.ndarray:
+def simulate_model(m: TraySystem, accel: np.ndarray, h: float, d3: np.ndarray, substeps: int = 2,
+                   start: TrayStart = REST) -> np.ndarray:
+    """The pendulum states (n + 1, 12) of model ``m`` at the knots of the input ``accel`` (n,)
+    along ``d3`` (world) on intervals of ``h`` s, from ``start``."""
     step = step_fn(m, substeps)
-    z = np.concatenate([hanging_rotation(m).ravel(order="F"), np.zeros(3)])
+    z = start.state(m)
     zs = [z]
     for a in accel:
         zs.append(np.asarray(step(zs[-1], a * d3, h)).ravel())

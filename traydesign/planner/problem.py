@@ -33,10 +33,10 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from ..models import contact_demand, hanging_rotation, inverse_inertia
+from ..models import contact_demand, inverse_inertia
 from ..params import G_WORLD, TraySystem
 from .blocks import BlockNLP
-from .model import TrayKind, geometry
+from .model import REST, TrayKind, TrayStart, geometry
 
 FACETS = 8  #: sides of the inscribed friction pyramid (edges of its generator form)
 FORCE_WEIGHT = 1e-6  #: objective weight of the squared generator weights (s/N^2, or (m/s^2)^2/N^2 on a grid)
@@ -118,23 +118,25 @@ def edges(mu: float, angle: float, k: int = FACETS) -> np.ndarray:
     return np.vstack([mu * np.cos(phi), mu * np.sin(phi), np.ones(k)])
 
 
-def simulate_states(m: TraySystem, tray: TrayKind, accel: np.ndarray, h: float, direction: np.ndarray):
+def simulate_states(m: TraySystem, tray: TrayKind, accel: np.ndarray, h: float, direction: np.ndarray,
+                    start: TrayStart = REST):
     """The states of model ``m`` at the knots of the input ``accel`` (n,) on intervals of ``h`` s
-    along the unit ``direction`` (world xy), with the NLP's own RK4 interval; ``None`` for a
-    static tray (it does not move)."""
+    along the unit ``direction`` (world xy) from ``start``, with the NLP's own RK4 interval;
+    ``None`` for a static tray (it does not move)."""
     from .model import simulate_model
 
     d3 = np.array([direction[0], direction[1], 0.0])
-    return None if tray == TrayKind.STATIC else simulate_model(m, accel, h, d3, SUBSTEPS)
+    return None if tray == TrayKind.STATIC else simulate_model(m, accel, h, d3, SUBSTEPS, start)
 
 
 def pyramid_margins(m: TraySystem, tray: TrayKind, accel: np.ndarray, h: float, direction: np.ndarray,
-                    zs: np.ndarray | None = None) -> np.ndarray:
+                    zs: np.ndarray | None = None, start: TrayStart = REST) -> np.ndarray:
     """The largest ``s_req`` (N) the NLP's contact rows admit at each of the ``2 n`` evaluation
     points of the input ``accel`` (n,) on intervals of ``h`` s along the unit ``direction``
     (world xy) on model ``m``: per point the LP ``max s`` over generator weights ``lambda >= 0``
     and tensions ``>= 0`` meeting the object's wrench and the rope balance (``-inf`` where none
-    do).  ``zs``: the states at the knots (:func:`simulate_states`; simulated here if not given)."""
+    do).  ``zs``: the states at the knots (:func:`simulate_states`; simulated here from ``start``
+    if not given)."""
     from scipy.optimize import linprog
 
     from .model import demand, eval_points
@@ -143,7 +145,7 @@ def pyramid_margins(m: TraySystem, tray: TrayKind, accel: np.ndarray, h: float, 
     nc, na = geom.n_c, geom.n_a
     d3 = np.array([direction[0], direction[1], 0.0])
     if zs is None:
-        zs = simulate_states(m, tray, accel, h, direction)
+        zs = simulate_states(m, tray, accel, h, direction, start)
     v = np.concatenate([[0.0], np.cumsum(accel) * h])
     at = demand(m, tray)
     E = edges(m.mu, math.atan2(direction[1], direction[0]))
@@ -234,13 +236,14 @@ def _mirrors(models: list[TraySystem], direction: np.ndarray) -> list[bool]:
 class TransportNLP:
     """The NLP for ``models`` sharing one input on ``n`` intervals: free final time, or a fixed
     ``period`` (the smoothest input on that grid).  Built once; :meth:`solve` may be called
-    again with other margins, bounds on ``T`` and warm starts.  ``relaxed_rest``: the band
+    again with other margins, bounds on ``T`` and warm starts.  Every model starts from ``start``
+    (its own hanging rest by default) with the pivot at rest.  ``relaxed_rest``: the band
     :data:`REST_TOL` on arrival for every model (a relaxation of the problem: its optimum is a
     lower estimate of the exact one's, e.g. where a grid search starts)."""
 
     def __init__(self, models: list[TraySystem], tray: TrayKind, distance: float, direction: np.ndarray, n: int,
                  a_max: float, j_max: float | None, v_max: float | None, period: float | None,
-                 ipopt: dict | None = None, relaxed_rest: bool = False):
+                 ipopt: dict | None = None, relaxed_rest: bool = False, start: TrayStart = REST):
         tray = TrayKind(tray)
         self.models, self.tray, self.n, self.period = models, tray, n, period
         self.distance, self.direction = float(distance), np.asarray(direction, float)
@@ -307,8 +310,7 @@ class TransportNLP:
         for m, Z, W in zip(models, Zs, Ws):
             lbx[W.ravel()] = 0.0
             if Z is not None:
-                z0 = np.concatenate([hanging_rotation(m).ravel(order="F"), np.zeros(3)])
-                lbx[Z[0]] = ubx[Z[0]] = z0
+                lbx[Z[0]] = ubx[Z[0]] = start.state(m)
         self.lbx, self.ubx = lbx, ubx
         lbg, ubg = np.zeros(nlp.n_g), np.zeros(nlp.n_g)
         if self.jerk_rows is not None:

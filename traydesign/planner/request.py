@@ -12,7 +12,7 @@ import math
 from dataclasses import dataclass
 
 from ..params import GRAVITY, TraySystem
-from .model import DEFAULT_MARGIN, Solver, TrayKind, rest_margin, unit
+from .model import DEFAULT_MARGIN, REST, Solver, TrayKind, TrayStart, rest_margin, start_margin, unit
 
 MAX_DISTANCE = 20.0  #: m, longest accepted move (the problem grows with it)
 MAX_NODES = 400  #: largest number of intervals
@@ -21,6 +21,9 @@ MAX_PLAN_S = 600.0  #: s, longest plan a file may hold
 MAX_PERIOD = 1.0  #: s, longest control period a plan is put on
 MAX_ROBUST_OFFSET = 0.15  #: m
 ROBUST_DIRECTIONS = (2, 4, 8)  #: offset models around the nominal one (2: along body x only)
+#: m/s, largest amplitude of the CoM's swing across the move in a start state (half the speed a
+#: plan's replay counts as at rest, :data:`traydesign.planner.accept.REST_SPEED`)
+MAX_ACROSS_SPEED = 0.005
 #: the longest shooting interval of a hanging-tray plan, as a fraction of the swing period
 #: (RK4 on half of it, a swing phase of 0.63 rad a step, and friction checked at both ends)
 INTERVAL_PER_SWING = 0.2
@@ -64,6 +67,11 @@ class PlanRequest:
         CPU seconds (this process) all the request's solves may take together; a solve cut off
         by it leaves the plan not established (``solver_failed``), never infeasible.  ``None``:
         unbounded.
+    start : TrayStart
+        The tray's state when the move starts, relative to its hanging rest (a measured swing;
+        default the rest), the pivot at rest.  Its swing must lie in the plane of the move
+        (:data:`MAX_ACROSS_SPEED`): a straight-line move cannot stop a swing across it
+        (:meth:`~traydesign.planner.model.TrayStart.along` takes that part out).
     """
 
     system: TraySystem
@@ -83,6 +91,7 @@ class PlanRequest:
     solver: Solver = Solver.BLOCKS
     seed_scale: float = 1.0
     budget_s: float | None = None
+    start: TrayStart = REST
 
     def validate(self) -> None:
         """``ValueError`` with one line naming the field if the request is malformed or asks for
@@ -119,6 +128,23 @@ class PlanRequest:
             raise ValueError(f"n must be an integer in [8, {MAX_NODES}], got {n!r}")
         reach_move(self.system, self.tray, self.distance, self.a_max, self.v_max, n)
         unit(self.direction)
+        self._check_start()
+
+    def _check_start(self) -> None:
+        start = self.start
+        if not isinstance(start, TrayStart):
+            raise ValueError(f"start must be a TrayStart, got {start!r}")
+        if start.at_rest:
+            return
+        if self.tray == TrayKind.STATIC:
+            raise ValueError("start: a static tray does not swing; plan it from rest")
+        if self.solver != Solver.BLOCKS:
+            raise ValueError(f"start: the {self.solver.value} solver plans from rest only (use {Solver.BLOCKS.value})")
+        across = start.across_speed(self.system, self.direction)
+        if across > MAX_ACROSS_SPEED:
+            raise ValueError(f"start: the tray swings across the move (CoM speed amplitude {across:.3f} m/s, more than "
+                             f"{MAX_ACROSS_SPEED:g}); a straight-line move cannot stop it (plan from its swing along "
+                             "the move: TrayStart.along)")
 
 
 def bang_bang_time(distance: float, a_max: float, v_max: float | None = None) -> float:
@@ -155,13 +181,21 @@ def reach_move(system: TraySystem, tray: TrayKind, distance: float, a_max: float
                          f"(bang-bang), more than {limit}")
 
 
-def feasibility(system: TraySystem, tray: TrayKind, margin: float, models: list[TraySystem]) -> str | None:
-    """A one-line reason the request cannot have a plan, found without solving, or ``None``."""
+def feasibility(request: PlanRequest, models: list[TraySystem]) -> str | None:
+    """A one-line reason the request cannot have a plan, found without solving, or ``None``: on
+    some model the object has less than the required margin at rest (where the plan ends), or,
+    from a swinging ``start``, at the start whatever the first input
+    (:func:`~traydesign.planner.model.start_margin`)."""
+    r = request
     for m in models:
-        s = rest_margin(m, tray)
-        if not s >= margin:
-            where = "" if (m.obj.offset_x, m.obj.offset_y) == (system.obj.offset_x, system.obj.offset_y) else \
-                f" (object at offset {m.obj.offset_x:+.3f}, {m.obj.offset_y:+.3f} m)"
+        where = "" if (m.obj.offset_x, m.obj.offset_y) == (r.system.obj.offset_x, r.system.obj.offset_y) else \
+            f" (object at offset {m.obj.offset_x:+.3f}, {m.obj.offset_y:+.3f} m)"
+        s = rest_margin(m, r.tray)
+        if not s >= r.margin:
             what = "slides at rest" if s < 0 else "has less margin at rest than required"
-            return f"margin: the object {what}{where}: s* = {s:.4f} N < {margin:g} N (mu = {m.mu:g})"
+            return f"margin: the object {what}{where}: s* = {s:.4f} N < {r.margin:g} N (mu = {m.mu:g})"
+        if not r.start.at_rest and not (s := start_margin(m, r.start, r.direction, r.a_max)) >= r.margin:
+            what = "slides" if s < 0 else "has less margin than required"
+            return (f"start: the object {what} at the start{where} whatever the first input: s* <= {s:.4f} N "
+                    f"< {r.margin:g} N (mu = {m.mu:g})")
     return None

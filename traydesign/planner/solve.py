@@ -33,7 +33,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..params import TraySystem
-from .model import TrayKind, force_guess, simulate_model, static_friction_limit
+from .model import TrayKind, TrayStart, force_guess, simulate_model, static_friction_limit
 from .problem import REST_TOL, TransportNLP, banded, pyramid_margins, rest_residual, simulate_states
 from .request import MAX_NODES, PlanRequest
 
@@ -121,7 +121,7 @@ class Budget:
 @dataclass(frozen=True)
 class Move:
     """What every solve of one request shares: the tray, the move (``distance`` m along the unit
-    ``d``, world xy), its bounds, the required margin (N) and the budget."""
+    ``d``, world xy), its bounds, the required margin (N), the budget and the tray's start."""
 
     tray: TrayKind
     distance: float
@@ -131,6 +131,7 @@ class Move:
     v_max: float | None
     margin: float
     budget: Budget
+    start: TrayStart
 
 
 def seed_move(system: TraySystem, tray: TrayKind, distance: float, a_max: float, v_max: float | None, n: int,
@@ -174,12 +175,13 @@ def _solve(what: str, mv: Move, models: list[TraySystem], n: int, period: float 
         return {"T": T, "accel": np.asarray(accel, float), "states": []}, Attempt(what, n, T, OUT_OF_BUDGET, 0, 0.0, 0.0)
     t0, c0 = time.perf_counter(), time.process_time()
     prob = TransportNLP(models, mv.tray, mv.distance, mv.d, n, mv.a_max, mv.j_max, mv.v_max, period,
-                        {**IPOPT, "ipopt.max_iter": max_iter, **mv.budget.options(cap_s)}, relaxed_rest=relaxed_rest)
+                        {**IPOPT, "ipopt.max_iter": max_iter, **mv.budget.options(cap_s)}, relaxed_rest=relaxed_rest,
+                        start=mv.start)
     h = T / n
     d3 = np.array([mv.d[0], mv.d[1], 0.0])
     v = np.concatenate([[0.0], np.cumsum(accel) * h])
     static = mv.tray == TrayKind.STATIC
-    states = [None if static else simulate_model(m, accel, h, d3) for m in models]
+    states = [None if static else simulate_model(m, accel, h, d3, start=mv.start) for m in models]
     forces = [force_guess(m, mv.tray, z, v, accel, d3) for m, z in zip(models, states)]
     x0 = prob.initial_point(accel, T, states, forces, mv.margin)
     T_range = (0.25 * T, 4.0 * T) if period is None else (n * period, n * period)
@@ -201,7 +203,7 @@ def satisfied(m: TraySystem, nominal: TraySystem, mv: Move, accel: np.ndarray, h
     for model ``m``: the required margin at every evaluation point (the pyramid's LP) and the rest
     on arrival (its band if ``m`` is off the line of the move or ``relaxed_rest``, else to
     :data:`CHECK_TOL`)."""
-    zs = simulate_states(m, mv.tray, accel, h, mv.d)  # once, for both kinds of row
+    zs = simulate_states(m, mv.tray, accel, h, mv.d, mv.start)  # once, for both kinds of row
     if np.min(pyramid_margins(m, mv.tray, accel, h, mv.d, zs)) < mv.margin - CHECK_TOL:
         return False
     if zs is None:  # a static tray: no rest rows
@@ -255,7 +257,7 @@ def solve(request: PlanRequest, models: list[TraySystem], d: np.ndarray, n_free:
     with its object offset), along the unit ``d`` (world xy), starting on ``n_free`` intervals;
     ``request.seed_scale`` multiplies the seed input (1; a perturbation for reliability checks)."""
     r = request
-    mv = Move(r.tray, r.distance, d, r.a_max, r.j_max, r.v_max, r.margin, Budget(r.budget_s))
+    mv = Move(r.tray, r.distance, d, r.a_max, r.j_max, r.v_max, r.margin, Budget(r.budget_s), r.start)
     period, max_iter = r.period, r.max_iter
     accel0, T0 = seed_move(models[0], r.tray, r.distance, r.a_max, r.v_max, n_free, d, r.margin)
     accel0 = accel0 * r.seed_scale

@@ -22,7 +22,7 @@ from ..params import TraySystem, to_dict
 from .accept import ReplayCheck, check
 from .facets import solve as solve_facets
 from .files import PLAN_FORMAT, PivotInput
-from .model import (Solver, TrayKind, displaced, offset_models, planned_margins, simulate_model,
+from .model import (Solver, TrayKind, TrayStart, displaced, offset_models, planned_margins, simulate_model,
                     static_friction_limit, unit)
 from .request import MAX_NODES, PlanRequest, feasibility
 from .solve import OUT_OF_BUDGET, Attempt, solve as solve_blocks
@@ -85,7 +85,7 @@ class FastestPlan(PivotInput):
                 "status": self.status, "message": self.message, "solve_s": self.solve_s,
                 "iterations": self.iterations, "intervals": int(len(self.accel)), "interval_s": self.interval,
                 "accepted": self.accepted, "system": r.system.name, "solver": r.solver.value,
-                "notes": list(self.notes)}
+                "start": r.start.as_dict(), "notes": list(self.notes)}
 
     def to_json(self) -> dict[str, Any]:
         """The plan file's content (:mod:`traydesign.planner.files` reads it back)."""
@@ -116,7 +116,7 @@ def plan(request: PlanRequest) -> FastestPlan:
     d = unit(r.direction)
     offsets = offset_models(r.system, r.robust_offset, r.directions)
     models = [displaced(r.system, dx, dy) for dx, dy in offsets]
-    reason = feasibility(r.system, r.tray, r.margin, models)
+    reason = feasibility(r, models)
     if reason:
         raise ValueError(reason)
     t_start = time.perf_counter()
@@ -139,18 +139,19 @@ def plan(request: PlanRequest) -> FastestPlan:
         return replace(base, status=kind, message=why)
     n, h = len(out.accel), out.interval
     solved = replace(base, t_nodes=np.concatenate([np.arange(n) * h, np.arange(1, n + 1) * h]),
-                     s_planned=_planned_margins(models, r.tray, base.direction, out.accel, h))
+                     s_planned=_planned_margins(models, r.tray, base.direction, out.accel, h, r.start))
     return accept_plan(solved, models) if r.accept else solved
 
 
 def _planned_margins(models: list[TraySystem], tray: TrayKind, direction, accel: np.ndarray,
-                     h: float) -> np.ndarray:
-    """``s*`` (models, 2 n) of the contact SOCP at the plan's evaluation points on every model."""
+                     h: float, start: TrayStart) -> np.ndarray:
+    """``s*`` (models, 2 n) of the contact SOCP at the plan's evaluation points on every model,
+    each from ``start``."""
     d3 = np.array([*direction, 0.0])
     v = np.concatenate([[0.0], np.cumsum(accel) * h])
     rows = []
     for m in models:
-        zs = None if tray == TrayKind.STATIC else simulate_model(m, accel, h, d3)
+        zs = None if tray == TrayKind.STATIC else simulate_model(m, accel, h, d3, start=start)
         rows.append(planned_margins(m, tray, zs, v, accel, d3)[0])
     return np.array(rows)
 
@@ -160,7 +161,8 @@ def accept_plan(plan: FastestPlan, models: list[TraySystem] | None = None) -> Fa
     ``status`` 'rejected' if one lets the object slide or does not end at rest."""
     if models is None:
         models = [displaced(plan.request.system, dx, dy) for dx, dy in plan.offsets]
-    checks = tuple(check(m, plan.u_world, plan.interval, plan.request.tray) for m in models)
+    checks = tuple(check(m, plan.u_world, plan.interval, plan.request.tray, start=plan.request.start)
+                   for m in models)
     out = replace(plan, checks=checks)
     bad = next((c for c in checks if not c.ok), None)
     if plan.status == "optimal" and bad is not None:

@@ -19,13 +19,16 @@ from . import sections_paper as SP
 from .document import Context, Doc, Section, data_link, study_section, walk
 from .numbers import fmt_time
 from .render import Note, Para, Pre, Table
+from .runs import variant_slot
 
 #: the controller comparison
 SCOREBOARD = "controllers"
 #: the robot waiter's end-to-end demo
 WAITER = "waiter"
-#: the Monte Carlo robustness study
+#: the Monte Carlo robustness study, and its runs in the section's order: under the default
+#: uncertainty model, then under the design-point model (the study's ``REPORT_RUNS``)
 ROBUSTNESS = "robustness"
+ROBUSTNESS_RUNS = (ROBUSTNESS, variant_slot(ROBUSTNESS, "design-point"))
 TITLE = "traydesign report: the hanging-tray paper's simulations, reproduced"
 #: the paper, as the report cites it
 PAPER = ("A. Heins and A. P. Schoellig, \u201cRobotic Nonprehensile Object Transportation with a Hanging "
@@ -76,9 +79,10 @@ def build_section(doc: Doc, ctx: Context) -> None:
     doc.add(Para(f"Command: `traydesign report{' --quick' if ctx.quick else ''}` (traydesign {__version__}). "
                  "A study runs again only when its configuration, the package version or the code it depends on "
                  "changes; otherwise its stored result is reused, so the wall times below are those of the run "
-                 "that computed each result (for a Sec. VI study, both its runs: the exact and the paper-code "
-                 "sampling). Times depend on the machine and its load: they are all in this "
-                 "table (and in `data/build.json`, with when each result was computed); every other number of "
+                 "that computed each result (for a study run twice, both runs: a Sec. VI study under the exact and "
+                 "the paper-code sampling, the robustness study under both uncertainty models). Times depend on "
+                 "the machine and its load: they are all in this table (and in `data/build.json`, with when each "
+                 "result was computed); every other number of "
                  "the report is a deterministic result of the simulations."))
     rows, total, merged = [], 0.0, {}
     for n, run in ctx.all_runs().items():  # a study and its run under the paper's sampling: one row
@@ -145,7 +149,9 @@ SECTIONS: tuple[Section, ...] = (
     Section("The interactive robot waiter (Sec. V, VII-B)", WAITER,
             lambda doc, ctx: SC.sec_waiter(doc, ctx.result(WAITER), ctx.winner), study=WAITER,
             label="The interactive robot waiter"),
-    study_section(ROBUSTNESS, "Robustness under uncertainty (Monte Carlo)", robustness.section),
+    Section("Robustness under uncertainty (Monte Carlo)", ROBUSTNESS,
+            lambda doc, ctx: robustness.section(doc, [r for r in map(ctx.result, ROBUSTNESS_RUNS) if r is not None]),
+            study=ROBUSTNESS, shows=ROBUSTNESS_RUNS[1:]),
     OtherStudies("Other studies", "other", parts=(
         study_section("fastest-transport", "Fastest non-sliding transport: hanging vs static tray", SC.sec_fastest,
                       level=3),

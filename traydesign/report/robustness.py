@@ -1,25 +1,27 @@
 """The report's robustness section: failure probabilities with their intervals, task-time
 distributions and ``s_min`` against the parameter that drives it most (Monte Carlo study
-``robustness``)."""
+``robustness``), for each uncertainty model the study ran under, side by side (the built-in
+``hardware`` and ``design-point`` models of :mod:`traydesign.uncertainty`)."""
 
 from __future__ import annotations
 
-from typing import Any, Mapping
+from typing import Any, Mapping, Sequence
 
 import matplotlib.pyplot as plt
 import numpy as np
 
+from .. import uncertainty as unc
 from . import figures as F
 from .cache import CachedResult
-from .document import Doc, data_link
+from .document import Doc
 from .numbers import fmt
 from .render import Para, Table
-
 #: what each uncertain parameter is, with its unit (for axis labels and tables)
 PARAM_LABELS = {"mu": "friction coefficient μ", "noise_sigma": "measurement noise σ (m)",
                 "object_mass": "object mass (kg)", "object_height": "object height (m)",
                 "length_ratio": "rope length / nominal", "com_offset_x": "CoM offset x (m)",
-                "com_offset_y": "CoM offset y (m)", "latency_periods": "latency (control periods)",
+                "com_offset_y": "CoM offset y (m)", "com_offset_r": "CoM offset from the centre (m)",
+                "latency_periods": "latency (control periods)",
                 "swing_angle_deg": "initial swing (°)", "swing_direction_deg": "initial swing direction (°)",
                 "a_max": "acceleration limit a_max (m/s²)"}
 
@@ -30,82 +32,120 @@ def param_label(name: str) -> str:
 
 RATES = (("p_slide", "P(slide): s_min < 0", "o"), ("p_unsettled", "P(unsettled)", "s"),
          ("p_fail", "P(fail the pass rule)", "D"))
+def model_name(summary: Mapping[str, Any]) -> str:
+    """The built-in uncertainty model a run drew from (:func:`traydesign.uncertainty.name_of`), or
+    "a model file" for any other."""
+    return unc.name_of(dict(summary["uncertainty"])) or "a model file"
+
+
+def _range(d: Mapping[str, Any], unit: str = "") -> str:
+    lo, hi = unc.support(dict(d))
+    return fmt(lo, 3, unit) if lo == hi else f"{fmt(lo, 3)}–{fmt(hi, 3, unit)}"
+
+
+def model_ranges(summary: Mapping[str, Any]) -> str:
+    """The friction and acceleration-limit ranges of a run's model, as text."""
+    u = summary["uncertainty"]
+    return f"μ {_range(u['mu'])}, a_max {_range(u['a_max'], 'm/s²')}"
 
 
 def _cands(summary: Mapping[str, Any]) -> list[str]:
     return list(summary.get("candidates") or summary["results"])
 
 
+def _all_cands(results: Sequence[CachedResult]) -> list[str]:
+    """Every candidate of the runs, in the order they first appear."""
+    return list(dict.fromkeys(c for r in results for c in _cands(r.summary)))
+
+
+def _title(r: CachedResult) -> str:
+    return f"{model_name(r.summary)} ({model_ranges(r.summary)})"
+
+
 @F.styled
-def rates(summary: Mapping[str, Any], series: Mapping[str, np.ndarray]):
-    """Per candidate: P(slide), P(unsettled) and P(fail) with Wilson 95 % intervals."""
-    cands = _cands(summary)
-    fig, ax = plt.subplots(figsize=(7.5, 0.6 * len(cands) + 2.0))
-    for j, (key, label, marker) in enumerate(RATES):
-        y = np.arange(len(cands)) + (j - 1) * 0.22
-        p = np.array([summary["results"][c][key] for c in cands])
-        ci = np.array([summary["results"][c][key + "_ci95"] for c in cands])
-        err = [np.maximum(p - ci[:, 0], 0), np.maximum(ci[:, 1] - p, 0)]  # round-off never makes one negative
-        ax.errorbar(p, y, xerr=err, fmt=marker, capsize=3, label=label,
-                    color=F.EXTRA[j], markersize=5)
-    ax.set_yticks(range(len(cands)), cands)
-    ax.invert_yaxis()
-    ax.set_xlim(-0.02, 1.02)
-    ax.set_xlabel(f"probability over {summary['samples']} sampled situations (bars: Wilson 95 % interval)")
-    ax.set_title("Robustness: how often each controller lets the object slide or fails to settle")
-    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.22), ncol=3, frameon=False)
-    fig.tight_layout()
+def rates(results: Sequence[CachedResult]):
+    """Per candidate: P(slide), P(unsettled) and P(fail) with Wilson 95 % intervals, one panel per
+    run (uncertainty model)."""
+    cands = _all_cands(results)
+    fig, axes = plt.subplots(1, len(results), figsize=(4.6 * len(results) + 2.4, 0.6 * len(cands) + 2.4),
+                             squeeze=False, sharey=True, sharex=True)
+    top = max(hi for r in results for res in r.summary["results"].values() for k, _, _ in RATES
+              for hi in res[k + "_ci95"][1:])
+    for ax, r in zip(axes[0], results):
+        s = r.summary
+        for j, (key, label, marker) in enumerate(RATES):
+            rows = [(i, s["results"][c]) for i, c in enumerate(cands) if c in s["results"]]
+            y = np.array([i for i, _ in rows]) + (j - 1) * 0.22
+            p = np.array([res[key] for _, res in rows])
+            ci = np.array([res[key + "_ci95"] for _, res in rows])
+            err = [np.maximum(p - ci[:, 0], 0), np.maximum(ci[:, 1] - p, 0)]  # round-off never makes one negative
+            ax.errorbar(p, y, xerr=err, fmt=marker, capsize=3, label=label, color=F.EXTRA[j], markersize=5)
+        ax.set_xlabel(f"probability over {s['samples']} samples")
+        ax.set_title(_title(r), fontsize=9.5)
+    axes[0][0].set_xlim(-0.01, min(1.0, 1.15 * top) + 0.01)  # the largest upper bound sets the scale
+    axes[0][0].set_yticks(range(len(cands)), cands)
+    axes[0][0].invert_yaxis()
+    fig.suptitle("Robustness: how often each controller lets the object slide or fails to settle "
+                 "(bars: Wilson 95 % intervals)")
+    fig.legend(*axes[0][0].get_legend_handles_labels(), loc="lower center", ncol=3, frameon=False)
+    fig.tight_layout(rect=(0, 0.09, 1, 1))
     return fig
 
 
 @F.styled
-def task_times(summary: Mapping[str, Any], series: Mapping[str, np.ndarray]):
-    """Empirical CDF of the task time per candidate; unsettled samples never arrive, so a curve
-    tops out at 1 - P(unsettled)."""
-    cands = _cands(summary)
-    fig, ax = plt.subplots(figsize=(7.5, 4.2))
-    n = summary["samples"]
-    for c in cands:
-        t = np.sort(np.asarray(series[f"{c}__task_time"], float))
-        t = t[np.isfinite(t)]
-        if t.size:
-            ax.step(np.concatenate([[t[0]], t]), np.arange(t.size + 1) / n, where="post",
-                    color=F.color(c, tuple(sorted(cands))), label=f"{c} ({t.size}/{n} settled)")
-    ax.axhline(0.95, color=F.PALETTE["reference"], linestyle=":", linewidth=1.0, label="95 %")
-    end = (summary.get("task") or {}).get("duration_s")
-    if end:  # settling must hold for the last second of the run, so nothing settles after end - 1
-        F.vline(ax, end - 1.0, "latest possible task time (end of run - 1 s)", ":")
-        ax.set_xlim(0, end)
-    ax.set_ylim(0, 1.02)
-    ax.set_xlabel("task time: settled from (s)")
-    ax.set_ylabel("fraction of samples settled")
-    ax.set_title("Task-time distribution (empirical CDF; the rest never settled)")
-    ax.legend(loc="lower right")
-    fig.tight_layout()
+def task_times(results: Sequence[CachedResult]):
+    """Empirical CDF of the task time per candidate, one panel per run; unsettled samples never
+    arrive, so a curve tops out at 1 - P(unsettled)."""
+    cands = tuple(sorted(_all_cands(results)))
+    fig, axes = plt.subplots(1, len(results), figsize=(4.6 * len(results) + 1.6, 4.8), squeeze=False, sharey=True)
+    for ax, r in zip(axes[0], results):
+        s, n = r.summary, r.summary["samples"]
+        for c in _cands(s):
+            t = np.sort(np.asarray(r.series[f"{c}__task_time"], float))
+            t = t[np.isfinite(t)]
+            if t.size:
+                ax.step(np.concatenate([[t[0]], t]), np.arange(t.size + 1) / n, where="post",
+                        color=F.color(c, cands), label=c)
+        ax.axhline(0.95, color=F.PALETTE["reference"], linestyle=":", linewidth=1.0, label="95 %")
+        end = (s.get("task") or {}).get("duration_s")
+        if end:  # settling must hold for the last second of the run, so nothing settles after end - 1
+            F.vline(ax, end - 1.0, "latest possible task time (end of run - 1 s)", ":")
+            ax.set_xlim(0, end)
+        ax.set_ylim(0, 1.02)
+        ax.set_xlabel("task time: settled from (s)")
+        ax.set_title(_title(r), fontsize=9.5)
+    axes[0][0].set_ylabel("fraction of samples settled")
+    fig.suptitle("Task-time distribution (empirical CDF; the rest never settled)")
+    fig.legend(*axes[0][0].get_legend_handles_labels(), loc="lower center", ncol=3, frameon=False)
+    fig.tight_layout(rect=(0, 0.14, 1, 1))
     return fig
 
 
 @F.styled
-def s_min_vs_parameter(summary: Mapping[str, Any], series: Mapping[str, np.ndarray]):
-    """``s_min`` of every sample against each candidate's most influential parameter."""
-    cands = _cands(summary)
-    names = [str(x) for x in series["param_names"]]
-    P = np.asarray(series["params"], float)
-    fig, axes = plt.subplots(1, len(cands), figsize=(3.2 * len(cands) + 0.8, 3.4), squeeze=False, sharey=True)
-    for ax, c in zip(axes[0], cands):
-        par = summary["results"][c].get("most_influential")
-        s = np.asarray(series[f"{c}__s_min"], float)
-        if par is None:
-            ax.text(0.5, 0.5, "no varying parameter", ha="center", transform=ax.transAxes)
-            continue
-        rho = summary["sensitivity"][c][par]
-        ax.scatter(P[:, names.index(par)], np.where(np.isfinite(s), s, np.nan), s=9,
-                   color=F.color(c, tuple(sorted(cands))), alpha=0.75)
-        F.zero(ax)
-        ax.set_xlabel(param_label(par))
-        ax.set_title(f"{c}: Spearman ρ = {rho:+.2f}", fontsize=9.5)
-    axes[0][0].set_ylabel("s_min (N)")
-    fig.suptitle("Friction margin against the most influential uncertain parameter")
+def s_min_vs_parameter(results: Sequence[CachedResult]):
+    """``s_min`` of every sample against each candidate's most influential parameter: one row per
+    run, one column per candidate."""
+    cands = _all_cands(results)
+    fig, axes = plt.subplots(len(results), len(cands), figsize=(3.2 * len(cands) + 0.8, 3.4 * len(results)),
+                             squeeze=False)
+    for row, r in zip(axes, results):
+        s, series = r.summary, r.series
+        names = [str(x) for x in series["param_names"]]
+        P = np.asarray(series["params"], float)
+        for ax, c in zip(row, cands):
+            par = s["results"][c].get("most_influential") if c in s["results"] else None
+            if par is None:
+                ax.text(0.5, 0.5, "no varying parameter", ha="center", transform=ax.transAxes)
+                continue
+            sm = np.asarray(series[f"{c}__s_min"], float)
+            rho = s["sensitivity"][c][par]
+            ax.scatter(P[:, names.index(par)], np.where(np.isfinite(sm), sm, np.nan), s=9,
+                       color=F.color(c, tuple(sorted(cands))), alpha=0.75)
+            F.zero(ax)
+            ax.set_xlabel(param_label(par))
+            ax.set_title(f"{c}, {model_name(s)}: ρ = {rho:+.2f}", fontsize=9.5)
+        row[0].set_ylabel("s_min (N)")
+    fig.suptitle("Friction margin against the most influential uncertain parameter (Spearman ρ)")
     fig.tight_layout()
     return fig
 
@@ -134,48 +174,77 @@ def ties(summary: Mapping[str, Any], series: Mapping[str, np.ndarray]) -> str:
     return " ".join(out)
 
 
-def section(doc: Doc, r: CachedResult) -> None:
-    """Figures and the summary table of the ``robustness`` study into ``doc``."""
-    s = r.summary
-    task = s.get("task", {})
-    doc.add(Para(f"{s['samples']} situations drawn from the uncertainty model (seed {s['seed']}), the same for every "
-                 f"candidate; each runs the scoreboard's transport task ({fmt(task.get('distance_m'), 3, 'm')}, "
-                 f"hardware-like 25 Hz loop, {fmt(task.get('duration_s'), 3, 's')} simulated) on the full "
-                 "tray-object simulator. The controllers are designed for the nominal system; every sampled value "
-                 "is unknown to them. Intervals: Wilson 95 %. Sensitivity: Spearman rank correlation of s_min, "
-                 "and of the failure indicator, with each parameter. More samples: "
-                 "`traydesign study robustness --samples 2000`, locally or on a Dask cluster "
-                 "(`--executor dask`)."))
-    doc.figure(lambda: rates(s, r.series), "robustness_rates",
+def _interval(res: Mapping[str, Any], key: str) -> str:
+    lo, hi = res[key + "_ci95"]
+    return f"{res[key]:.3f} [{lo:.3f}, {hi:.3f}]"
+
+
+def _influence(s: Mapping[str, Any], c: str) -> str:
+    res, out = s["results"][c], []
+    for key, tab in (("most_influential", "sensitivity"), ("most_influential_fail", "sensitivity_fail")):
+        mi = res.get(key)
+        out.append("–" if mi is None else f"{param_label(mi).split(' (')[0]} (ρ = {s[tab][c][mi]:+.2f})")
+    return "; ".join(out)
+
+
+def data_file(r: CachedResult) -> str:
+    """The report's data file of a run (``data/<run>.json``), which ``--from-sample`` reads."""
+    return f"data/{r.name}.json"
+
+
+def section(doc: Doc, results: Sequence[CachedResult]) -> None:
+    """Figures and tables of the ``robustness`` study's ``results`` (one per uncertainty model,
+    the default model's first) into ``doc``, side by side."""
+    first = results[0].summary
+    task = first.get("task", {})
+    models = "; ".join(f"**{model_name(r.summary)}**: {model_ranges(r.summary)}"
+                       + (f", {unc.ABOUT[model_name(r.summary)]}" if model_name(r.summary) in unc.ABOUT else "")
+                       + f" ({r.summary['samples']} samples, seed {r.summary['seed']})" for r in results)
+    doc.add(Para(f"The study runs under {len(results)} uncertainty model{'s' if len(results) > 1 else ''}: "
+                 f"{models}. The sampled situations are the same for every candidate; each runs the scoreboard's "
+                 f"transport task ({fmt(task.get('distance_m'), 3, 'm')}, hardware-like 25 Hz loop, "
+                 f"{fmt(task.get('duration_s'), 3, 's')} simulated) on the full tray-object simulator. The "
+                 "controllers are designed for the nominal system (μ = 0.1); every sampled value is unknown to "
+                 "them. Intervals: Wilson 95 %. Sensitivity: Spearman rank correlation of s_min, and of the failure "
+                 "indicator, with each parameter. More samples: `traydesign study robustness --uncertainty "
+                 "design-point --samples 2000`, locally or on a Dask cluster (`--executor dask`)."))
+    doc.figure(lambda: rates(results), "robustness_rates",
                "P(slide), P(unsettled) and P(fail) per candidate with Wilson 95 % intervals",
                "Fraction of the sampled situations in which the object slides (s_min < 0), the tray never settles "
-               "by the scoreboard's rule, or the run fails the pass rule (either, or final error >= 1 cm).")
-    doc.figure(lambda: task_times(s, r.series), "robustness_task_times", "Task-time distributions",
+               "by the scoreboard's rule, or the run fails the pass rule (either, or final error >= 1 cm); one "
+               "panel per uncertainty model.")
+    doc.figure(lambda: task_times(results), "robustness_task_times", "Task-time distributions",
                "Empirical CDF of the task time (settled from) over the samples; a curve ends at the fraction "
-               "that settled.")
-    doc.figure(lambda: s_min_vs_parameter(s, r.series), "robustness_sensitivity",
+               "that settled; one panel per uncertainty model.")
+    doc.figure(lambda: s_min_vs_parameter(results), "robustness_sensitivity",
                "s_min against the most influential parameter",
                "Each dot is one sample; the parameter is the one whose rank correlation with s_min is largest "
-               "in magnitude for that candidate.")
+               "in magnitude for that candidate under that model (one row per model).")
     rows = []
-    for c in _cands(s):
-        res = s["results"][c]
-
-        def pc(key):
-            lo, hi = res[key + "_ci95"]
-            return f"{res[key]:.3f} [{lo:.3f}, {hi:.3f}]"
-
-        t = res["task_time_s"]
-        infl = []
-        for key, tab in (("most_influential", "sensitivity"), ("most_influential_fail", "sensitivity_fail")):
-            mi = res.get(key)
-            infl.append("–" if mi is None else f"{param_label(mi).split(' (')[0]} (ρ = {s[tab][c][mi]:+.2f})")
-        rows.append([c, pc("p_slide"), pc("p_unsettled"), pc("p_fail"), fmt(t["p50"], 3, "s"), fmt(t["p95"], 3, "s"),
-                     fmt(1e3 * res["final_error_m"]["p95"], 3, "mm"), "; ".join(infl)])
-    doc.add(Table(["candidate", "P(slide) [95 %]", "P(unsettled) [95 %]", "P(fail) [95 %]", "task time p50",
-                   "task time p95", "final error p95", "drives s_min most; failing most"], rows,
-                  caption="Monte Carlo robustness per candidate (a '–' percentile falls on an unsettled sample)"))
-    tie = ties(s, r.series)
-    if tie:
-        doc.add(Para(tie))
-    doc.add(data_link(r.name))
+    for c in _all_cands(results):
+        for r in results:
+            s = r.summary
+            if c not in s["results"]:
+                continue
+            res = s["results"][c]
+            t = res["task_time_s"]
+            rows.append([c, model_name(s), _interval(res, "p_slide"), _interval(res, "p_unsettled"),
+                         _interval(res, "p_fail"), fmt(t["p50"], 3, "s"), fmt(t["p95"], 3, "s"),
+                         fmt(1e3 * res["final_error_m"]["p95"], 3, "mm"), _influence(s, c)])
+    doc.add(Table(["candidate", "uncertainty", "P(slide) [95 %]", "P(unsettled) [95 %]", "P(fail) [95 %]",
+                   "task time p50", "task time p95", "final error p95", "drives s_min most; failing most"], rows,
+                  caption="Monte Carlo robustness per candidate under each uncertainty model (a '–' percentile "
+                          "falls on an unsettled sample)"))
+    worst = [[c, model_name(r.summary), ", ".join(f"{w['index']} ({fmt(w['s_min'], 3, 'N')})"
+                                                 for w in r.summary["results"][c]["worst_samples"])]
+             for c in _all_cands(results) for r in results if c in r.summary["results"]]
+    doc.add(Table(["candidate", "uncertainty", "worst samples: index (s_min)"], worst,
+                  caption="The samples with the lowest friction margin ('–': no contact solve succeeded)"))
+    doc.add(Para("Any sample I runs again alone, with the same numbers as in the study: "
+                 + "; ".join(f"`traydesign simulate --from-sample {data_file(r)} --sample I` ({model_name(r.summary)})"
+                             for r in results) + "."))
+    for r in results:
+        tie = ties(r.summary, r.series)
+        if tie:
+            doc.add(Para(f"Under {model_name(r.summary)}: {tie}"))
+    doc.add(Para("Numbers: " + ", ".join(f"`{data_file(r)}` ({model_name(r.summary)})" for r in results) + "."))

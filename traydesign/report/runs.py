@@ -37,17 +37,26 @@ class StudyRun:
     cached: bool = False
 
 
+def variant_slot(name: str, variant: str) -> str:
+    """Name of a study's run ``variant`` (its data file, cache folder, build row): ``NAME.VARIANT``."""
+    return f"{name}.{variant}"
+
+
 def obtain(name: str, mod: ModuleType, cache: StudyCache, quick: bool, force: bool, jobs: int | None,
            progress: bool | None, log: Callable[[str], None],
-           conventions: str | None = None) -> tuple[CachedResult, bool]:
+           conventions: str | None = None, variant: str | None = None) -> tuple[CachedResult, bool]:
     """The study's result from the cache, or run it (via :func:`traydesign.study.run_study`) and
     store it.  Returns ``(result, cached)``.  ``conventions`` (a paper study's sampling, see
     :mod:`traydesign.conventions`) changes the config and so the key; results other than exact are
-    kept in their own cache folder ``NAME.CONVENTIONS``, pruned separately."""
-    cfg = study_mod.configure(mod, quick, conventions)
+    kept in their own cache folder ``NAME.CONVENTIONS``, pruned separately.  ``variant``: one of the
+    study's ``REPORT_RUNS`` (name -> options of its ``config``), kept as ``NAME.VARIANT`` the same way."""
+    if variant is None:
+        cfg = study_mod.configure(mod, quick, conventions)
+    else:
+        cfg = mod.config(quick, **mod.REPORT_RUNS[variant])
     key = cache_key(name, cfg, __version__, code_hash(mod))
     conv = cfg.get("conventions", "exact")
-    slot = name if conv == "exact" else f"{name}.{conv}"
+    slot = variant_slot(name, variant) if variant is not None else (name if conv == "exact" else f"{name}.{conv}")
     if not force:
         hit = cache.load(slot, key)
         if hit is not None:
@@ -67,8 +76,9 @@ def obtain(name: str, mod: ModuleType, cache: StudyCache, quick: bool, force: bo
 
 def obtain_all(order: list[str], available: dict[str, ModuleType], cache: StudyCache, quick: bool, force: bool,
                jobs: int | None, progress: bool | None, log: Callable[[str], None]) -> dict[str, StudyRun]:
-    """Every study of ``order`` (name -> run, in that order); a name no module defines is a run
-    without result."""
+    """Every study of ``order`` (name -> run, in that order), each followed by its module's
+    ``REPORT_RUNS`` (the same study under other options, as ``NAME.VARIANT``); a name no module
+    defines is a run without result."""
     runs: dict[str, StudyRun] = {}
     for name in order:
         mod = available.get(name)
@@ -78,6 +88,10 @@ def obtain_all(order: list[str], available: dict[str, ModuleType], cache: StudyC
             continue
         res, cached = obtain(name, mod, cache, quick, force, jobs, progress, log)
         runs[name] = StudyRun(name, getattr(mod, "TITLE", name), res, cached)
+        for v in getattr(mod, "REPORT_RUNS", {}):
+            res, cached = obtain(name, mod, cache, quick, force, jobs, progress, log, variant=v)
+            runs[variant_slot(name, v)] = StudyRun(variant_slot(name, v), f"{getattr(mod, 'TITLE', name)} ({v})",
+                                                   res, cached)
     return runs
 
 

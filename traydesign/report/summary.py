@@ -6,7 +6,8 @@ sections read it from and the path of keys inside that file.  The report writes 
 
 * the deployed controller is the scoreboard's winner, with the study's own rule; its nominal and
   worst ratio of task time to the minimum-time bound; its Monte Carlo P(slide) and P(fail) with
-  their Wilson 95 % intervals; the runner-up (the study's rule applied without the winner) and
+  their Wilson 95 % intervals under each uncertainty model the robustness study ran (``hardware``
+  and ``design-point``); the runner-up (the study's rule applied without the winner) and
   what separates the two; the command that generates it as C and the measured step time;
 * the paper verdict counts the claims of Sec. VI and VII-A together.
 """
@@ -16,6 +17,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, Mapping, Sequence
 
+from ..uncertainty import ABOUT, name_of
 from .claims import PAPER_CLAIM_STUDIES, SECTION_OF
 from .numbers import fmt, fmt_time
 
@@ -81,6 +83,35 @@ def runner_up(board_module: Any, summary: Mapping[str, Any]) -> tuple[str | None
     return second, why
 
 
+#: the robustness study's data file; its runs under further uncertainty models are ``ROBUSTNESS.<model>``
+ROBUSTNESS = "robustness"
+
+
+def robustness_runs(data: Mapping[str, Mapping[str, Any]]) -> list[str]:
+    """The data files of the robustness study's runs: the default one first, then the others by name."""
+    return sorted((n for n in data if n == ROBUSTNESS or n.startswith(ROBUSTNESS + ".")),
+                  key=lambda n: (n != ROBUSTNESS, n))
+
+
+def _robustness(facts: list[Fact], data: Mapping[str, Mapping[str, Any]], runs: Sequence[str], win: str) -> str:
+    """The winner's P(slide) and P(fail) under each uncertainty model the robustness study ran."""
+    parts = []
+    for n in runs:
+        rob = data[n]
+        if win not in (rob.get("results") or {}):
+            continue
+        model = name_of(dict(rob.get("uncertainty") or {})) or n
+        got = {key: _fact(facts, f"{key}[{model}]", rob, n, "results", win, key)
+               for key in ("p_slide", "p_slide_ci95", "p_fail", "p_fail_ci95")}
+        samples = _fact(facts, f"samples[{model}]", rob, n, "samples")
+        about = f": {ABOUT[model]}" if model in ABOUT else ""
+        parts.append(f"P(slide) = {_interval(got['p_slide'], got['p_slide_ci95'])} and P(fail) = "
+                     f"{_interval(got['p_fail'], got['p_fail_ci95'])} under the `{model}` uncertainty model "
+                     f"({samples} sampled situations{about})")
+    return (f"Under uncertainty (Monte Carlo), `{win}` has " + "; ".join(parts)
+            + ". Fail: slid, never settled, or ended 1 cm or more from the target.")
+
+
 @dataclass(frozen=True)
 class Summary:
     """The summary's paragraphs (Markdown subset of :mod:`.render`) and its facts."""
@@ -130,16 +161,9 @@ def build_summary(data: Mapping[str, Mapping[str, Any]], build: Mapping[str, Any
             txt += (f"; its worst over the {len(scens)} scenarios is {fmt(worst, 3)} (`{ws}`)"
                     + ("" if len(fin) == len(ratios) else f", {len(ratios) - len(fin)} scenarios never settled"))
         deploy.append(txt + ".")
-        rob = data.get("robustness")
-        if rob and win in (rob.get("results") or {}):
-            ps = _fact(facts, "p_slide", rob, "robustness", "results", win, "p_slide")
-            ps_ci = _fact(facts, "p_slide_ci95", rob, "robustness", "results", win, "p_slide_ci95")
-            pf = _fact(facts, "p_fail", rob, "robustness", "results", win, "p_fail")
-            pf_ci = _fact(facts, "p_fail_ci95", rob, "robustness", "results", win, "p_fail_ci95")
-            n = _fact(facts, "samples", rob, "robustness", "samples")
-            deploy.append(f"Under uncertainty (Monte Carlo, {n} sampled situations): P(slide) = "
-                          f"{_interval(ps, ps_ci)}, P(fail) = {_interval(pf, pf_ci)} (fail: slid, never settled, or "
-                          "ended 1 cm or more from the target).")
+        rob = robustness_runs(data)
+        if any(win in (data[n].get("results") or {}) for n in rob):
+            deploy.append(_robustness(facts, data, rob, win))
         elif rob:
             deploy.append(f"The Monte Carlo robustness study does not include `{win}`.")
         second, why = runner_up(board_module, board)

@@ -5,6 +5,7 @@ on equal terms, and the rules that judge them.
   (:class:`ControllerModel`), the typed candidates (a :class:`Move` and a :class:`Stabilizer`;
   :meth:`Candidate.parse` reads a name such as ``ruckig-zv+mpc``) and :func:`build`;
 * :mod:`.loop` -- the ideal and the hardware-like loop around a candidate (:func:`wrap_loop`);
+* :mod:`.replan` -- a planned move that re-plans its rest from the measured state while it runs;
 * :mod:`.plans` -- the planned moves a board needs, solved by the planners and handed to
   :func:`build` (:func:`plan_request`, :func:`solve_plan`);
 * :mod:`.scenarios` -- the scenarios as data (:data:`KINDS`, :func:`scenario`);
@@ -14,8 +15,8 @@ on equal terms, and the rules that judge them.
 Layer: above the planners (the plans step calls them), below the studies and the report.
 """
 
-from .candidates import (CANDIDATES, FASTEST_CANDIDATES, FASTEST_ROBUST_OFFSET, FIELD, NAMES, Candidate,
-                         ControllerModel, Move, MoveKind, Stabilizer, StabilizerKind, Task, build)
+from .candidates import (CANDIDATES, FASTEST_ROBUST_OFFSET, FIELD, NAMES, REPLAN_CANDIDATES,
+                         Candidate, ControllerModel, Move, MoveKind, Stabilizer, StabilizerKind, Task, build)
 from .loop import NOISE_STD, Loop, Timed, hardware_estimator, wrap_loop
 from .plans import (FastestRequest, MinTimeRequest, MoveRequest, NoPlan, board_requests, build_solving_plan, plan_from,
                     plan_request, solve_candidate_plan, solve_plan)
@@ -23,7 +24,8 @@ from .rules import (RULE, SETTLE_HOLD, SETTLE_POSITION, SETTLE_SPEED, infeasible
                     pick_winner, qualifies, settle_time)
 from .scenarios import KIND_NAMES, KINDS, Scenario, ScenarioKind, calibrated_start, scenario, scenario_kind, scenario_name
 
-__all__ = ["CANDIDATES", "FASTEST_CANDIDATES", "FASTEST_ROBUST_OFFSET", "FIELD", "KINDS", "KIND_NAMES", "NAMES",
+__all__ = ["CANDIDATES", "FASTEST_ROBUST_OFFSET", "FIELD", "KINDS", "KIND_NAMES", "NAMES",
+           "REPLAN_CANDIDATES",
            "NOISE_STD", "RULE", "SETTLE_HOLD", "SETTLE_POSITION", "SETTLE_SPEED", "Candidate", "ControllerModel",
            "FastestRequest", "Loop", "MinTimeRequest", "Move", "MoveKind", "MoveRequest", "NoPlan", "Scenario",
            "ScenarioKind", "Stabilizer", "StabilizerKind", "Task", "Timed", "board_requests", "build", "build_solving_plan",

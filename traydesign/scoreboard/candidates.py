@@ -15,13 +15,19 @@ Moves (:class:`MoveKind`):
 * ``scurve`` (``ruckig-scurve``)  the period-matched S-curve (move averaged over one period);
 * ``mintime``                     the minimum-time move planned on the candidate's model on the
   control grid (IPOPT on the spherical pendulum of the believed length, same v/a/j limits,
-  tray at rest on arrival, assuming it starts at rest);
+  tray at rest on arrival) from the tray's measured state at the start;
 * ``fastest``                     the fastest move that keeps the friction margin on the
   believed tray and on the object displaced by :data:`FASTEST_ROBUST_OFFSET` ahead and behind
-  (contact forces in the OCP, on the control grid, same v/a/j limits).
+  (contact forces in the OCP, on the control grid, same v/a/j limits), from the measured start;
+* ``mintime-replan``, ``fastest-replan``  the same plans, re-planned while they run: every few
+  periods the rest of the move is solved again from the measured state
+  (:class:`~traydesign.scoreboard.replan.Replanning`, the shrinking horizon of
+  :mod:`traydesign.planner.replan` on the believed length; a re-plan that misses its deadline
+  leaves the plan in force).
 
-The two planned moves are solved by the planners (:mod:`traydesign.scoreboard.plans`) and handed
-to :func:`build` as ``plan``; the others are made here.
+The two planned moves are solved by the planners (:mod:`traydesign.scoreboard.plans`) from the
+start the belief carries (:attr:`ControllerModel.start`) and handed to :func:`build` as
+``plan``; the others are made here and do not look at the start.
 
 Stabilizers (:class:`StabilizerKind`): ``lqr`` the paper's integral LQR, ``lqr-noint`` the LQR
 without the integral, ``mpc`` the constrained linear MPC with this project's tuned weights
@@ -50,6 +56,7 @@ from ..controllers.mpc import (FAST_WEIGHTS, TUNED_SLACK_WEIGHT, LinearMPC, MPCC
                                shear_model)
 from ..controllers.shaping import Feedforward, GridMove, MotionLimits, make_move, swing_period
 from ..params import GRAVITY, TraySystem
+from ..planner.model import REST, TrayStart
 
 #: CoM offset (m) the ``fastest`` plans are robust to (the object ahead and behind its place)
 FASTEST_ROBUST_OFFSET = 0.05
@@ -93,15 +100,20 @@ class ControllerModel:
     ``tray_rest_xy`` (m, world frame): the tray centre's horizontal offset from the pivot
     measured with the tray hanging at rest before the task, which the stabilizers take as their
     rest (:class:`~traydesign.controllers.measurement.RestOffset`; nonzero when the object sits
-    off the centre)."""
+    off the centre); and ``start``, the tray's state at the task's start as the loop measured it
+    (:class:`~traydesign.planner.model.TrayStart`, relative to that rest), from which the planned
+    moves are planned (the others ignore it)."""
 
     system: TraySystem
     length_scale: float = 1.0
     tray_rest_xy: tuple[float, float] = (0.0, 0.0)
+    start: TrayStart = REST
 
     def __post_init__(self):
         if not (math.isfinite(self.length_scale) and self.length_scale > 0):
             raise ValueError(f"length_scale must be positive, got {self.length_scale}")
+        if not isinstance(self.start, TrayStart):
+            raise ValueError(f"start must be a TrayStart, got {self.start!r}")
         object.__setattr__(self, "tray_rest_xy", rest_offset("tray_rest_xy", self.tray_rest_xy))
 
     @property
@@ -147,9 +159,15 @@ class StabilizerKind(Enum):
 
 @dataclass(frozen=True)
 class Move:
-    """A candidate's move of one :class:`MoveKind`."""
+    """A candidate's move of one :class:`MoveKind`; a planned one re-planned while it runs if
+    ``replan``."""
 
     kind: MoveKind
+    replan: bool = False
+
+    def __post_init__(self):
+        if self.replan and not self.planned:
+            raise ValueError(f"move: only a planned move re-plans, not {self.kind.value!r}")
 
     @property
     def planned(self) -> bool:
@@ -158,9 +176,10 @@ class Move:
 
     @property
     def name(self) -> str:
-        """Its part of a candidate's name: ``ruckig``, ``ruckig-zv``, ..., ``mintime``, ``fastest``."""
+        """Its part of a candidate's name: ``ruckig``, ``ruckig-zv``, ..., ``mintime``, ``fastest``,
+        ``mintime-replan``, ``fastest-replan``."""
         if self.planned:
-            return self.kind.value
+            return self.kind.value + ("-replan" if self.replan else "")
         return "ruckig" if self.kind is MoveKind.PLAIN else f"ruckig-{self.kind.value}"
 
     def make(self, task: Task, model: ControllerModel, plan: GridMove | None = None):
@@ -252,8 +271,9 @@ class Candidate:
         return found
 
 
-def _field(*pairs: tuple[MoveKind, StabilizerKind | None]) -> tuple[Candidate, ...]:
-    return tuple(Candidate(Move(m), None if s is None else Stabilizer(s)) for m, s in pairs)
+def _field(*pairs: tuple[MoveKind | Move, StabilizerKind | None]) -> tuple[Candidate, ...]:
+    return tuple(Candidate(m if isinstance(m, Move) else Move(m), None if s is None else Stabilizer(s))
+                 for m, s in pairs)
 
 
 _M, _S = MoveKind, StabilizerKind
@@ -263,13 +283,14 @@ FIELD: tuple[Candidate, ...] = _field(
     (_M.PLAIN, None), (_M.ZV, None), (_M.ZVD, None), (_M.SCURVE, None),
     (_M.ZV, _S.LQR), (_M.ZVD, _S.LQR), (_M.ZV, _S.MPC),
     (_M.MINTIME, None), (_M.MINTIME, _S.LQR), (_M.MINTIME, _S.MPC),
-    (_M.FASTEST, _S.MPC))
+    (_M.FASTEST, _S.MPC), (Move(_M.MINTIME, replan=True), _S.MPC), (Move(_M.FASTEST, replan=True), _S.MPC))
 _BY_NAME = {c.name: c for c in FIELD}
 NAMES = tuple(_BY_NAME)  #: every candidate's name
-#: the scoreboard's default field; the ``fastest`` family is opt-in (``traydesign study controllers
-#: --opt-in fastest+mpc``): each of its plans is a robust contact-force OCP of 0.5-3 min
-CANDIDATES = tuple(c.name for c in FIELD if c.move.kind is not MoveKind.FASTEST)
-FASTEST_CANDIDATES = tuple(c.name for c in FIELD if c.move.kind is MoveKind.FASTEST)
+#: the candidates a scoreboard or a Monte Carlo may run (the ``fastest`` family among them: each of
+#: its plans is a robust contact-force OCP of 20-90 s here, solved once per belief, start and distance)
+CANDIDATES = NAMES
+#: the re-planning candidates (a re-planner of each plan is built for every run, 1-2 s)
+REPLAN_CANDIDATES = tuple(c.name for c in FIELD if c.move.replan)
 
 
 def build(candidate: Candidate, task: Task, model: ControllerModel, mpc_options: dict | None = None, *,
@@ -281,15 +302,28 @@ def build(candidate: Candidate, task: Task, model: ControllerModel, mpc_options:
 
     Returns ``(controller, info)`` with ``info``: ``move`` (kind), ``t_arrival`` (s, end of
     the move on the control grid), ``stabilizer`` (name or ``None``), ``period`` (the believed
-    swing period, s) and ``length`` (the believed model length, m).
+    swing period, s) and ``length`` (the believed model length, m); for a re-planning move also
+    ``replanning``, its :class:`~traydesign.scoreboard.replan.Replanning` (whose log a run fills).
     """
     if not isinstance(candidate, Candidate):
         raise TypeError(f"candidate: expected a Candidate (Candidate.parse(name)), got {candidate!r}")
     P = task.control_period
-    ff = Feedforward(candidate.move.make(task, model, plan), P, name=candidate.move.name)
+    move = candidate.move.make(task, model, plan)
+    if candidate.move.replan:
+        from ..planner.replan import ShrinkingHorizon
+        from .replan import REPLAN, Replanning
+
+        lim = task.limits
+        replanner = ShrinkingHorizon(model.length, task.distance, P, len(move.accel), lim.a_max, lim.v_max, lim.j_max,
+                                     REPLAN)
+        ff = Replanning(move, replanner, P, model.tray_rest_xy, name=candidate.move.name)
+    else:
+        ff = Feedforward(move, P, name=candidate.move.name)
     stab = candidate.stabilizer
     info = {"move": candidate.move.kind.value, "t_arrival": ff.duration, "stabilizer": None if stab is None else stab.name,
             "period": model.period, "length": model.length}
+    if candidate.move.replan:
+        info["replanning"] = ff
     if stab is None:
         return ff, info
     ctrl = Schedule([(0.0, ff), (ff.duration, stab.make(task, model, mpc_options))])

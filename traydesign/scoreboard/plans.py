@@ -13,36 +13,44 @@ from __future__ import annotations
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 
+import numpy as np
+
 from ..controllers.base import Controller
 from ..controllers.shaping import GridMove, MotionLimits
 from ..params import TraySystem
+from ..planner.model import REST, TrayStart
 from .candidates import FASTEST_ROBUST_OFFSET, Candidate, ControllerModel, MoveKind, Task, build
 
 
 @dataclass(frozen=True)
 class MinTimeRequest:
-    """The minimum-time rest-to-rest move of ``distance`` (m, +x) on the control grid of
-    ``control_period`` (s) under ``limits`` (v, a and the jerk bound) for the spherical pendulum
-    of ``length`` (m: the belief's :attr:`~.candidates.ControllerModel.length`), tray at rest on
-    arrival.  The planner checks the numbers (:func:`traydesign.planner.bounds.planned_transport`)."""
+    """The minimum-time move of ``distance`` (m, +x) on the control grid of ``control_period``
+    (s) under ``limits`` (v, a and the jerk bound) for the spherical pendulum of ``length`` (m:
+    the belief's :attr:`~.candidates.ControllerModel.length`), from the pendulum's direction
+    ``delta0`` and its rate ``delta_dot0`` (world frame; hanging still by default) with the pivot
+    at rest, to the tray at rest on arrival.  The planner checks the numbers
+    (:func:`traydesign.planner.bounds.planned_transport`)."""
 
     distance: float
     limits: MotionLimits
     length: float
     control_period: float
+    delta0: tuple[float, float, float] = (0.0, 0.0, -1.0)
+    delta_dot0: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
 
 @dataclass(frozen=True)
 class FastestRequest:
     """The fastest move of ``distance`` (m, +x) on the control grid of ``control_period`` (s)
     under ``limits`` that keeps the friction margin on the believed ``system`` and on the object
-    displaced by ``robust_offset`` (m) ahead and behind its place."""
+    displaced by ``robust_offset`` (m) ahead and behind its place, from ``start``."""
 
     system: TraySystem
     distance: float
     limits: MotionLimits
     control_period: float
     robust_offset: float = FASTEST_ROBUST_OFFSET
+    start: TrayStart = REST
 
 
 MoveRequest = MinTimeRequest | FastestRequest
@@ -59,12 +67,19 @@ class NoPlan:
 def plan_request(candidate: Candidate, task: Task, model: ControllerModel) -> MoveRequest | None:
     """The plan ``candidate`` needs for ``task`` under the belief ``model`` (``None``: its move
     is not planned).  The minimum-time move is planned at the believed length, the robust one
-    on the believed system (:attr:`~.candidates.ControllerModel.believed_system`)."""
+    on the believed system (:attr:`~.candidates.ControllerModel.believed_system`), both from the
+    measured start (:attr:`~.candidates.ControllerModel.start`; the minimum-time one from the
+    direction of the believed tray's centre of mass at that start, and its rate)."""
     kind = candidate.move.kind
+    start = model.start
     if kind is MoveKind.MINTIME:
-        return MinTimeRequest(task.distance, task.limits, model.length, task.control_period)
+        if start.at_rest:
+            return MinTimeRequest(task.distance, task.limits, model.length, task.control_period)
+        delta, rate = start.com_direction(model.believed_system)
+        return MinTimeRequest(task.distance, task.limits, model.length, task.control_period,
+                              tuple(float(v) for v in delta), tuple(float(v) for v in rate))
     if kind is MoveKind.FASTEST:
-        return FastestRequest(model.believed_system, task.distance, task.limits, task.control_period)
+        return FastestRequest(model.believed_system, task.distance, task.limits, task.control_period, start=start)
     return None
 
 
@@ -87,7 +102,8 @@ def solve_plan(request: MoveRequest) -> GridMove | NoPlan:
         from ..planner.bounds import planned_transport
 
         lim = request.limits
-        res = planned_transport(request.length, request.distance, request.control_period, lim.a_max, lim.v_max, lim.j_max)
+        res = planned_transport(request.length, request.distance, request.control_period, lim.a_max, lim.v_max,
+                                lim.j_max, delta0=np.array(request.delta0), delta_dot0=np.array(request.delta_dot0))
         if not res.success:
             raise ValueError(f"distance: no minimum-time plan for {request.distance} m ({res.status})")
         return GridMove(res.u[:, 0], request.control_period)
@@ -96,7 +112,7 @@ def solve_plan(request: MoveRequest) -> GridMove | NoPlan:
 
         try:
             return solve_grid_move(request.system, request.distance, request.limits, request.control_period,
-                                   request.robust_offset)
+                                   request.robust_offset, start=request.start)
         except ValueError as exc:
             return NoPlan(str(exc))
     raise ValueError(f"plan: not a plan request: {request!r}")

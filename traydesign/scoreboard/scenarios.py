@@ -6,7 +6,8 @@ starts and in which loop (:data:`KINDS`), each at a task distance (``nominal-1m`
   believe the nominal system);
 * ``length-20pct`` / ``length+20pct``  every model length of the candidates 20 % short / long;
 * ``height-30cm``     a 0.30 m tall box (known to the candidates);
-* ``disturbed-10deg`` the tray starts swinging: tilted 10 degrees about y, at rest;
+* ``disturbed-10deg`` the tray starts swinging: tilted 10 degrees about y, at rest (the loop
+  measures that start: the planned moves plan from it);
 * ``hardware``        the hardware-like loop (:attr:`~.loop.Loop.HARDWARE`).
 """
 
@@ -20,6 +21,7 @@ from scipy.spatial.transform import Rotation
 
 from ..models import hanging_rotation
 from ..params import TraySystem
+from ..planner.model import REST, TrayStart
 from .candidates import ControllerModel, Task
 from .loop import Loop
 
@@ -103,10 +105,13 @@ def calibrated_start(system: TraySystem, tilt_rotvec=None) -> tuple[np.ndarray |
 
 def scenario(kind: ScenarioKind, task: Task, base: TraySystem, duration: float) -> Scenario:
     """``kind`` on the ``base`` system for ``task``, simulated for ``duration`` s: the run starts
-    at the true tray's hanging rest (tilted by the kind's disturbance), which the candidates'
-    model carries as its measured rest."""
+    at the true tray's hanging rest tilted by the kind's disturbance; the candidates' model
+    carries the rest as a calibration measured it and the disturbance as the loop measures it at
+    the start (exactly: the scenarios' loops see the true state)."""
     true = base.with_(**dict(kind.changes))
     believed = true if kind.modelled else base
     tilt = math.radians(kind.tilt_deg)
-    rotvec, rest_xy = calibrated_start(true, None if tilt == 0 else np.array([0.0, tilt, 0.0]))
-    return Scenario(kind, task, true, ControllerModel(believed, kind.length_scale, rest_xy), rotvec, duration)
+    tilt_rotvec = None if tilt == 0 else np.array([0.0, tilt, 0.0])
+    rotvec, rest_xy = calibrated_start(true, tilt_rotvec)
+    start = REST if tilt_rotvec is None else TrayStart(tuple(tilt_rotvec))
+    return Scenario(kind, task, true, ControllerModel(believed, kind.length_scale, rest_xy, start), rotvec, duration)
