@@ -170,13 +170,19 @@ def rest_margin(system: TraySystem, tray: TrayKind = TrayKind.HANGING) -> float:
     return float(make_solver(geom).solve(np.asarray(w_obj).ravel(), np.asarray(w_tot).ravel()).s_star)
 
 
+START_SCAN = 41  #: inputs :func:`start_margin` scans when its first two probes find no contact solution
+
+
 def start_margin(system: TraySystem, start: TrayStart, direction, a_max: float, tol: float = 1e-6) -> float:
     """The best ``s*`` (N) any first input can give the object at the hanging tray's ``start``:
     the largest, over pivot accelerations ``a`` in ``[-a_max, a_max]`` along ``direction`` (world
     xy), of the contact SOCP's margin at the start state with the pivot at rest.  ``s*`` is
     concave in ``a`` (the optimal value of a concave maximisation whose constraints are affine in
     the wrench, which is affine in ``a``), so a golden-section search finds the maximum and a
-    value below the required margin proves that no plan from ``start`` exists."""
+    finite value below the required margin proves that no plan from ``start`` exists.  ``-inf``:
+    the contact problem had no solution at any input tried (the search's and a scan of
+    :data:`START_SCAN` inputs), which proves nothing: the concave function may be finite on an
+    interval narrower than the scan's step."""
     geom = geometry(system, TrayKind.HANGING)
     solver, at = make_solver(geom), demand(system, TrayKind.HANGING)
     z, d3 = start.state(system), np.array([*unit(direction), 0.0])
@@ -190,6 +196,15 @@ def start_margin(system: TraySystem, start: TrayStart, direction, a_max: float, 
     r = (math.sqrt(5) - 1) / 2
     x1, x2 = hi - r * (hi - lo), lo + r * (hi - lo)
     f1, f2 = s_at(x1), s_at(x2)
+    if f1 == f2 == -math.inf:  # both probes outside the (interval) domain: find a point inside it
+        scan = [(s_at(a), a) for a in np.linspace(-a_max, a_max, START_SCAN)]
+        best, a_best = max(scan)
+        if best == -math.inf:
+            return -math.inf
+        step = 2 * a_max / (START_SCAN - 1)
+        lo, hi = max(-a_max, a_best - step), min(a_max, a_best + step)
+        x1, x2 = hi - r * (hi - lo), lo + r * (hi - lo)
+        f1, f2 = s_at(x1), s_at(x2)
     while hi - lo > tol * max(a_max, 1.0):
         if f1 < f2:
             lo, x1, f1 = x1, x2, f2

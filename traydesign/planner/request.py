@@ -194,7 +194,8 @@ def feasibility(request: PlanRequest, models: list[TraySystem]) -> str | None:
         if not s >= r.margin:
             what = "slides at rest" if s < 0 else "has less margin at rest than required"
             return f"margin: the object {what}{where}: s* = {s:.4f} N < {r.margin:g} N (mu = {m.mu:g})"
-        if not r.start.at_rest and not (s := start_margin(m, r.start, r.direction, r.a_max)) >= r.margin:
+        s = math.inf if r.start.at_rest else start_margin(m, r.start, r.direction, r.a_max)
+        if math.isfinite(s) and s < r.margin:  # a proof (-inf is none: the NLP decides)
             what = "slides" if s < 0 else "has less margin than required"
             return (f"start: the object {what} at the start{where} whatever the first input: s* <= {s:.4f} N "
                     f"< {r.margin:g} N (mu = {m.mu:g})")
