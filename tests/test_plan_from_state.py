@@ -102,6 +102,10 @@ def test_a_swing_across_the_move_is_refused_and_along_keeps_the_rest():
     assert kept.tilt_rotvec == pytest.approx((0.0, math.radians(3.0), 0.0))
     assert kept.across_speed(PAPER, (1.0, 0.0)) < 1e-3
     PlanRequest(PAPER, 1.0, start=kept).validate()
+    # a tilt along the move turning about the vertical moves the CoM sideways: along() takes that out too
+    yawing = TrayStart((0.05, 0.17, 0.0), (0.5, -1.0, 0.3))
+    assert yawing.across_speed(PAPER, (1.0, 0.0)) > 0.05
+    assert yawing.along((1.0, 0.0)).across_speed(PAPER, (1.0, 0.0)) < 1e-3
     # a move along +y: the same tilt about x is now in its plane
     PlanRequest(PAPER, 1.0, direction=(0.0, 1.0), start=TrayStart((math.radians(-5.0), 0.0, 0.0))).validate()
 
@@ -125,7 +129,8 @@ def test_state_files_are_checked(tmp_path):
              "str": ({"tilt_rotvec_rad": [0, "a", 0]}, "tilt_rotvec_rad[1] must be a finite number"),
              "len": ({"omega_body_radps": [0, 0]}, "omega_body_radps: must be a list of 3 numbers"),
              "big": ({"tilt_rotvec_rad": [0, 2.0, 0]}, "a start tilted 114.6 deg"),
-             "list": ([0, 0.1, 0], "must be a table")}
+             "list": ([0, 0.1, 0], "must be a table"),
+             "huge": ({"tilt_rotvec_rad": [0, 10 ** 400, 0]}, "tilt_rotvec_rad[1] must be a finite number")}
     for name, (data, msg) in cases.items():
         path = tmp_path / f"{name}.json"
         path.write_text(json.dumps(data))
@@ -169,6 +174,14 @@ def test_an_old_plan_file_without_a_start_starts_at_rest(tmp_path, tilted_plan):
     data["start"] = {"tilt_rotvec_rad": [0, True, 0]}
     path.write_text(json.dumps(data))
     with pytest.raises(ValueError, match=r"plan: .*old.json: start: tilt_rotvec_rad\[1\] must be a finite number"):
+        load_plan(path)
+    data["start"] = None  # present, so it must say what it is
+    path.write_text(json.dumps(data))
+    with pytest.raises(ValueError, match=r"plan: .*old.json: start: must be a table"):
+        load_plan(path)
+    data["start"], data["tray"] = TILT.as_dict(), "static"
+    path.write_text(json.dumps(data))
+    with pytest.raises(ValueError, match=r"start: a static tray does not swing"):
         load_plan(path)
 
 

@@ -43,6 +43,22 @@ def test_the_replan_of_an_undisturbed_plan_is_the_plan(grid_plan):
         assert np.max(np.abs(rp.accel - grid_plan[j:])) < 1e-4, np.max(np.abs(rp.accel - grid_plan[j:]))
 
 
+def test_the_replan_of_any_feasible_plan_is_that_plan(grid_plan):
+    """The re-plan stays as close to the current plan as the state allows: a plan that is not the
+    smoothest (a re-plan after a kick) re-plans to itself from its own predicted state."""
+    sh = _horizon(grid_plan, max_iter=200)
+    s5 = sh.predict(REST, grid_plan[:5])[-1]
+    s5[5] += 0.2  # a kick at interval 5
+    first = sh.solve(5, SwingState.of(s5), grid_plan)
+    assert first.ok
+    plan = grid_plan.copy()
+    plan[5:] = first.accel
+    assert np.max(np.abs(plan - grid_plan)) > 0.05  # really another plan
+    s12 = sh.predict(SwingState.of(s5), plan[5:12])[-1]
+    again = sh.solve(12, SwingState.of(s12), plan)
+    assert again.ok and np.max(np.abs(again.accel - plan[12:])) < 1e-4
+
+
 def test_a_disturbance_is_corrected_by_replanning(grid_plan):
     """The model is the truth here: a kick to the swing at interval 5 stays without re-planning and
     is gone at arrival with it."""
@@ -54,10 +70,10 @@ def test_a_disturbance_is_corrected_by_replanning(grid_plan):
         s[5] += 0.3  # delta_dot x: the tray pushed along the move, 0.3 rad/s of swing
         for j in range(5, len(a)):
             if replan and j % 5 == 0 and len(a) - j >= 5:
-                rp = sh.solve(j, SwingState(s[0], s[1], tuple(s[2:5]), tuple(s[5:8])), a)
+                rp = sh.solve(j, SwingState.of(s), a)
                 assert rp.ok, (j, rp.status)
                 a[j:] = rp.accel
-            s = sh.predict(SwingState(s[0], s[1], tuple(s[2:5]), tuple(s[5:8])), a[j:j + 1])[-1]
+            s = sh.predict(SwingState.of(s), a[j:j + 1])[-1]
         w0 = math.sqrt(9.81 / LENGTH)
         final[replan] = math.hypot(s[2], s[5] / w0)
         assert abs(s[0] - 0.5) < 1e-6 or not replan
@@ -109,3 +125,36 @@ def test_the_scoreboard_builds_the_replanning_move(grid_plan):
     move = ctrl.segments[0][1]
     assert isinstance(move, Replanning) and move.duration == pytest.approx(info["t_arrival"])
     assert ctrl.segments[1][0] == pytest.approx(len(plan.accel) * PERIOD)
+
+
+def test_the_generated_step_plays_the_first_plan_and_says_the_replanning_is_not_in_it(grid_plan):
+    from traydesign.codegen.step import PLANNED, default_options, plan_for
+
+    assert PLANNED["mintime-replan+mpc"] == PLANNED["fastest-replan+mpc"] == "mpc"
+    system = preset("paper")
+    opts = default_options("mintime-replan+mpc", system)
+    move = GridMove(planned_transport(ControllerModel(system).length, 0.5, opts.period, opts.a_max, opts.v_max,
+                                      5.0).u[:, 0], opts.period)
+    spec = plan_for("mintime-replan+mpc", system, opts, 0.5, plan=move)
+    np.testing.assert_allclose(spec.velocity[:-1], move.velocity_at_ticks()[:-1])
+    assert "not part of this step" in spec.parameters["kind"]
+    assert "not part" not in plan_for("mintime+mpc", system, opts, 0.5, plan=move).parameters["kind"]
+
+
+def test_the_replanning_move_replans_on_the_grid_of_either_loop_and_late_by_its_period():
+    """In the ideal and the hardware-like loop alike a re-plan is asked every 5 periods and takes
+    effect 5 periods after its measurement."""
+    from traydesign.scoreboard import Loop, wrap_loop
+    from traydesign.sim import simulate
+
+    system = preset("paper")
+    task = Task(1.0, LIM, PERIOD)
+    model = ControllerModel(system)
+    plan = GridMove(planned_transport(model.length, 1.0, PERIOD, 1.0, 1.0, 5.0).u[:, 0], PERIOD)
+    n = len(plan.accel)
+    for loop in (Loop.IDEAL, Loop.HARDWARE):
+        ctrl, info = build(Candidate.parse("mintime-replan+mpc"), task, model, plan=plan)
+        outer, _ = wrap_loop(ctrl, loop, task, seed=0)
+        simulate(system, outer, duration=info["t_arrival"] + 0.2, dt=0.01, target_world=task.target_world)
+        ats = [r.at for r in info["replanning"].log]
+        assert ats == list(range(10, n - 5 + 1, 5)), (loop, ats)

@@ -530,7 +530,7 @@ def bench_replan(cfg: BenchConfig) -> dict[str, Any]:
     time of building the re-planner (once per plan)."""
     from .params import preset
     from .planner.bounds import equivalent_length, planned_transport
-    from .planner.replan import ReplanSettings, ShrinkingHorizon, SwingState
+    from .planner.replan import ReplanSettings, ShrinkingHorizon, SwingState, interval_fn
     from .scoreboard.replan import REPLAN
 
     true = equivalent_length(preset(cfg.preset))
@@ -542,19 +542,19 @@ def bench_replan(cfg: BenchConfig) -> dict[str, Any]:
     build_s = time.process_time() - t0
     loose = ShrinkingHorizon(believed, REPLAN_DISTANCE, 0.04, n, 1.0, 1.0, 5.0,
                              ReplanSettings(REPLAN.every, 500, None, REPLAN.min_remaining))
-    truth = ShrinkingHorizon(true, REPLAN_DISTANCE, 0.04, n, 1.0, 1.0, 5.0, REPLAN)  # its model steps the truth
+    truth = interval_fn(true, 0.04)  # the true swing, one period
     s, a = SwingState(0.0, 0.0, (0.0, 0.0, -1.0), (0.0, 0.0, 0.0)).vector(), plan.copy()
     rows = {"warm": [], "cold": []}
     for j in range(n):
         if j and j % REPLAN.every == 0 and n - j >= REPLAN.min_remaining:
-            st = SwingState(s[0], s[1], tuple(s[2:5]), tuple(s[5:8]))
+            st = SwingState.of(s)
             for key, warm in (("warm", True), ("cold", False)):
                 r = loose.solve(j, st, a, warm=warm)
                 rows[key].append((r.cpu_s, r.iterations, r.ok))
-            kept = sh.solve(j, st, a)  # what the scoreboard's move does: 20 iterations at most
+            kept = sh.solve(j, st, a)  # capped as the scoreboard's re-plans (20 iterations), applied at once here
             if kept.ok:
                 a[j:] = kept.accel
-        s = truth.predict(SwingState(s[0], s[1], tuple(s[2:5]), tuple(s[5:8])), a[j:j + 1])[-1]
+        s = np.asarray(truth(s, a[j])).ravel()
     out: dict[str, Any] = {"replan_build_cpu_s": build_s, "replan_plan_intervals": n,
                            "replan_deadline_iterations": REPLAN.max_iter, "replan_every_periods": REPLAN.every}
     for key, rr in rows.items():

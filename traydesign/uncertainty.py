@@ -108,22 +108,22 @@ high = 1.2
 DESIGN_POINT_TOML = """\
 # traydesign robustness: the built-in uncertainty model "design-point" (SI units; angles in degrees):
 # the paper's Sec. VI simulation point, mu = 0.1 ("fairly slippery", below every friction Table I
-# measured), where the hanging tray's margin at the planned a = 1 m/s^2 is small.  Chosen with a probe
-# of 100 samples (seed 0) of the default candidates: under "hardware" none slid; here they slide in
-# 8 to 13 % of the samples and differ, the object's offset from the centre driving s_min most.
+# measured), where the hanging tray's margin at the planned a = 1 m/s^2 is small: under "hardware"
+# no candidate lets the object slide, here they do, in different shares (the report's robustness
+# section measures them), the object's offset from the centre driving the margin most.
 preset = "paper"          # nominal system: Sec. VI-A's (0.2 m disk, 10 cm box, mu = 0.1, l = 0.3 m)
 
 [mu]                      # object-tray friction: Sec. VI's mu = 0.1 (what the controllers believe) +-20 %,
-dist = "uniform"          # the relative spread of the other physical fields.  In the probe, mu = 0.1 alone
-low = 0.08                # gave P(slide) 0.10 to 0.15 and 0.06 .. 0.14 gave 0.17 to 0.26: the candidates
-high = 0.12               # differ at either; +-20 % keeps friction one cause among several
+dist = "uniform"          # the relative spread of the other physical fields: wide enough that friction
+low = 0.08                # is one cause among several, narrow enough that the point stays Sec. VI's (a
+high = 0.12               # narrower or a wider band separated the candidates as well in a probe)
 
 # Every other field is the "hardware" model's: the same robot, loop and object.  Sec. VI's nominal
 # values are at their centres (a 0.5 kg box, h = 10 cm, l = 0.3 m: length ratio 1) and Sec. VI
 # centres the box, where a placed object is off by up to the model's 5 cm.  The base's acceleration
-# limit stays 0.8 .. 1.2 m/s^2 about the planned 1 m/s^2: in the probe, a limit of 1 .. 2 m/s^2 moved
-# P(slide) by 2 samples in 100 at most (the margin depends on the planned acceleration, not on the
-# base's headroom).
+# limit stays 0.8 .. 1.2 m/s^2 about the planned 1 m/s^2: the margin depends on the acceleration the
+# controllers command, not on the base's headroom above it (a wider limit barely moved the slides
+# in a probe).
 """
 
 #: the built-in models by name (``--uncertainty NAME``), each a TOML model (fields left out:

@@ -63,19 +63,24 @@ OPTION_NAMES = {"a_max": "a-max", "j_max": "jerk-max", "v_max": "v-max", "robust
 PROG = "traydesign plan fastest"
 
 
-def _option_error(exc: ValueError) -> str:
+def _option_error(exc: ValueError, names: dict[str, str] = OPTION_NAMES) -> str:
     """The planner's one-line error with its leading argument name spelled as the option."""
     text = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
     head, sep, rest = text.partition(" ")
     key = head.rstrip(":")
-    return OPTION_NAMES[key] + head[len(key):] + sep + rest if key in OPTION_NAMES else text
+    return names[key] + head[len(key):] + sep + rest if key in names else text
 
 
 def run(args) -> int:
+    # a start's errors name the option that gave it (a state file's name its file themselves)
+    start = {} if getattr(args, "start_tilt", None) is None else \
+        {k: "start-tilt" for k in ("start", "tilt_rotvec", "omega_body")}
+    if getattr(args, "from_state", None) is not None:
+        start = {"start": "from-state"}
     try:
         return _run(args)
     except ValueError as exc:
-        print(f"{PROG}: error: {_option_error(exc)}", file=sys.stderr)
+        print(f"{PROG}: error: {_option_error(exc, OPTION_NAMES | start)}", file=sys.stderr)
         return 2
 
 

@@ -357,7 +357,8 @@ def run_plan(args) -> int:
 
 def _plan_fields(args, plan, system, tray, stabilize, duration, res) -> dict:
     """What a plan replay reports on either engine (``res`` the engine's SimResult)."""
-    return {"system": system.name, "mode": tray, "plan": str(args.plan), "plan_T_s": plan.T, "stabilize": stabilize,
+    return {"system": system.name, "mode": tray, "plan": str(args.plan), "plan_T_s": plan.T,
+            "plan_start": plan.start.as_dict(), "stabilize": stabilize,
             "duration": duration, "dt": args.dt, "mu": system.mu,
             "offset_m": [system.obj.offset_x, system.obj.offset_y],
             "rest_speed_after_arrival": res.rest_speed_after(plan.T),

@@ -72,14 +72,16 @@ def start_from_dict(data, source: str = "start") -> TrayStart:
     """The :class:`~traydesign.planner.model.TrayStart` of a state table (the fields of
     :data:`START_FIELDS`, each a list of 3 JSON numbers; a missing one is zero); ``ValueError``
     naming ``source`` and the field."""
-    from ..params import check_table
-
-    check_table(source, data, START_FIELDS)
+    if not isinstance(data, dict):
+        raise ValueError(f"{source}: must be a table of {', '.join(START_FIELDS)}")
+    for key in data:
+        if key not in START_FIELDS:
+            raise ValueError(f"{source}: {key}: unknown key (known: {', '.join(START_FIELDS)})")
     vals = []
     for key in START_FIELDS:
         raw = data.get(key, [0.0, 0.0, 0.0])
         if not isinstance(raw, list) or len(raw) != 3:
-            raise ValueError(f"{source}.{key}: must be a list of 3 numbers")
+            raise ValueError(f"{source}: {key}: must be a list of 3 numbers")
         vals.append(tuple(_number(source, f"{key}[{i}]", v) for i, v in enumerate(raw)))
     try:
         return TrayStart(*vals)
@@ -105,7 +107,11 @@ PLAN_END_TOL = 1e-4
 def _number(source, key: str, val) -> float:
     """``val`` as a float if it is a finite JSON number; else ``ValueError`` naming ``source``
     (e.g. ``plan: FILE``) and ``key``."""
-    if isinstance(val, bool) or not isinstance(val, (int, float)) or not math.isfinite(val):
+    try:
+        ok = not isinstance(val, bool) and isinstance(val, (int, float)) and math.isfinite(val)
+    except OverflowError:  # an integer beyond any float
+        ok = False
+    if not ok:
         raise ValueError(f"{source}: {key} must be a finite number, got {json.dumps(val)[:40]}")
     return float(val)
 
@@ -162,7 +168,9 @@ def load_plan(path: str | Path) -> SavedPlan:
         raise ValueError(f"plan: {path}: accel_mps2 does not return the pivot to rest (final speed {v_end:+.3g} m/s)")
     if abs(p_end - distance) > PLAN_END_TOL:
         raise ValueError(f"plan: {path}: accel_mps2 moves the pivot {p_end:.6g} m, not distance_m = {distance:g} m")
-    start = REST if data.get("start") is None else start_from_dict(data["start"], f"plan: {path}: start")
+    start = REST if "start" not in data else start_from_dict(data["start"], f"plan: {path}: start")
+    if tray == TrayKind.STATIC.value and not start.at_rest:
+        raise ValueError(f"plan: {path}: start: a static tray does not swing; its plan starts at rest")
     return SavedPlan(system, TrayKind(tray), (direction[0], direction[1]), distance, accel, interval, data, start)
 
 

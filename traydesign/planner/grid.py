@@ -7,6 +7,8 @@ here remembers a solved plan.
 
 from __future__ import annotations
 
+import math
+
 from ..params import TraySystem
 from .model import DEFAULT_MARGIN, REST, TrayKind, TrayStart, displaced, offset_models, rest_margin, start_margin
 from .transport import plan
@@ -25,8 +27,11 @@ def robust_reach(system: TraySystem, robust_offset: float, directions: int = GRI
     (and, from a swinging ``start``, at the start under the best first input up to ``a_max``,
     :func:`~traydesign.planner.model.start_margin`), else :data:`REACH_FRACTION` of the largest
     offset that does (bisection to ``tol`` m, Clarabel; 0 if not even the nominal object keeps it)."""
-    def keeps(m):
-        return rest_margin(m) >= margin and (start.at_rest or start_margin(m, start, (1.0, 0.0), a_max) >= margin)
+    def keeps(m):  # at the start: unless proven short (a finite margin below it; -inf proves nothing)
+        if not rest_margin(m) >= margin:
+            return False
+        s = math.inf if start.at_rest else start_margin(m, start, (1.0, 0.0), a_max)
+        return not (math.isfinite(s) and s < margin)
 
     def ok(r):
         return all(keeps(displaced(system, dx, dy)) for dx, dy in offset_models(system, r, directions))

@@ -49,7 +49,7 @@ MAX_START_RATE = 60.0
 def _vec3(name: str, v) -> tuple[float, float, float]:
     try:
         a = np.asarray(v, float)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         a = np.zeros(0)
     if a.shape != (3,) or not np.all(np.isfinite(a)):
         raise ValueError(f"{name} must be 3 finite numbers, got {v!r}")
@@ -72,7 +72,7 @@ class TrayStart:
 
     def __post_init__(self):
         tilt, rate = _vec3("tilt_rotvec", self.tilt_rotvec), _vec3("omega_body", self.omega_body)
-        if not np.linalg.norm(tilt) <= MAX_START_TILT:
+        if not np.linalg.norm(tilt) <= MAX_START_TILT * (1 + 1e-12):
             raise ValueError(f"tilt_rotvec: a start tilted {math.degrees(np.linalg.norm(tilt)):.1f} deg from rest, "
                              f"more than {math.degrees(MAX_START_TILT):g} deg")
         if not np.linalg.norm(rate) <= MAX_START_RATE:
@@ -118,16 +118,25 @@ class TrayStart:
         return length * math.hypot(w0 * theta, theta_dot)
 
     def along(self, direction) -> "TrayStart":
-        """This start with its swing across the move along ``direction`` (world xy) taken out: the
-        tilt's and the angular velocity's components about the world axis ``d`` dropped (what a
-        straight-line move can steer; the swing across it is left to a stabilizer).  The angular
-        velocity is taken to the world frame at the tilt alone (an offset object's small turn at
-        rest is neglected there)."""
+        """This start with its swing across the move along ``direction`` (world xy) taken out (what
+        a straight-line move can steer; the swing across it is left to a stabilizer): the tilt's
+        component about the world axis ``d`` dropped, and of the CoM direction's rate the part
+        across the move, the spin about the CoM direction kept.  The CoM direction is taken at
+        rest straight down (an offset object's small turn at rest is neglected here)."""
         d = np.array([*unit(direction), 0.0])
+        across = np.cross([0.0, 0.0, 1.0], d)
+        down = np.array([0.0, 0.0, -1.0])
         tilt = np.array(self.tilt_rotvec)
-        w = so3_exp(tilt) @ np.array(self.omega_body)
-        tilt, w = tilt - (tilt @ d) * d, w - (w @ d) * d
-        return TrayStart(tuple(tilt), tuple(so3_exp(tilt).T @ w))
+        C = so3_exp(tilt)
+        w = C @ np.array(self.omega_body)  # world frame
+        delta = C @ down
+        rate = np.cross(w, delta)
+        rate = rate - (rate @ across) * across
+        tilt = tilt - (tilt @ d) * d
+        C2 = so3_exp(tilt)
+        delta2 = C2 @ down
+        w2 = np.cross(delta2, rate) + (w @ delta) * delta2
+        return TrayStart(tuple(tilt), tuple(C2.T @ w2))
 
     def as_dict(self) -> dict:
         """The state file's fields (:func:`traydesign.planner.files.load_start`)."""
@@ -196,6 +205,7 @@ def start_margin(system: TraySystem, start: TrayStart, direction, a_max: float, 
     r = (math.sqrt(5) - 1) / 2
     x1, x2 = hi - r * (hi - lo), lo + r * (hi - lo)
     f1, f2 = s_at(x1), s_at(x2)
+    best = -math.inf
     if f1 == f2 == -math.inf:  # both probes outside the (interval) domain: find a point inside it
         scan = [(s_at(a), a) for a in np.linspace(-a_max, a_max, START_SCAN)]
         best, a_best = max(scan)
@@ -214,7 +224,7 @@ def start_margin(system: TraySystem, start: TrayStart, direction, a_max: float, 
             hi, x2, f2 = x2, x1, f1
             x1 = hi - r * (hi - lo)
             f1 = s_at(x1)
-    return max(f1, f2, s_at(-a_max), s_at(a_max))
+    return max(f1, f2, best, s_at(-a_max), s_at(a_max))
 
 
 def static_friction_limit(system: TraySystem, margin: float = DEFAULT_MARGIN, direction=(1.0, 0.0),

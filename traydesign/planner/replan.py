@@ -1,22 +1,26 @@
 """Shrinking-horizon re-planning: the rest of a planned move solved again from a measured state.
 
 A planned move (:func:`traydesign.planner.bounds.planned_transport` or the friction-constrained
-planner's grid plan) is ``N`` intervals of ``period`` s along +x (world).  During the move, at
-interval ``j``, :meth:`ShrinkingHorizon.solve` re-solves intervals ``j .. N - 1`` from the state the
-loop measures then: the smoothest input (least squared input increments, as the planned grid
-move) under the same acceleration, speed and jerk bounds that brings the pivot to the target and
-the tray to rest in the plane of the move at the same end time ``N period``.  The model is the
-spherical pendulum of the believed length (paper Sec. IV, with the input along the move): the
-measurement closes the loop the plan left open, so a wrong belief or a disturbance during the
-move is corrected while there is time.
+planner's grid plan) is ``N`` intervals of ``period`` s along +x (world).  During the move,
+:meth:`ShrinkingHorizon.solve` re-solves intervals ``j .. N - 1`` from the state at node ``j``
+(measured, or predicted from a measurement): the input closest to the current plan (least squared
+change of each interval's acceleration) under the same acceleration, speed and jerk bounds that
+brings the pivot to the target and the tray to rest in the plane of the move at the same end time
+``N period``.  So the re-plan of an undisturbed plan is that plan, whichever planner made it, and a
+re-plan changes the plan only as much as the state asks.  The model is the spherical pendulum of
+the believed length (:func:`traydesign.models.spherical`, paper Sec. IV, driven along the move):
+the measurement closes the loop the plan left open, so a disturbance during the move is corrected
+while there is time.  The re-plan has no friction rows: a friction-constrained plan keeps its
+margin only as far as the change is small (the scoreboard's runs measure it).
 
-The NLP is built once per plan (a ``casadi.Function`` of one interval, mapped over the ``N``
-intervals; IPOPT with exact derivatives); a re-plan at ``j`` is one solve of it with the inputs
-of the elapsed intervals and the state at node ``j`` fixed by their bounds and the elapsed
-intervals' dynamics and jerk rows switched off by theirs.  The solve's deadline is a number of
-IPOPT iterations (:attr:`ReplanSettings.max_iter`: deterministic, so a study gives the same
-numbers on any machine) and optionally CPU seconds (:attr:`ReplanSettings.deadline_s`, for a real
-loop); a solve that misses it, or fails, leaves the current plan in force (the caller keeps it).
+The NLP is built once per plan (one interval's RK4 of the model as a ``casadi.Function``, mapped
+over the ``N`` intervals; IPOPT with exact derivatives; 1-2 s of CPU here for the paper's 1 m
+move), the current plan its parameter; a re-plan at ``j`` is one solve of it with the inputs of
+the elapsed intervals and the state at node ``j`` fixed by their bounds and the elapsed intervals'
+dynamics and jerk rows switched off by theirs.  The solve's deadline is a number of IPOPT
+iterations (:attr:`ReplanSettings.max_iter`: deterministic, so a study gives the same numbers on
+any machine) and optionally CPU seconds (:attr:`ReplanSettings.deadline_s`, for a real loop); a
+solve that misses it, or fails, leaves the current plan in force (the caller keeps it).
 
 Frames: positions along world +x (m); the pendulum direction ``delta`` (unit vector from the
 pivot to the centre of mass) and its rate in the world frame (z up).
@@ -31,7 +35,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from ..params import G_WORLD
+from ..models import rk4_step, spherical
 
 SUBSTEPS = 3  #: RK4 steps per interval (as the minimum-time grid plan)
 OK_STATUSES = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
@@ -78,7 +82,14 @@ class SwingState:
     delta_dot: tuple[float, float, float]
 
     def vector(self) -> np.ndarray:
+        """``[p, v, delta (3), delta_dot (3)]`` (8,): the re-planner's state."""
         return np.array([self.p, self.v, *self.delta, *self.delta_dot], float)
+
+    @staticmethod
+    def of(vector) -> "SwingState":
+        """The state of an 8-vector of :meth:`vector`'s layout (e.g. one :meth:`ShrinkingHorizon.predict` gives)."""
+        v = [float(x) for x in np.asarray(vector, float).ravel()]
+        return SwingState(v[0], v[1], (v[2], v[3], v[4]), (v[5], v[6], v[7]))
 
 
 @dataclass(frozen=True)
@@ -98,34 +109,30 @@ class Replan:
         return self.accel is not None
 
 
-def _interval_fn(length: float, h: float) -> ca.Function:
-    """``s_next = F(s, a)``: :data:`SUBSTEPS` RK4 steps over ``h`` s of the pivot (position and
-    speed along x) and the spherical pendulum of ``length`` m under the pivot acceleration ``a``
-    (m/s^2, along x); ``s = [p, v, delta (3), delta_dot (3)]``."""
+def interval_fn(length: float, h: float) -> ca.Function:
+    """``s_next = F(s, a)``: :data:`SUBSTEPS` RK4 steps over ``h`` s of the spherical pendulum of
+    ``length`` m (:func:`traydesign.models.spherical`) driven along x by the pivot acceleration
+    ``a`` (m/s^2), on the part of its state a move along x touches: ``s = [p, v, delta (3),
+    delta_dot (3)]`` (pivot position and speed along x; the pendulum's direction and its rate)."""
+    f15 = spherical(float(length))
     s, a = ca.SX.sym("s", 8), ca.SX.sym("a")
-    g_minus_u = ca.DM(G_WORLD) - ca.vertcat(a, 0, 0)
+    pick = [3, 9, 6, 7, 8, 12, 13, 14]  # r_x, r_dot_x, delta, delta_dot of the 15-state
 
-    def f(x):
-        d, dd = x[2:5], x[5:8]
-        dx = ca.skew(d)
-        return ca.vertcat(x[1], a, dd, -ca.dot(dd, dd) * d - dx @ dx @ g_minus_u / length)
+    def f(x, u):
+        full = ca.vertcat(ca.SX.zeros(3), x[0], 0, 0, x[2:5], x[1], 0, 0, x[5:8])
+        return f15(full, ca.vertcat(u, 0, 0))[pick]
 
-    dt = h / SUBSTEPS
     x = s
     for _ in range(SUBSTEPS):
-        k1 = f(x)
-        k2 = f(x + dt / 2 * k1)
-        k3 = f(x + dt / 2 * k2)
-        k4 = f(x + dt * k3)
-        x = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        x = rk4_step(f, x, a, h / SUBSTEPS)
     return ca.Function("replan_interval", [s, a], [x])
 
 
 class ShrinkingHorizon:
     """The re-planner of one planned move of ``n`` intervals of ``period`` s over ``distance`` m
     (+x) for the pendulum of ``length`` m under ``a_max`` (m/s^2), ``v_max`` (m/s) and ``j_max``
-    (m/s^3, or ``None``), within ``settings``.  Built once (a few tenths of a second); each
-    :meth:`solve` is one IPOPT run."""
+    (m/s^3, or ``None``), within ``settings``.  Built once (1-2 s of CPU for 50-60 intervals);
+    each :meth:`solve` is one IPOPT run."""
 
     def __init__(self, length: float, distance: float, period: float, n: int, a_max: float,
                  v_max: float | None = None, j_max: float | None = None,
@@ -138,16 +145,18 @@ class ShrinkingHorizon:
         self.length, self.distance, self.period, self.n = float(length), float(distance), float(period), int(n)
         self.settings = settings
         n = self.n
-        F = _interval_fn(self.length, self.period).map(n)
+        self._step = interval_fn(self.length, self.period)
+        F = self._step.map(n)
         X = ca.SX.sym("X", 8, n + 1)
         U = ca.SX.sym("U", 1, n)
+        U_plan = ca.SX.sym("U_plan", 1, n)  # the current plan: the NLP's parameter
         dU = ca.horzcat(U[:, :1], ca.diff(U, 1, 1), -U[:, -1:])  # from rest, increments, to rest
         g = [ca.vec(X[:, 1:] - F(X[:, :-1], U))]
         self._jerk = j_max is not None
         if self._jerk:
             g.append(ca.vec(dU))
         x = ca.vertcat(ca.vec(X), ca.vec(U))
-        nlp = {"x": x, "f": ca.sumsqr(dU), "g": ca.vertcat(*g)}
+        nlp = {"x": x, "p": ca.vec(U_plan), "f": ca.sumsqr(U - U_plan), "g": ca.vertcat(*g)}
         opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-8,
                 "ipopt.constr_viol_tol": 1e-8, "ipopt.max_iter": settings.max_iter, "show_eval_warnings": False}
         if settings.deadline_s is not None:
@@ -169,7 +178,6 @@ class ShrinkingHorizon:
             lim = j_max * self.period
             lbg[8 * n:], ubg[8 * n:] = -lim, lim
         self._Xi, self._Ui, self._bounds = Xi, Ui, (lbx, ubx, lbg, ubg)
-        self._step = _interval_fn(self.length, self.period)
 
     def predict(self, state: SwingState, accel: np.ndarray) -> np.ndarray:
         """The states (len(accel) + 1, 8) the model predicts from ``state`` under ``accel``."""
@@ -179,10 +187,11 @@ class ShrinkingHorizon:
         return np.array(xs)
 
     def solve(self, at: int, state: SwingState, accel: np.ndarray, warm: bool = True) -> Replan:
-        """Re-plan intervals ``at .. n - 1`` from ``state`` (measured at node ``at``) given the
-        current input ``accel`` (n,; the elapsed part is what was played), warm-started from it
-        (its rest and the states it predicts from ``state``); ``warm=False`` starts from a zero
-        input and the measured state held (a cold start, to compare)."""
+        """Re-plan intervals ``at .. n - 1`` from ``state`` (the state at node ``at``, measured or
+        predicted) given the current plan ``accel`` (n,; the part before ``at`` is what is played),
+        as close to it as the state allows; warm-started from it (its rest and the states it
+        predicts from ``state``); ``warm=False`` starts from a zero input and the state held (a
+        cold start, to compare)."""
         n = self.n
         if isinstance(at, bool) or int(at) != at or not 1 <= at < n:
             raise ValueError(f"at must be an interval in 1..{n - 1}, got {at!r}")
@@ -202,7 +211,7 @@ class ShrinkingHorizon:
         if self._jerk:
             lbg[8 * n:8 * n + at], ubg[8 * n:8 * n + at] = -np.inf, np.inf  # their input increments
         c0 = time.process_time()
-        out = self.solver(x0=np.clip(guess, lbx, ubx), lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+        out = self.solver(x0=np.clip(guess, lbx, ubx), p=accel, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
         cpu = time.process_time() - c0
         stats = self.solver.stats()
         status = str(stats.get("return_status", ""))

@@ -192,6 +192,14 @@ def data_file(r: CachedResult) -> str:
     return f"data/{r.name}.json"
 
 
+def nominal_about(results) -> str:
+    """The nominal system the studies' controllers are designed for: its preset and friction."""
+    from ..params import preset
+
+    names = sorted({r.summary.get("config", {}).get("preset", "paper") for r in results})
+    return "; ".join(f"the {n} preset, μ = {preset(n).mu:g}" for n in names)
+
+
 def section(doc: Doc, results: Sequence[CachedResult]) -> None:
     """Figures and tables of the ``robustness`` study's ``results`` (one per uncertainty model,
     the default model's first) into ``doc``, side by side."""
@@ -204,8 +212,8 @@ def section(doc: Doc, results: Sequence[CachedResult]) -> None:
                  f"{models}. The sampled situations are the same for every candidate; each runs the scoreboard's "
                  f"transport task ({fmt(task.get('distance_m'), 3, 'm')}, hardware-like 25 Hz loop, "
                  f"{fmt(task.get('duration_s'), 3, 's')} simulated) on the full tray-object simulator. The "
-                 "controllers are designed for the nominal system (μ = 0.1); every sampled value is unknown to "
-                 "them. Intervals: Wilson 95 %. Sensitivity: Spearman rank correlation of s_min, and of the failure "
+                 f"controllers are designed for the nominal system ({nominal_about(results)}); every sampled value "
+                 "is unknown to them. Intervals: Wilson 95 %. Sensitivity: Spearman rank correlation of s_min, and of the failure "
                  "indicator, with each parameter. More samples: `traydesign study robustness --uncertainty "
                  "design-point --samples 2000`, locally or on a Dask cluster (`--executor dask`)."))
     doc.figure(lambda: rates(results), "robustness_rates",
