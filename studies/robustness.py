@@ -10,15 +10,19 @@ are small; :data:`REPORT_RUNS`).  Every candidate runs the same N
 situations (common random numbers: sample ``i`` has the seed :func:`sample_seed` ``(seed, i)``,
 which fixes its parameters and its measurement noise), each on the full tray-object simulator in
 the scoreboard's transport task (:mod:`traydesign.studies.controllers`: move ``distance`` m along +x under
-v = 1 m/s, a = 1 m/s^2, j = 5 m/s^3 on the velocity-controlled 25 Hz base with the scoreboard's
-hardware estimator) and judged by its pass rule (:func:`traydesign.scoreboard.qualifies`: settled,
-``s_min >= 0``, final error < 1 cm).  A planned candidate's move is solved once, for the nominal
-belief, and handed to every sample.
-The controllers are designed for the nominal preset: none of the sampled values is known to them.
+v = 1 m/s, a = 1 m/s^2, j = 5 m/s^3 on the velocity-controlled 25 Hz base with the tray
+estimator the scoreboard's rule chooses for the largest tray noise the model declares) and judged
+by its pass rule (:func:`traydesign.scoreboard.qualifies`: settled, ``s_min >= 0``, final error
+< 1 cm).  A planned candidate's move is solved once, for the nominal belief at rest, and handed to
+every sample.  The controllers are designed for the nominal preset: none of the sampled values is
+known to them (the declared model's noise band is: the estimator is designed for its top).
 
+Per sample, the object's margin at rest on the sampled tray: ``p_slide_at_rest`` is the fraction
+of samples where it is negative (the object slides before any move: no controller keeps it).
 Per candidate: ``p_slide`` (fraction with ``s_min < 0``; a run without a successful contact
-solve counts as a slide), ``p_unsettled`` (never settled by the rule), ``p_fail`` (fails the
-pass rule), each with its Wilson 95 % interval; task time and final error percentiles (an
+solve counts as a slide; ``slid_at_rest`` of them on such a sample, ``slid_safe_at_rest`` on the
+others), ``p_unsettled`` (never settled by the rule), ``p_fail`` (fails the pass rule), each with
+its Wilson 95 % interval; task time and final error percentiles (an
 unsettled sample's task time counts as infinite, so a percentile that lands on one is ``null``);
 the worst samples (lowest ``s_min``); and the sensitivity: Spearman's rank correlation of
 ``s_min`` with each sampled parameter (and the offset's distance from the centre,
@@ -113,11 +117,14 @@ def config(quick: bool = False, samples: int | None = None, seed: int | None = N
         raise ValueError(f"duration must be in [1, {MAX_DURATION:g}] s, got {dur!r}")
     dt = 0.01  # the simulator step of every sample: the model must not draw a swing it cannot resolve
     model = unc.parse(uncertainty, dt=dt) if isinstance(uncertainty, dict) else unc.load(uncertainty, dt=dt)
+    # the estimator is designed for the largest tray noise the model declares (what a designer who
+    # knows only the band would choose: a filter tuned for less keeps the settled loop jittering)
+    design_noise = unc.support(model.as_dict()["noise_sigma"])[1]
     return {"samples": n, "seed": seed, "candidates": cands, "distance": float(d),
             "duration": float(dur), "uncertainty": model.as_dict(),
             "limits": {"v_max": 1.0, "a_max": 1.0, "j_max": 5.0}, "control_period": 0.04, "dt": dt,
             "mpc_horizon": 2.0, "mode": "hanging", "loop": "hardware", "estimator": "rule",
-            "preset": model.preset, "noise_std": 1e-3}
+            "preset": model.preset, "noise_std": design_noise if 0 < design_noise < math.inf else 1e-3}
 
 
 # --------------------------------------------------------------------------- one sample
@@ -163,10 +170,21 @@ def run_candidate(cfg: dict, cand: str, sseed: int, values: dict, plans: Plans) 
 
 
 def sample_task(args: tuple) -> dict:
+    """One sample: ``{"rest_margin": s* (N) of the object at rest on the sampled tray, "runs":
+    {candidate: metrics}}``."""
     cfg, index, sseed, values, plans = args
     if index in cfg.get("raise_in_samples", ()):  # the failure hook (see the module docstring)
         raise RuntimeError(f"raise_in_samples: sample {index} raises as configured")
-    return {c: run_candidate(cfg, c, sseed, values, plans) for c in cfg["candidates"]}
+    return {"rest_margin": rest_margin_of(cfg, values),
+            "runs": {c: run_candidate(cfg, c, sseed, values, plans) for c in cfg["candidates"]}}
+
+
+def rest_margin_of(cfg: dict, values: dict) -> float:
+    """``s*`` (N) of the object at rest on the tray of a sample (hanging at its equilibrium): below
+    zero the object slides before any move, whatever the controller."""
+    from traydesign.planner.model import rest_margin
+
+    return float(rest_margin(unc.parse(cfg["uncertainty"]).apply(values)["system"]))
 
 
 def sample(cfg: dict, index: int) -> tuple[int, dict]:
@@ -242,11 +260,15 @@ def spearman(x: np.ndarray, y: np.ndarray) -> float | None:
 
 def _summarize(outs: list[dict], cand: str, seeds: list[int], values: list[dict]) -> tuple[dict, dict]:
     n = len(outs)
-    ms = [o[cand] for o in outs]
+    ms = [o["runs"][cand] for o in outs]
     res: dict[str, Any] = {}
     for key, flag in (("p_slide", "slid"), ("p_unsettled", "unsettled")):
         k = sum(m[flag] for m in ms)
         res[key], res[key + "_ci95"] = k / n, list(wilson_interval(k, n))
+    # the slides no controller could have avoided (the object slides at rest) and the others
+    rest_ok = [not o["rest_margin"] < 0 for o in outs]
+    res["slid_at_rest"] = sum(m["slid"] and not ok for m, ok in zip(ms, rest_ok))
+    res["slid_safe_at_rest"] = sum(m["slid"] and ok for m, ok in zip(ms, rest_ok))
     k_fail = sum(not m["passes"] for m in ms)
     res["p_fail"], res["p_fail_ci95"] = k_fail / n, list(wilson_interval(k_fail, n))
     tt = np.array([math.inf if m["task_time"] is None else m["task_time"] for m in ms])
@@ -291,7 +313,10 @@ def run(config: dict, jobs: int | None = None, progress: bool | None = None) -> 
         res, extra = _summarize(outs, c, list(seeds), list(values))
         results[c], sensitivity[c], sensitivity_fail[c] = res, extra["sens"], extra["sens_fail"]
         series.update(extra["series"])
+    k_rest = sum(o["rest_margin"] < 0 for o in outs)
+    series["rest_margin"] = np.array([o["rest_margin"] for o in outs])
     summary = {"samples": config["samples"], "seed": config["seed"], "executor": current_executor(),
+               "p_slide_at_rest": k_rest / len(outs), "p_slide_at_rest_ci95": list(wilson_interval(k_rest, len(outs))),
                "uncertainty": model.as_dict(), "candidates": list(config["candidates"]), "results": results,
                "sensitivity": sensitivity, "sensitivity_fail": sensitivity_fail,
                "sensitivity_method": "spearman rank correlation of s_min (sensitivity) and of the failure "
@@ -338,4 +363,7 @@ def table(summary: dict) -> str:
                      f"{_influence(summary, c, 'most_influential_fail', 'sensitivity_fail')}")
     lines.append("task time in s ('-': the percentile falls on an unsettled sample); fail = slid, unsettled or "
                  "final error >= 1 cm")
+    if "p_slide_at_rest" in summary:
+        k = round(summary["p_slide_at_rest"] * n)
+        lines.append(f"the object slides at rest (before any move, whatever the controller) in {k} of {n} samples")
     return "\n".join(lines)

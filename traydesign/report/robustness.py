@@ -243,6 +243,17 @@ def section(doc: Doc, results: Sequence[CachedResult]) -> None:
                    "task time p50", "task time p95", "final error p95", "drives s_min most; failing most"], rows,
                   caption="Monte Carlo robustness per candidate under each uncertainty model (a '–' percentile "
                           "falls on an unsettled sample)"))
+    floor = [r for r in results if "p_slide_at_rest" in r.summary]
+    if floor:
+        doc.add(Para("Where no controller can help: the object slides at rest, before any move, on "
+                     + "; ".join(f"{round(r.summary['p_slide_at_rest'] * r.summary['samples'])} of "
+                                 f"{r.summary['samples']} samples under {model_name(r.summary)}"
+                                 + (" (of each candidate's slides, " + ", ".join(
+                                     f"{c}: {res['slid_at_rest']} there and {res['slid_safe_at_rest']} elsewhere"
+                                     for c, res in r.summary["results"].items()) + ")"
+                                    if r.summary["p_slide_at_rest"] > 0 else "")
+                                 for r in floor)
+                     + ". A P(slide) below that floor is out of every controller's reach."))
     worst = [[c, model_name(r.summary), ", ".join(f"{w['index']} ({fmt(w['s_min'], 3, 'N')})"
                                                  for w in r.summary["results"][c]["worst_samples"])]
              for c in _all_cands(results) for r in results if c in r.summary["results"]]
