@@ -22,6 +22,13 @@ REST = SwingState(0.0, 0.0, (0.0, 0.0, -1.0), (0.0, 0.0, 0.0))
 
 
 @pytest.fixture(scope="module")
+def board_plan():
+    """The scoreboard's 1 m minimum-time plan for the paper's tray (its model's length)."""
+    model = ControllerModel(preset("paper"))
+    return GridMove(planned_transport(model.length, 1.0, PERIOD, 1.0, 1.0, 5.0).u[:, 0], PERIOD)
+
+
+@pytest.fixture(scope="module")
 def grid_plan():
     res = planned_transport(LENGTH, 0.5, PERIOD, LIM.a_max, LIM.v_max, LIM.j_max)
     assert res.success
@@ -115,46 +122,33 @@ def test_the_measured_state_takes_the_calibrated_rest_out():
     assert st.delta == pytest.approx((0.0, 0.0, -1.0)) and st.delta_dot == pytest.approx((0.0, 0.0, 0.0))
 
 
-def test_the_scoreboard_builds_the_replanning_move(grid_plan):
-    system = preset("paper")
-    task = Task(1.0, LIM, PERIOD)
-    model = ControllerModel(system)
-    plan = GridMove(planned_transport(model.length, 1.0, PERIOD, 1.0, 1.0, 5.0).u[:, 0], PERIOD)
-    ctrl, info = build(Candidate.parse("mintime-replan+mpc"), task, model, plan=plan)
-    assert isinstance(ctrl, Schedule)
-    move = ctrl.segments[0][1]
-    assert isinstance(move, Replanning) and move.duration == pytest.approx(info["t_arrival"])
-    assert ctrl.segments[1][0] == pytest.approx(len(plan.accel) * PERIOD)
-
-
-def test_the_generated_step_plays_the_first_plan_and_says_the_replanning_is_not_in_it(grid_plan):
+def test_the_generated_step_plays_the_first_plan_and_says_the_replanning_is_not_in_it(board_plan):
     from traydesign.codegen.step import PLANNED, default_options, plan_for
 
     assert PLANNED["mintime-replan+mpc"] == PLANNED["fastest-replan+mpc"] == "mpc"
     system = preset("paper")
     opts = default_options("mintime-replan+mpc", system)
-    move = GridMove(planned_transport(ControllerModel(system).length, 0.5, opts.period, opts.a_max, opts.v_max,
-                                      5.0).u[:, 0], opts.period)
-    spec = plan_for("mintime-replan+mpc", system, opts, 0.5, plan=move)
-    np.testing.assert_allclose(spec.velocity[:-1], move.velocity_at_ticks()[:-1])
+    spec = plan_for("mintime-replan+mpc", system, opts, 1.0, plan=board_plan)
+    np.testing.assert_allclose(spec.velocity[:-1], board_plan.velocity_at_ticks()[:-1])
     assert "not part of this step" in spec.parameters["kind"]
-    assert "not part" not in plan_for("mintime+mpc", system, opts, 0.5, plan=move).parameters["kind"]
+    assert "not part" not in plan_for("mintime+mpc", system, opts, 1.0, plan=board_plan).parameters["kind"]
 
 
-def test_the_replanning_move_replans_on_the_grid_of_either_loop_and_late_by_its_period():
-    """In the ideal and the hardware-like loop alike a re-plan is asked every 5 periods and takes
-    effect 5 periods after its measurement."""
+def test_the_scoreboard_replans_on_the_grid_of_either_loop_late_by_its_period(board_plan):
+    """The scoreboard builds the re-planning move (the stabilizer switches on at the plan's end), and
+    in the ideal and the hardware-like loop alike a re-plan is asked every 5 periods and takes effect
+    5 periods after its measurement."""
     from traydesign.scoreboard import Loop, wrap_loop
     from traydesign.sim import simulate
 
     system = preset("paper")
     task = Task(1.0, LIM, PERIOD)
-    model = ControllerModel(system)
-    plan = GridMove(planned_transport(model.length, 1.0, PERIOD, 1.0, 1.0, 5.0).u[:, 0], PERIOD)
-    n = len(plan.accel)
+    n = len(board_plan.accel)
+    ctrl, info = build(Candidate.parse("mintime-replan+mpc"), task, ControllerModel(system), plan=board_plan)
+    assert isinstance(ctrl, Schedule) and ctrl.segments[1][0] == pytest.approx(n * PERIOD)
+    move = info["replanning"]
+    assert isinstance(move, Replanning) and ctrl.segments[0][1] is move and move.duration == pytest.approx(info["t_arrival"])
     for loop in (Loop.IDEAL, Loop.HARDWARE):
-        ctrl, info = build(Candidate.parse("mintime-replan+mpc"), task, model, plan=plan)
         outer, _ = wrap_loop(ctrl, loop, task, seed=0)
-        simulate(system, outer, duration=info["t_arrival"] + 0.2, dt=0.01, target_world=task.target_world)
-        ats = [r.at for r in info["replanning"].log]
-        assert ats == list(range(10, n - 5 + 1, 5)), (loop, ats)
+        simulate(system, outer, duration=info["t_arrival"], dt=0.01, target_world=task.target_world)
+        assert [r.at for r in move.log] == list(range(10, n - 5 + 1, 5)), loop

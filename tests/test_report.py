@@ -219,16 +219,18 @@ def test_study_not_available_is_listed_not_built(built):
 
 
 # --------------------------------------------------------------------------- cache
-def test_second_build_runs_no_simulation(built, monkeypatch):
+def test_second_build_runs_no_simulation(built, monkeypatch, capsys):
+    """A second build, from the command line, over the first: every result from the cache (no
+    study runs), the cache carried into the new folder unchanged, and (same results) a
+    byte-identical report (figures, data, pages)."""
     out, first = built
-    before = _snapshot(out)
+    assert all(not r.cached for r in first.runs.values() if r.result is not None)  # the first build computed
+    before, cached = _snapshot(out), _cached_files(out / ".cache")
     counter = CountingRunStudy(study.run_study)
     monkeypatch.setattr(study, "run_study", counter)
-    res = build_report(out, quick=True, progress=False, log=_quiet)
-    assert counter.calls == [] and res.computed == []
-    assert all(r.cached for r in res.runs.values() if r.result is not None)
-    assert res.claims == first.claims
-    # same results -> a byte-identical report (figures, data, pages)
+    assert main(["report", "--out", str(out), "--quick", "--jobs", "1"]) == 0
+    assert counter.calls == []
+    assert _cached_files(out / ".cache") == cached
     assert _snapshot(out) == before
 
 
@@ -363,10 +365,8 @@ def test_the_cache_survives_the_swap_and_a_swap_that_fails(built, monkeypatch):
     import traydesign.io
 
     out, _ = built
-    cached = _cached_files(out / ".cache")
+    cached = _cached_files(out / ".cache")  # a normal swap carries it over: test_second_build_runs_no_simulation
     assert cached
-    build_report(out, quick=True, progress=False, log=_quiet)  # every result cached: nothing recomputed
-    assert _cached_files(out / ".cache") == cached
     before = _snapshot(out)
 
     def refuse(new, target):
@@ -390,12 +390,8 @@ def test_refuses_to_replace_a_folder_that_is_not_a_report(tmp_path):
 
 
 # --------------------------------------------------------------------------- CLI
-def test_cli_report_reuses_cache_and_rejects_bad_jobs(built, monkeypatch, capsys):
-    out, _ = built
-    counter = CountingRunStudy(study.run_study)
-    monkeypatch.setattr(study, "run_study", counter)
-    assert main(["report", "--out", str(out), "--quick", "--jobs", "1"]) == 0
-    assert counter.calls == []
+def test_cli_report_rejects_bad_jobs(built, capsys):
+    out, _ = built  # (the command line's cached rebuild: test_second_build_runs_no_simulation)
     assert main(["report", "--out", str(out), "--jobs", "0"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert err[-1].startswith("traydesign report: error:") and "jobs" in err[-1]
