@@ -54,8 +54,8 @@ def vec3(name: str, val) -> np.ndarray:
     3 finite numbers."""
     try:
         a = np.asarray(val, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be 3 numbers, got {val!r}") from None
+    except (TypeError, ValueError, OverflowError):  # not numbers, or an integer beyond any float
+        raise ValueError(f"{name} must be 3 finite numbers, got {val!r}") from None
     if a.shape != (3,) or not np.isfinite(a).all():
         raise ValueError(f"{name} must be 3 finite numbers, got {val!r}")
     return a.copy()

@@ -121,12 +121,22 @@ def _run(args) -> int:
     return 0 if answer.accepted else 1
 
 
+def _start_text(start: dict) -> str:
+    """``, from the tray tilted 10.0 deg from its rest`` (and its turning rate), or nothing at rest."""
+    tilt = math.degrees(math.hypot(*start["tilt_rotvec_rad"]))
+    rate = math.hypot(*start["omega_body_radps"])
+    if tilt == 0 and rate == 0:
+        return ""
+    return f", from the tray tilted {tilt:.1f} deg from its rest" + (f", turning at {rate:.3g} rad/s" if rate else "")
+
+
 def _human(o: dict) -> str:
     head = (f"{o['system']} / {o['tray']} tray, {o['distance_m']:g} m, a_max {o['a_max']:g} m/s^2"
             + (f", j_max {o['j_max']:g} m/s^3" if o["j_max"] else "") + (f", v_max {o['v_max']:g} m/s" if o["v_max"] else "")
             + f", margin {o['margin_N']:g} N" + (f", robust to {len(o['robust_offsets_m']) - 1} offsets of "
                                                   f"{max(abs(c) for r in o['robust_offsets_m'] for c in r):g} m"
-                                                  if len(o["robust_offsets_m"]) > 1 else ""))
+                                                  if len(o["robust_offsets_m"]) > 1 else "")
+            + _start_text(o["start"]))
     if o["t_min_s"] is None:
         return f"{head}\n  no plan: {o['status']} ({o['message']}; {o['solve_s']:.1f} s)"
     lines = [head, f"  t_min = {o['t_min_s']:.4f} s ({o['intervals']} intervals of {o['interval_s'] * 1e3:.1f} ms), "

@@ -14,6 +14,7 @@ import casadi as ca
 import numpy as np
 
 from ..contact import ContactGeometry, make_solver
+from ..engine import vec3
 from ..models import contact_demand, hanging_rotation, pendulum3d, rk4_step, so3_exp
 from ..params import GRAVITY, TraySystem
 from .bounds import equivalent_length
@@ -46,16 +47,6 @@ MAX_START_TILT = math.radians(60.0)
 MAX_START_RATE = 60.0
 
 
-def _vec3(name: str, v) -> tuple[float, float, float]:
-    try:
-        a = np.asarray(v, float)
-    except (TypeError, ValueError, OverflowError):
-        a = np.zeros(0)
-    if a.shape != (3,) or not np.all(np.isfinite(a)):
-        raise ValueError(f"{name} must be 3 finite numbers, got {v!r}")
-    return (float(a[0]), float(a[1]), float(a[2]))
-
-
 @dataclass(frozen=True)
 class TrayStart:
     """The tray's state when a plan starts, relative to its hanging rest: turned about the pivot by
@@ -71,7 +62,8 @@ class TrayStart:
     omega_body: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     def __post_init__(self):
-        tilt, rate = _vec3("tilt_rotvec", self.tilt_rotvec), _vec3("omega_body", self.omega_body)
+        tilt, rate = (tuple(float(x) for x in vec3(name, v)) for name, v in
+                      (("tilt_rotvec", self.tilt_rotvec), ("omega_body", self.omega_body)))
         if not np.linalg.norm(tilt) <= MAX_START_TILT * (1 + 1e-12):
             raise ValueError(f"tilt_rotvec: a start tilted {math.degrees(np.linalg.norm(tilt)):.1f} deg from rest, "
                              f"more than {math.degrees(MAX_START_TILT):g} deg")

@@ -24,6 +24,7 @@ import numpy as np
 
 from ..controllers.base import Observation
 from ..controllers.shaping import GridMove
+from ..planner.files import pivot_end
 from ..planner.replan import Replan, ReplanSettings, ShrinkingHorizon, SwingState
 
 #: the re-planning of the ``*-replan`` moves: every 5 periods (0.2 s at 25 Hz), each taking effect 5
@@ -93,11 +94,9 @@ class Replanning:
         the input played so far): the base follows its commands, and the re-plan corrects the
         swing, not the base (a measured pivot would carry the base's own tracking error, or a
         simulator's integration of it, into the plan's end)."""
-        h, a = self.period, self.accel[:j]
-        v = np.concatenate([[0.0], np.cumsum(a) * h])
-        p = float(np.sum(v[:-1] * h + 0.5 * a * h * h))
+        p, v = pivot_end(self.accel[:j], self.period)
         swing = measured_state(obs, self.rest_xy)
-        return SwingState(p, float(v[-1]), swing.delta, swing.delta_dot)
+        return SwingState(p, v, swing.delta, swing.delta_dot)
 
     def summary(self, timings: bool = True) -> dict:
         """The run's re-plans: how many, how many kept the plan (missed the deadline or failed),
