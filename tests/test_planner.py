@@ -104,7 +104,8 @@ def test_same_minimum_time_as_the_facet_path(case):
 
 def test_grid_attempts_are_infeasible_only_on_a_certificate(monkeypatch):
     """A grid size that ends on an iteration cap is 'not established' (the search goes on, one
-    interval at a time); one with IPOPT's infeasibility certificate is 'infeasible'."""
+    interval at a time, and comes back to it from the feasible size above); one with IPOPT's
+    infeasibility certificate is 'infeasible' (and not tried again)."""
     seen = []
 
     def fake(what, mv, models, n, period, accel, T, max_iter, cap_s=None, relaxed_rest=False):
@@ -117,11 +118,32 @@ def test_grid_attempts_are_infeasible_only_on_a_certificate(monkeypatch):
     monkeypatch.setattr(S, "_solve", fake)
     request = PlanRequest(PAPER, 1.0, TrayKind.HANGING, a_max=1.0, j_max=5.0, v_max=1.0, period=0.04, max_iter=100)
     out = S.solve(request, [PAPER, PAPER], np.array([1.0, 0.0]), 40)
-    assert [w for w, _ in seen] == ["nominal", "robust, rest relaxed", "grid 50", "grid 51", "grid 52"]
+    assert [w for w, _ in seen] == ["nominal", "robust, rest relaxed", "grid 50", "grid 51", "grid 52", "grid 51"]
     assert out.ok and len(out.accel) == 52 and out.interval == 0.04
     assert out.notes == ["50 intervals: infeasible (IPOPT's certificate)",
                          "51 intervals: not established (Maximum_Iterations_Exceeded)"]
-    assert out.iterations == 25
+    assert out.iterations == 30
+
+
+def test_a_size_not_established_on_the_way_up_is_found_from_the_size_above(monkeypatch):
+    """51 intervals capped from the stretched estimate, feasible from the 52-interval plan: the
+    plan is on 51, the note of 51 is gone, 50's certificate ends the walk without a retry."""
+    seen = []
+
+    def fake(what, mv, models, n, period, accel, T, max_iter, cap_s=None, relaxed_rest=False):
+        seen.append(what)
+        retry = seen.count("grid 51") > 1
+        status = {"grid 50": S.INFEASIBLE,
+                  "grid 51": "Solve_Succeeded" if retry else "Maximum_Iterations_Exceeded"}.get(what, "Solve_Succeeded")
+        T_sol = 1.97 if period is None else n * period
+        return {"T": T_sol, "accel": np.zeros(n), "states": []}, S.Attempt(what, n, T_sol, status, 5, 0.0, 0.0)
+
+    monkeypatch.setattr(S, "_solve", fake)
+    request = PlanRequest(PAPER, 1.0, TrayKind.HANGING, a_max=1.0, j_max=5.0, v_max=1.0, period=0.04, max_iter=100)
+    out = S.solve(request, [PAPER, PAPER], np.array([1.0, 0.0]), 40)
+    assert seen == ["nominal", "robust, rest relaxed", "grid 50", "grid 51", "grid 52", "grid 51"]
+    assert out.ok and len(out.accel) == 51
+    assert out.notes == ["50 intervals: infeasible (IPOPT's certificate)"]
 
 
 def test_a_first_grid_size_that_works_is_followed_down(monkeypatch):

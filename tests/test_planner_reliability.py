@@ -167,3 +167,24 @@ def test_the_relaxed_free_time_is_a_lower_estimate_and_the_grid_plan_replays():
     below = [a for a in out.attempts if a.what == f"grid {len(out.accel) - 1}"]
     assert below and not below[-1].ok
     assert any(n.startswith(f"{len(out.accel) - 1} intervals: ") for n in out.notes)
+
+
+def test_the_infeasibility_heuristic_finds_the_same_plan_and_certificate_sooner():
+    from traydesign.planner import native
+
+    plans = {q: plan(PlanRequest(PAPER, 0.5, a_max=1.0, j_max=5.0, period=0.04, accept=False, quick_infeasible=q))
+             for q in (True, False)}
+    quick, plain = plans[True], plans[False]
+    assert quick.status == plain.status == "optimal" and len(quick.accel) == len(plain.accel)
+    assert np.max(np.abs(quick.accel - plain.accel)) < 1e-9
+    n = len(quick.accel)
+    for p in plans.values():  # both prove the grid one interval shorter infeasible
+        assert p.notes == [f"{n - 1} intervals: infeasible (IPOPT's certificate)"]
+    cert = {q: next(a for a in p.attempts if a.certified_infeasible) for q, p in plans.items()}
+    assert cert[True].iterations < cert[False].iterations
+    assert native.blas_threads() in (None, 1)  # every solve on one BLAS thread: the same iterates anywhere
+
+
+def test_the_request_refuses_a_non_boolean_heuristic_switch():
+    with pytest.raises(ValueError, match="quick_infeasible"):
+        PlanRequest(PAPER, 1.0, quick_infeasible=1).validate()

@@ -55,6 +55,7 @@ their functions' docstrings; ``traydesign bench --help`` lists every section in 
 
 from __future__ import annotations
 
+import math
 import os
 import platform
 import time
@@ -643,6 +644,7 @@ def _timed_plan(system, kw: dict, solver, max_iter: int = 3000, budget_s: float 
     return {"wall_s": _t.perf_counter() - t0, "cpu_s": _t.process_time() - c0, "outcome": _plan_outcome(p),
             "status": p.status, "T_s": p.T if p.status in ("optimal", "rejected") else None,
             "iterations": p.iterations, "message": p.message, "intervals": int(len(p.accel)),
+            "attempts": [f"{a.what}: {a.status} in {a.iterations}" for a in p.attempts],
             "s_min_simulated": p.s_min_simulated if p.checks else None}
 
 
@@ -659,6 +661,34 @@ def sweep_requests(count: int, seed: int = 0) -> list[dict[str, Any]]:
         if rng.uniform() < 0.5:
             kw["v_max"] = round(float(rng.uniform(0.5, 1.5)), 2)
         out.append(kw)
+    return out
+
+
+#: the grid plans timed with and without IPOPT's infeasibility heuristic: the scoreboard's 1 m
+#: plan from rest and from its disturbed start (10 deg about world y, robust to the 3.7 cm the
+#: object keeps its margin at there); each search proves a grid size infeasible
+FASTEST_GRID_CASES = (
+    ("grid", dict(distance=1.0, a_max=1.0, j_max=5.0, v_max=1.0, robust_offset=0.05, directions=2, period=0.04)),
+    ("grid_from_10deg", dict(distance=1.0, a_max=1.0, j_max=5.0, v_max=1.0, robust_offset=0.037, directions=2,
+                             period=0.04, start=(0.0, math.radians(10.0), 0.0))),
+)
+
+
+def _quick_infeasible(system) -> dict[str, Any]:
+    """:data:`FASTEST_GRID_CASES` with ``quick_infeasible`` on (today's grid search) and off (the
+    earlier one), alternating in one run: wall and CPU s, iterations, the grid sizes' verdicts,
+    the CPU ratio off / on and whether both found the same plan."""
+    from .planner import Solver, TrayStart
+
+    out: dict[str, Any] = {}
+    for name, kw in FASTEST_GRID_CASES:
+        kw = dict(kw)
+        if "start" in kw:
+            kw["start"] = TrayStart(kw["start"])
+        on = _timed_plan(system, {**kw, "quick_infeasible": True}, Solver.BLOCKS, accept=True)
+        off = _timed_plan(system, {**kw, "quick_infeasible": False}, Solver.BLOCKS, accept=True)
+        out[name] = {"quick": on, "plain": off, "ratio_cpu_plain_over_quick": off["cpu_s"] / on["cpu_s"],
+                     "same_plan": on.get("intervals") == off.get("intervals") and on["status"] == off["status"]}
     return out
 
 
@@ -704,6 +734,7 @@ def bench_fastest(cfg: BenchConfig) -> dict[str, Any]:
         out[f"fastest_{key}_summary"] = _path_summary(rows)
     out["fastest_ratio_median_wall"] = (out["fastest_facets_summary"]["wall_s_median"]
                                         / out["fastest_blocks_summary"]["wall_s_median"])
+    out["fastest_grid_quick_infeasible"] = _quick_infeasible(system)
     sweep = [{"request": kw, **_timed_plan(system, kw, Solver.BLOCKS, budget_s=FASTEST_SWEEP_BUDGET_S, accept=True)}
              for kw in sweep_requests(FASTEST_SWEEP)]
     out["fastest_sweep"] = sweep
@@ -1046,6 +1077,12 @@ def format_text(res: dict[str, Any]) -> str:
             lines.append(f"  {key}: median {sm['wall_s_median']:.1f} s wall / {sm['cpu_s_median']:.1f} s CPU, "
                          f"worst {sm['worst_case']} {sm['worst_wall_s']:.1f} / {sm['worst_cpu_s']:.1f} s")
         lines.append(f"  median wall ratio facets / blocks: {res['fastest_ratio_median_wall']:.1f}x")
+        for name, c in res["fastest_grid_quick_infeasible"].items():
+            q, p = c["quick"], c["plain"]
+            lines.append(f"  {name}: infeasibility heuristic {q['wall_s']:.1f} / {q['cpu_s']:.1f} s, {q['iterations']} it, "
+                         f"{q['outcome']} on {q.get('intervals', 0)} intervals; plain {p['wall_s']:.1f} / "
+                         f"{p['cpu_s']:.1f} s, {p['iterations']} it, {p['outcome']} on {p.get('intervals', 0)}; "
+                         f"CPU {c['ratio_cpu_plain_over_quick']:.2f}x, same plan: {'yes' if c['same_plan'] else 'NO'}")
         lines.append(f"  sweep of {len(res['fastest_sweep'])} random requests (each within {FASTEST_SWEEP_BUDGET_S:g} "
                      f"CPU s): {res['fastest_sweep_accepted']} accepted, {res['fastest_sweep_refused']} refused up "
                      f"front, {res['fastest_sweep_infeasible']} infeasible, {res['fastest_sweep_rejected']} rejected, "

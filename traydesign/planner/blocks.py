@@ -17,6 +17,8 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from .native import native, single_threaded
+
 
 @dataclass(frozen=True)
 class Block:
@@ -66,8 +68,6 @@ def _build_derivatives(fn: ca.Function, compiled: bool):
     hf = ca.Function(f"{fn.name()}_hess", [x, lam, *p], [ca.vertcat(*H.nonzeros()) if H.nnz() else ca.SX(0, 1)])
     if compiled:
         import hashlib
-
-        from .native import native
 
         key = hashlib.sha256(fn.serialize().encode()).hexdigest()
         jf, hf = native(jf, key), native(hf, key)
@@ -181,5 +181,6 @@ class BlockNLP:
 
     def solver(self, options: dict) -> ca.Function:
         """An IPOPT ``nlpsol`` on the assembled derivatives."""
+        single_threaded()
         nlp, jac_g, hess = self.functions()
         return ca.nlpsol("transport", "ipopt", nlp, {**options, "jac_g": jac_g, "hess_lag": hess})

@@ -67,6 +67,12 @@ class PlanRequest:
         CPU seconds (this process) all the request's solves may take together; a solve cut off
         by it leaves the plan not established (``solver_failed``), never infeasible.  ``None``:
         unbounded.
+    quick_infeasible : bool
+        Grid attempts with IPOPT's heuristic for problems expected to be infeasible
+        (``expect_infeasible_problem``, :data:`traydesign.planner.solve.GRID_QUICK`): it enters
+        the restoration phase as soon as the constraint violation stalls, so a grid size that is
+        infeasible gets its certificate in fewer iterations (default; ``False``: IPOPT's plain
+        options on every attempt, the earlier path).
     start : TrayStart
         The tray's state when the move starts, relative to its hanging rest (a measured swing;
         default the rest), the pivot at rest.  Its swing must lie in the plane of the move
@@ -92,12 +98,15 @@ class PlanRequest:
     seed_scale: float = 1.0
     budget_s: float | None = None
     start: TrayStart = REST
+    quick_infeasible: bool = True
 
     def validate(self) -> None:
         """``ValueError`` with one line naming the field if the request is malformed or asks for
         more than the limits allow (before any solve)."""
         if not isinstance(self.tray, TrayKind):
             raise ValueError(f"tray must be a TrayKind ({', '.join(k.value for k in TrayKind)}), got {self.tray!r}")
+        if not isinstance(self.quick_infeasible, bool):
+            raise ValueError(f"quick_infeasible must be True or False, got {self.quick_infeasible!r}")
         if not isinstance(self.solver, Solver):
             raise ValueError(f"solver must be a Solver ({', '.join(s.value for s in Solver)}), got {self.solver!r}")
         for name, val, hi in (("distance", self.distance, MAX_DISTANCE), ("a_max", self.a_max, MAX_ACCEL)):

@@ -14,10 +14,12 @@
    relaxation, so a lower estimate; the exact free-time problem has local optima well above the
    grid's answer), then ``N + 1``, ... ; every size by working sets too.  An attempt counts as infeasible only on IPOPT's
    infeasibility certificate; any other failure (an iteration cap, a failed restoration, the
-   budget) leaves that ``N`` "not established", and the search goes on.  If the first size
-   works, ``N - 1``, ``N - 2``, ... are tried from the found input until one is certified
-   infeasible, :data:`GRID_DOWN_MISSES` in a row are not established, or :data:`GRID_DOWN`
-   sizes were tried.
+   budget) leaves that ``N`` "not established", and the search goes on.  Unless the size below
+   the first that works is certified infeasible, ``N - 1``, ``N - 2``, ... are tried from the
+   found input (a size not established from the stretched estimate again, now from a feasible
+   neighbour) until one is certified infeasible, :data:`GRID_DOWN_MISSES` in a row are not
+   established, or :data:`GRID_DOWN` sizes were tried.  Grid attempts carry
+   :data:`GRID_QUICK` (``PlanRequest.quick_infeasible``).
 
 Every solve gets what is left of the request's CPU budget (``PlanRequest.budget_s``) as IPOPT's
 ``max_cpu_time``; one cut off by it is not established (status :data:`OUT_OF_BUDGET` if the
@@ -43,10 +45,20 @@ from .request import MAX_NODES, PlanRequest
 IPOPT = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-8,
          "ipopt.constr_viol_tol": 1e-8, "ipopt.mu_init": 1e-3, "ipopt.mu_strategy": "adaptive",
          "ipopt.bound_push": 1e-6, "ipopt.bound_frac": 1e-6, "ipopt.acceptable_iter": 3}
+#: IPOPT options added on the grid attempts (:attr:`PlanRequest.quick_infeasible`): most of them
+#: are infeasible (the search starts below the answer and proves the size below it) and IPOPT's
+#: heuristic reaches the certificate sooner.  Measured on the ten scoreboard plans (one thread,
+#: the same run): CPU 455 s -> 389 s; certificates in 26 instead of 52 iterations (1 m), 61 instead
+#: of 112 (3 m), 25 instead of 125; every plan the same duration but one (4.24 s instead of 4.20 s:
+#: a 105-interval attempt that converged in 262 iterations without it stopped at the cap with it)
+GRID_QUICK = {"ipopt.expect_infeasible_problem": "yes"}
 GRID_TRIES = 6  #: grid sizes tried from the first estimate up
 GRID_DOWN = 12  #: at most this many intervals below a first grid size that worked are tried
 GRID_DOWN_MISSES = 2  #: consecutive sizes not established that end the walk down
-GRID_ATTEMPT_ITER = 400  #: IPOPT iterations of one grid attempt (a cap ends it as "not established")
+#: IPOPT iterations of one grid attempt (a cap ends it as "not established").  On the scoreboard's
+#: ten plans feasible attempts took 15-72 iterations, a few 167-262 from the stretched estimate
+#: (40-85 CPU s), and certificates 25-124; a capped size is tried again from a feasible neighbour
+GRID_ATTEMPT_ITER = 150
 #: CPU s of the robust solve from the nominal optimum before the seed is tried (8 directions at
 #: 3 m: Error_In_Step_Computation after 112 iterations and 514 s wall, 4.6 s an iteration of
 #: Hessian regularisation; from the seed 62 iterations, 23 s)
@@ -132,6 +144,7 @@ class Move:
     margin: float
     budget: Budget
     start: TrayStart
+    quick_infeasible: bool = True
 
 
 def seed_move(system: TraySystem, tray: TrayKind, distance: float, a_max: float, v_max: float | None, n: int,
@@ -169,13 +182,15 @@ def resample(accel: np.ndarray, T: float, n: int) -> np.ndarray:
 def _solve(what: str, mv: Move, models: list[TraySystem], n: int, period: float | None, accel: np.ndarray,
            T: float, max_iter: int, cap_s: float | None = None, relaxed_rest: bool = False):
     """Build the NLP, seed it with ``accel`` of duration ``T`` (states simulated on every model,
-    forces from the contact SOCP) and solve it within the budget (at most ``cap_s`` CPU s);
-    returns the solution dict and the attempt."""
+    forces from the contact SOCP) and solve it within the budget (at most ``cap_s`` CPU s; with
+    :data:`GRID_QUICK` on a grid, ``period`` given, if the request asks for it); returns the
+    solution dict and the attempt."""
     if mv.budget.left(cap_s) <= 0:
         return {"T": T, "accel": np.asarray(accel, float), "states": []}, Attempt(what, n, T, OUT_OF_BUDGET, 0, 0.0, 0.0)
     t0, c0 = time.perf_counter(), time.process_time()
     prob = TransportNLP(models, mv.tray, mv.distance, mv.d, n, mv.a_max, mv.j_max, mv.v_max, period,
-                        {**IPOPT, "ipopt.max_iter": max_iter, **mv.budget.options(cap_s)}, relaxed_rest=relaxed_rest,
+                        {**IPOPT, **(GRID_QUICK if period is not None and mv.quick_infeasible else {}),
+                         "ipopt.max_iter": max_iter, **mv.budget.options(cap_s)}, relaxed_rest=relaxed_rest,
                         start=mv.start)
     h = T / n
     d3 = np.array([mv.d[0], mv.d[1], 0.0])
@@ -257,7 +272,8 @@ def solve(request: PlanRequest, models: list[TraySystem], d: np.ndarray, n_free:
     with its object offset), along the unit ``d`` (world xy), starting on ``n_free`` intervals;
     ``request.seed_scale`` multiplies the seed input (1; a perturbation for reliability checks)."""
     r = request
-    mv = Move(r.tray, r.distance, d, r.a_max, r.j_max, r.v_max, r.margin, Budget(r.budget_s), r.start)
+    mv = Move(r.tray, r.distance, d, r.a_max, r.j_max, r.v_max, r.margin, Budget(r.budget_s), r.start,
+              r.quick_infeasible)
     period, max_iter = r.period, r.max_iter
     accel0, T0 = seed_move(models[0], r.tray, r.distance, r.a_max, r.v_max, n_free, d, r.margin)
     accel0 = accel0 * r.seed_scale
@@ -282,7 +298,7 @@ def solve(request: PlanRequest, models: list[TraySystem], d: np.ndarray, n_free:
     if N0 > MAX_NODES:
         raise ValueError(f"period: {period:g} s puts the {best['T']:.3f} s move on {N0} intervals, "
                          f"more than {MAX_NODES}")
-    found = None
+    found, below = None, None
     for N in range(N0, min(N0 + GRID_TRIES, MAX_NODES + 1)):
         grid, atts = _grid(mv, models, N, period, best["accel"], best["T"], max_iter)
         attempts += atts
@@ -291,25 +307,31 @@ def solve(request: PlanRequest, models: list[TraySystem], d: np.ndarray, n_free:
             found = grid
             break
         notes.append(_grid_note(N, att))
+        below = att
     if found is None:
         return Outcome(grid["accel"], period, False, attempts[-1].status, attempts, notes)
-    # the first grid size worked: the free-time optimum may be a local one above the grid's, so
-    # shorter grids are tried from the found input until one fails
-    if N == N0:
-        found = _down(mv, models, found, period, max_iter, attempts, notes)
+    # unless the size below the found one is certified infeasible, shorter grids are tried from the
+    # found input until one is: the free-time optimum may be a local one above the grid's, and an
+    # attempt from the stretched estimate that was not established often converges from a
+    # feasible neighbour
+    if below is None or not below.certified_infeasible:
+        certified = {a.n for a in attempts if a.certified_infeasible and a.n < len(found["accel"])}
+        found = _down(mv, models, found, period, max_iter, attempts, notes, certified)
     return Outcome(found["accel"], period, True, "Solve_Succeeded", attempts, notes)
 
 
-def _down(mv: Move, models, found, period, max_iter, attempts, notes):
+def _down(mv: Move, models, found, period, max_iter, attempts, notes, certified=frozenset()):
     """From a feasible grid input, shorter grids (at most :data:`GRID_DOWN` intervals fewer),
-    each seeded with the shortest found so far; stops at a certified infeasible size, after
-    :data:`GRID_DOWN_MISSES` sizes in a row that are not established, or when the budget is spent."""
+    each seeded with the shortest found so far; stops at a certified infeasible size (one of the
+    ``certified`` sizes is not tried again), after :data:`GRID_DOWN_MISSES` sizes in a row that
+    are not established, or when the budget is spent.  A size's note is its last verdict."""
     start, misses = len(found["accel"]), 0
     N = start - 1
-    while N >= 1 and start - N <= GRID_DOWN and misses < GRID_DOWN_MISSES:
+    while N >= 1 and N not in certified and start - N <= GRID_DOWN and misses < GRID_DOWN_MISSES:
         down, atts = _grid(mv, models, N, period, found["accel"], len(found["accel"]) * period, max_iter)
         attempts += atts
         att = atts[-1]
+        notes[:] = [note for note in notes if not note.startswith(f"{N} intervals:")]
         if att.ok:
             found, misses = down, 0
         else:
