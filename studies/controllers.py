@@ -31,7 +31,7 @@ from traydesign.controllers.shaping import MotionLimits, swing_period
 from traydesign.params import preset
 from traydesign.parallel import pmap
 from traydesign.planner.bounds import equivalent_length, min_time_transport
-from traydesign.scoreboard import (CANDIDATES, KIND_NAMES, RULE, SETTLE_SPEED, Candidate,
+from traydesign.scoreboard import (CANDIDATES, KIND_NAMES, REPLAN_CANDIDATES, RULE, SETTLE_SPEED, Candidate,
                                    NoPlan, Scenario, Task, board_requests, build, hardware_estimator,
                                    infeasible_scenarios, is_accurate, is_safe, pick_winner, plan_from, scenario,
                                    scenario_kind, settle_time, solve_plan, wrap_loop)
@@ -44,11 +44,13 @@ TITLE = "Controller scoreboard: LQR, MPC, ruckig and planned moves vs the minimu
 
 #: candidates the scoreboard runs only when asked (``config(opt_in=...)``, ``traydesign study
 #: controllers --opt-in NAME``): the nonlinear MPC ties the linear one in every scenario and took
-#: most of the study's time (a nonlinear program per control step).  (The robust non-sliding plans
-#: are on the board: their 10 robust contact-force OCPs, one per belief, start and distance, take
-#: most of the study's time; the re-planning moves add a re-planner per run and a re-plan every 5
-#: periods, a few seconds a run.)
-OPT_IN = ("mpc-nl",)
+#: most of the study's time (a nonlinear program per control step); the re-planning moves build a
+#: re-planner for every run and re-plan every 5 periods (3.3-3.8 s CPU a run against 0.15 s for
+#: the other candidates: a third of the runs' time) and, on this board, do not beat the plans they
+#: start from (the board's worst cases are model errors the re-planner shares).  (The robust
+#: non-sliding plans are on the board: their 10 robust contact-force OCPs, one per belief, start
+#: and distance, take most of the study's time.)
+OPT_IN = ("mpc-nl", *REPLAN_CANDIDATES)
 #: ``traydesign study controllers`` options (see :func:`config`)
 OPTIONS = ("opt_in",)
 

@@ -594,6 +594,36 @@ def test_lqr_default_estimator_is_ema_and_mpc_default_is_the_scoreboards():
     assert default_options("mpc", SYSTEM, estimator="ema").estimator == "ema"
 
 
+def test_the_estimator_is_designed_for_the_noise_asked_for():
+    """``noise_std`` designs the mpc's default estimator (and a kalman one) for that noise: the
+    robustness study's loops (designed for the top of a declared band, 2 mm) and a generated step
+    asked for 2 mm carry the same filter; other estimators refuse it; bad values name the option."""
+    from traydesign.codegen.step import default_options
+    from traydesign.scoreboard import NOISE_STD, hardware_estimator
+    from studies import robustness
+
+    cfg = robustness.config()
+    study_est = hardware_estimator(cfg["noise_std"], cfg["control_period"], cfg["preset"])
+    band_top = default_options("fastest+mpc", SYSTEM, noise_std=cfg["noise_std"])
+    assert cfg["noise_std"] != NOISE_STD and band_top.tray_estimator() == study_est
+    assert band_top.tray_estimator() != default_options("fastest+mpc", SYSTEM).tray_estimator()
+    assert f"noise_std={cfg['noise_std']:g}" in band_top.estimator_source
+    kal = default_options("lqr", SYSTEM, estimator="kalman", noise_std=0.002).kalman
+    assert kal.sigma == 0.002 and kal != default_options("lqr", SYSTEM, estimator="kalman").kalman
+    with pytest.raises(ValueError, match="noise_std: only for"):
+        default_options("lqr", SYSTEM, noise_std=0.002)
+    for bad in (0.0, -1e-3, 1.0, True, "0.002"):
+        with pytest.raises(ValueError, match="noise_std must be in"):
+            default_options("mpc", SYSTEM, noise_std=bad)
+
+
+def test_the_noise_option_errors_are_one_line(capsys):
+    for argv in (["--noise-std", "0"], ["--noise-std", "1"], ["--noise-std", "0.002", "--estimator", "ema"]):
+        assert main(["codegen", *argv, "--out", "/nonexistent/x"]) == 2
+        err = capsys.readouterr().err
+        assert "noise" in err and len(err.strip().splitlines()) == 1
+
+
 @needs_gcc
 def test_manifest_records_the_ema_estimator(folder):
     out, res = folder

@@ -188,3 +188,17 @@ def test_the_infeasibility_heuristic_finds_the_same_plan_and_certificate_sooner(
 def test_the_request_refuses_a_non_boolean_heuristic_switch():
     with pytest.raises(ValueError, match="quick_infeasible"):
         PlanRequest(PAPER, 1.0, quick_infeasible=1).validate()
+
+
+def test_a_robust_grid_plan_estimates_its_size_on_a_coarser_free_time_problem():
+    from traydesign.planner.request import max_interval
+    from traydesign.planner.transport import ESTIMATE_NODES_PER_S, NODES_PER_S, free_intervals
+
+    grid = PlanRequest(PAPER, 1.0, a_max=1.0, robust_offset=0.05, directions=2, period=0.04)
+    T_est = 2 * math.sqrt(1.0) + 1.2
+    assert free_intervals(grid, estimate_only=True) == 40 == math.ceil(ESTIMATE_NODES_PER_S * T_est) + 1
+    assert free_intervals(grid, estimate_only=False) == 64 == math.ceil(NODES_PER_S * T_est)
+    assert free_intervals(PlanRequest(PAPER, 1.0, n=50, period=0.04), estimate_only=True) == 50
+    short = PAPER.with_(length=0.02)  # a fast swing: the coarse estimate still resolves it
+    n = free_intervals(PlanRequest(short, 1.0, a_max=1.0, robust_offset=0.01, period=0.04), estimate_only=True)
+    assert T_est / n <= max_interval(short, TrayKind.HANGING) and n % 2 == 0

@@ -186,7 +186,8 @@ def test_a_planned_move_is_handed_in_and_must_fit_the_task(mintime_plan):
 
 def test_a_board_solves_each_distinct_plan_once_and_the_requests_travel():
     """One request per distinct belief, start and distance (the nominal and hardware scenarios
-    share the nominal belief; the disturbed one plans from its measured start), the robust kind first; requests and scenarios survive pickling
+    share the nominal belief; the disturbed one plans from its measured start), the robust kind first, the
+    longest moves first within a kind; requests and scenarios survive pickling
     (how the parallel workers receive them) equal and with the same hash."""
     cfg = study.config()
     scens = [study._scenario(cfg, k, d) for d in cfg["distances"] for k in cfg["kinds"]]
@@ -195,6 +196,7 @@ def test_a_board_solves_each_distinct_plan_once_and_the_requests_travel():
     fast = [r for r in reqs if isinstance(r, board.FastestRequest)]
     mint = [r for r in reqs if isinstance(r, board.MinTimeRequest)]
     assert reqs == fast + mint
+    assert [r.distance for r in fast] == sorted((r.distance for r in fast), reverse=True)  # longest first
     beliefs = {(sc.task.distance, sc.model.system, sc.model.length_scale, sc.model.start) for sc in scens}
     # 5 beliefs (nominal, nominal from the disturbed start, height, 0.8, 1.2 length) x 2 distances
     assert len(fast) == len(beliefs) == 10
@@ -363,7 +365,10 @@ def test_opt_in_candidates_join_the_field_only_when_asked():
     from clirun import assert_one_line_error, run_cli
 
     assert not set(study.OPT_IN) & set(study.config()["candidates"])
-    assert {"fastest+mpc", "fastest-replan+mpc"} <= set(study.config()["candidates"]) and study.OPT_IN == ("mpc-nl",)
+    assert "fastest+mpc" in study.config()["candidates"]
+    assert study.OPT_IN == ("mpc-nl", "mintime-replan+mpc", "fastest-replan+mpc")
+    asked = study.config(opt_in=("fastest-replan+mpc",))["candidates"]
+    assert asked[-1] == "fastest-replan+mpc" and "mintime-replan+mpc" not in asked
     full = study.config(opt_in=("mpc-nl",))["candidates"]
     assert full == study.config()["candidates"] + ["mpc-nl"]
     assert study.config(True, opt_in=["mpc-nl"])["candidates"] == study.config(True)["candidates"] + ["mpc-nl"]

@@ -49,7 +49,7 @@ Sections
     velocity RMS error, lag and gain at the swing frequency; for the move, each in the loop, its
     median settle time and the runs that never settled).
 
-The other sections (``mpc``, ``studies``, ``ocp``, ``blas``, ``fastest``, ``replan``) say what they time in
+The other sections (``mpc``, ``studies``, ``ocp``, ``blas``, ``grid``, ``fastest``, ``replan``) say what they time in
 their functions' docstrings; ``traydesign bench --help`` lists every section in order.
 """
 
@@ -664,34 +664,6 @@ def sweep_requests(count: int, seed: int = 0) -> list[dict[str, Any]]:
     return out
 
 
-#: the grid plans timed with and without IPOPT's infeasibility heuristic: the scoreboard's 1 m
-#: plan from rest and from its disturbed start (10 deg about world y, robust to the 3.7 cm the
-#: object keeps its margin at there); each search proves a grid size infeasible
-FASTEST_GRID_CASES = (
-    ("grid", dict(distance=1.0, a_max=1.0, j_max=5.0, v_max=1.0, robust_offset=0.05, directions=2, period=0.04)),
-    ("grid_from_10deg", dict(distance=1.0, a_max=1.0, j_max=5.0, v_max=1.0, robust_offset=0.037, directions=2,
-                             period=0.04, start=(0.0, math.radians(10.0), 0.0))),
-)
-
-
-def _quick_infeasible(system) -> dict[str, Any]:
-    """:data:`FASTEST_GRID_CASES` with ``quick_infeasible`` on (today's grid search) and off (the
-    earlier one), alternating in one run: wall and CPU s, iterations, the grid sizes' verdicts,
-    the CPU ratio off / on and whether both found the same plan."""
-    from .planner import Solver, TrayStart
-
-    out: dict[str, Any] = {}
-    for name, kw in FASTEST_GRID_CASES:
-        kw = dict(kw)
-        if "start" in kw:
-            kw["start"] = TrayStart(kw["start"])
-        on = _timed_plan(system, {**kw, "quick_infeasible": True}, Solver.BLOCKS, accept=True)
-        off = _timed_plan(system, {**kw, "quick_infeasible": False}, Solver.BLOCKS, accept=True)
-        out[name] = {"quick": on, "plain": off, "ratio_cpu_plain_over_quick": off["cpu_s"] / on["cpu_s"],
-                     "same_plan": on.get("intervals") == off.get("intervals") and on["status"] == off["status"]}
-    return out
-
-
 def _path_summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
     """Median wall and CPU s over the cases of one path and its worst call."""
     worst = max(rows, key=lambda r: r["wall_s"])
@@ -699,6 +671,56 @@ def _path_summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
             "cpu_s_median": float(np.median([r["cpu_s"] for r in rows])),
             "iterations_median": float(np.median([r["iterations"] for r in rows])),
             "worst_case": worst["case"], "worst_wall_s": worst["wall_s"], "worst_cpu_s": worst["cpu_s"]}
+
+
+#: the grid section's plans: the scoreboard's 1 m robust plan from rest and from its disturbed
+#: start (10 deg about world y, robust to the 3.7 cm the object keeps its margin at there), and
+#: its 3 m plan from rest; each search ends on a grid size IPOPT certifies infeasible
+GRID_CASES = (
+    ("grid_1m", dict(distance=1.0, a_max=1.0, j_max=5.0, v_max=1.0, robust_offset=0.05, directions=2, period=0.04)),
+    ("grid_1m_from_10deg", dict(distance=1.0, a_max=1.0, j_max=5.0, v_max=1.0, robust_offset=0.037, directions=2,
+                                period=0.04, start=(0.0, math.radians(10.0), 0.0))),
+    ("grid_3m", dict(distance=3.0, a_max=1.0, j_max=5.0, v_max=1.0, robust_offset=0.05, directions=2, period=0.04)),
+)
+GRID_GOAL_S = 10.0  #: wall s, the goal for one scoreboard grid plan
+
+
+@section("grid")
+def bench_grid(cfg: BenchConfig) -> dict[str, Any]:
+    """The scoreboard's robust grid plans (:data:`GRID_CASES`, replayed and accepted) by today's
+    search beside the earlier one, alternating in one run: today's estimates the grid size on a
+    coarse free-time problem (:data:`traydesign.planner.transport.ESTIMATE_NODES_PER_S`) and gives
+    IPOPT its infeasibility heuristic on the grid attempts
+    (:attr:`~traydesign.planner.PlanRequest.quick_infeasible`); the earlier one estimates on
+    :data:`~traydesign.planner.transport.NODES_PER_S` intervals a second
+    (:func:`~traydesign.planner.transport.free_intervals`) and solves every attempt with the plain
+    options (both with today's iteration cap and walk down).  Wall and CPU s, iterations, the
+    attempts, medians, the worst plan, the CPU ratio earlier / today and whether both found the
+    same plan."""
+    from .params import preset
+    from .planner import PlanRequest, Solver, TrayKind, TrayStart
+    from .planner.transport import free_intervals
+
+    system = preset(cfg.preset)
+    out: dict[str, Any] = {}
+    rows: dict[str, list] = {"today": [], "earlier": []}
+    for name, kw in GRID_CASES:
+        kw = dict(kw)
+        if "start" in kw:
+            kw["start"] = TrayStart(kw["start"])
+        n_old = free_intervals(PlanRequest(system, tray=TrayKind.HANGING, **kw), estimate_only=False)
+        today = _timed_plan(system, kw, Solver.BLOCKS, budget_s=None, accept=True)
+        earlier = _timed_plan(system, {**kw, "quick_infeasible": False, "n": n_old}, Solver.BLOCKS,
+                              budget_s=None, accept=True)
+        rows["today"].append({**today, "case": name})
+        rows["earlier"].append({**earlier, "case": name})
+        out[name] = {"today": today, "earlier": earlier, "ratio_cpu_earlier_over_today": earlier["cpu_s"] / today["cpu_s"],
+                     "same_plan": today.get("intervals") == earlier.get("intervals") and today["status"] == earlier["status"]}
+    for key, rr in rows.items():
+        out[f"grid_{key}_summary"] = _path_summary(rr)
+    out["grid_ratio_median_cpu"] = out["grid_earlier_summary"]["cpu_s_median"] / out["grid_today_summary"]["cpu_s_median"]
+    out["grid_goal_wall_s"] = GRID_GOAL_S
+    return out
 
 
 @section("fastest")
@@ -734,7 +756,6 @@ def bench_fastest(cfg: BenchConfig) -> dict[str, Any]:
         out[f"fastest_{key}_summary"] = _path_summary(rows)
     out["fastest_ratio_median_wall"] = (out["fastest_facets_summary"]["wall_s_median"]
                                         / out["fastest_blocks_summary"]["wall_s_median"])
-    out["fastest_grid_quick_infeasible"] = _quick_infeasible(system)
     sweep = [{"request": kw, **_timed_plan(system, kw, Solver.BLOCKS, budget_s=FASTEST_SWEEP_BUDGET_S, accept=True)}
              for kw in sweep_requests(FASTEST_SWEEP)]
     out["fastest_sweep"] = sweep
@@ -1061,6 +1082,22 @@ def format_text(res: dict[str, Any]) -> str:
         lines.append(f"study robustness under {model}: {res[pre + 'samples']} samples x {res[pre + 'candidates']} "
                      f"candidates in {res[pre + 'study_s']:.1f} s wall, {res[pre + 'study_cpu_s']:.1f} s CPU: "
                      f"{res[pre + 's_per_100_samples_per_candidate']:.1f} s per 100 samples per candidate")
+    if "grid_ratio_median_cpu" in res:
+        lines.append("robust grid plans, today's search vs the earlier one (wall / CPU s, iterations; accepted "
+                     "after the replay):")
+        for name, _ in GRID_CASES:
+            c = res[name]
+            t, e = c["today"], c["earlier"]
+            lines.append(f"  {name:18s} today {t['wall_s']:6.1f} / {t['cpu_s']:5.1f} s, {t['iterations']:4d} it, "
+                         f"{t['outcome']} on {t.get('intervals', 0)}; earlier {e['wall_s']:6.1f} / {e['cpu_s']:5.1f} s, "
+                         f"{e['iterations']:4d} it, {e['outcome']} on {e.get('intervals', 0)}; CPU "
+                         f"{c['ratio_cpu_earlier_over_today']:.2f}x; same plan: {'yes' if c['same_plan'] else 'NO'}")
+        for key in ("today", "earlier"):
+            sm = res[f"grid_{key}_summary"]
+            lines.append(f"  {key}: median {sm['wall_s_median']:.1f} s wall / {sm['cpu_s_median']:.1f} s CPU, "
+                         f"worst {sm['worst_case']} {sm['worst_wall_s']:.1f} / {sm['worst_cpu_s']:.1f} s "
+                         f"(goal one plan <= {res['grid_goal_wall_s']:g} s)")
+        lines.append(f"  median CPU ratio earlier / today: {res['grid_ratio_median_cpu']:.2f}x")
     if "fastest_sweep" in res:
         lines.append("non-sliding minimum-time plans, block path vs facet path (wall / CPU s, iterations; "
                      f"each request within {FASTEST_BUDGET_S:g} CPU s):")
@@ -1077,12 +1114,6 @@ def format_text(res: dict[str, Any]) -> str:
             lines.append(f"  {key}: median {sm['wall_s_median']:.1f} s wall / {sm['cpu_s_median']:.1f} s CPU, "
                          f"worst {sm['worst_case']} {sm['worst_wall_s']:.1f} / {sm['worst_cpu_s']:.1f} s")
         lines.append(f"  median wall ratio facets / blocks: {res['fastest_ratio_median_wall']:.1f}x")
-        for name, c in res["fastest_grid_quick_infeasible"].items():
-            q, p = c["quick"], c["plain"]
-            lines.append(f"  {name}: infeasibility heuristic {q['wall_s']:.1f} / {q['cpu_s']:.1f} s, {q['iterations']} it, "
-                         f"{q['outcome']} on {q.get('intervals', 0)} intervals; plain {p['wall_s']:.1f} / "
-                         f"{p['cpu_s']:.1f} s, {p['iterations']} it, {p['outcome']} on {p.get('intervals', 0)}; "
-                         f"CPU {c['ratio_cpu_plain_over_quick']:.2f}x, same plan: {'yes' if c['same_plan'] else 'NO'}")
         lines.append(f"  sweep of {len(res['fastest_sweep'])} random requests (each within {FASTEST_SWEEP_BUDGET_S:g} "
                      f"CPU s): {res['fastest_sweep_accepted']} accepted, {res['fastest_sweep_refused']} refused up "
                      f"front, {res['fastest_sweep_infeasible']} infeasible, {res['fastest_sweep_rejected']} rejected, "

@@ -57,6 +57,9 @@ ROPES = Limit(64, "ropes", "each rope is a variable of the friction problem at e
 CONTACTS = Limit(64, "contacts", "each contact is three variables of the friction problem at every step")
 
 # --- code generation -----------------------------------------------------------------------
+#: tray-position noise a generated step's estimator may be designed for (each axis)
+NOISE_STD = Limit(0.05, "m", "5 cm of noise on a tray position is no tray measurement; a Kalman gain designed for "
+                  "it barely looks at the measurement")
 #: MPC prediction steps (horizon / period): the condensed QP grows with their square
 MPC_STEPS = Limit(150, "prediction steps", "6 s at 25 Hz, generated in ~7 s with a 2 MB solver arena; the "
                   "condensed QP grows with the square of the steps, 1,000 s would need ~93 GiB")

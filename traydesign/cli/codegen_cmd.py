@@ -48,6 +48,10 @@ def register(sub) -> None:
                         "the linearized swing with the commanded pivot acceleration, the estimator rule's for the "
                         "system at --period). Default: for mpc the controllers study's hardware estimator "
                         "(scoreboard.hardware_estimator()), else ema")
+    p.add_argument("--noise-std", type=positive_float("noise-std", maximum=limits.NOISE_STD.value), default=None, metavar="M",
+                   help="tray-position noise (m, each axis) the default mpc estimator or --estimator kalman is "
+                        "designed for (default 0.001, the scoreboard's hardware loop; for a noise known only to lie "
+                        "in a band, its top, as the robustness study's loops)")
     p.add_argument("--alpha", type=float_arg("alpha", 0.0, maximum=1.0), default=None,
                    help="holt: level weight per sample, in (0, 1]")
     p.add_argument("--beta", type=float_arg("beta", 0.0, maximum=1.0), default=None,
@@ -107,8 +111,8 @@ def run(args) -> int:
         extra.update(estimator=args.estimator, estimator_source="--estimator (command line)")
     if args.estimator == "holt":
         extra.update(alpha=args.alpha, beta=args.beta)
-    options = default_options(args.controller, system, period=args.period, a_max=args.a_max, v_max=args.v_max,
-                              pivot_velocity=args.pivot_velocity, **extra)
+    options = default_options(args.controller, system, noise_std=args.noise_std, period=args.period,
+                              a_max=args.a_max, v_max=args.v_max, pivot_velocity=args.pivot_velocity, **extra)
     law_options = {}
     for flag, key in (("horizon", "horizon"), ("state-steps", "state_steps"), ("iter-budget", "iter_budget")):
         if getattr(args, key) is not None:

@@ -48,7 +48,8 @@ def register(sub) -> None:
     g = p.add_argument_group("controllers study options")
     g.add_argument("--opt-in", dest="opt_in", default=None, metavar="A,B",
                    help="comma-separated candidates the scoreboard runs only when asked: mpc-nl (the nonlinear "
-                        "MPC, a nonlinear program per step)")
+                        "MPC, a nonlinear program per step), mintime-replan+mpc, fastest-replan+mpc (planned "
+                        "moves re-planned every 5 periods from the measured state)")
     p.set_defaults(func=run)
 
 

@@ -365,7 +365,8 @@ class StepOptions:
                 f" at the period)", "position": "raw", "source": self.estimator_source}
 
 
-def default_options(controller: str, system: TraySystem, **overrides) -> StepOptions:
+def default_options(controller: str, system: TraySystem, noise_std: float | None = None,
+                    **overrides) -> StepOptions:
     """The default :class:`StepOptions` of ``controller`` (the CLI's defaults).
 
     ``mpc``: unless ``overrides`` name an ``estimator``, the tray estimator of the controllers
@@ -374,19 +375,34 @@ def default_options(controller: str, system: TraySystem, **overrides) -> StepOpt
     deployed MPC filters the tray as the scoreboard's MPC did.  Other controllers: ``ema``
     with ``tau`` = 0.02 s.  ``overrides`` are :class:`StepOptions` fields; ``estimator='kalman'``
     without a ``kalman`` takes :func:`rule_kalman` for the system at the period.
+
+    ``noise_std`` (m): the tray-position noise (each axis) those two choices are designed for;
+    default the scoreboard hardware loop's :data:`traydesign.scoreboard.NOISE_STD`.  A loop whose
+    noise is only known to lie in a band is best served by the band's top (what the Monte Carlo's
+    loops are designed for, :mod:`studies.robustness`).
     """
+    from ..scoreboard import NOISE_STD
+
     bad = sorted(set(overrides) - set(StepOptions.__dataclass_fields__))
     if bad:
         raise ValueError(f"{bad[0]}: not a step option")
-    if PLANNED.get(controller, controller) == "mpc" and overrides.get("estimator") is None:
-        from ..scoreboard import NOISE_STD, hardware_estimator
+    rule = PLANNED.get(controller, controller) == "mpc" and overrides.get("estimator") is None
+    if noise_std is not None:
+        top = _limits.NOISE_STD
+        if isinstance(noise_std, bool) or not isinstance(noise_std, (int, float)) or not 0 < noise_std <= top.value:
+            raise ValueError(f"noise_std must be in (0, {top.text()}] ({top.why}), got {noise_std!r}")
+        if not rule and overrides.get("estimator") != "kalman":
+            raise ValueError("noise_std: only for the estimator an mpc gets by default or for the kalman estimator")
+    noise = float(NOISE_STD if noise_std is None else noise_std)
+    if rule:
+        from ..scoreboard import hardware_estimator
         from ..params import PRESETS
 
         overrides.pop("estimator", None)
         period = overrides.get("period", StepOptions.period)
         name = system.name if system.name in PRESETS else "paper"
-        est = hardware_estimator(NOISE_STD, float(period), name)
-        src = (f"traydesign.scoreboard.hardware_estimator(noise_std={NOISE_STD:g}, period={period:g}, "
+        est = hardware_estimator(noise, float(period), name)
+        src = (f"traydesign.scoreboard.hardware_estimator(noise_std={noise:g}, period={period:g}, "
                f"preset_name={name!r}) = {est.label()}")
         if est.kind == "kalman":
             overrides.update(estimator="kalman", kalman=est, estimator_source=src)
@@ -402,22 +418,24 @@ def default_options(controller: str, system: TraySystem, **overrides) -> StepOpt
     else:
         overrides = {k: v for k, v in overrides.items() if v is not None or k in ("alpha", "beta")}
         if overrides.get("estimator") == "kalman" and overrides.get("kalman") is None:
-            overrides["kalman"] = rule_kalman(system, float(overrides.get("period", StepOptions.period)))
+            overrides["kalman"] = rule_kalman(system, float(overrides.get("period", StepOptions.period)),
+                                              noise_std=noise)
         overrides.setdefault("estimator_source", "default (ema, tau 0.02 s)" if "estimator" not in overrides
                              else "given")
     return StepOptions(**overrides)
 
 
-def rule_kalman(system: TraySystem, period: float, latency: int = 0) -> KalmanEstimator:
+def rule_kalman(system: TraySystem, period: float, latency: int = 0, noise_std: float | None = None) -> KalmanEstimator:
     """The Kalman estimator the estimator rule picks among its Kalman family for ``system``
-    (its identified swing frequency), the hardware loop's noise, ``period`` (s) and the tray
-    measurement's ``latency`` (periods)."""
+    (its identified swing frequency), the tray-position noise ``noise_std`` (m; default the
+    hardware loop's), ``period`` (s) and the tray measurement's ``latency`` (periods)."""
     from ..scoreboard import NOISE_STD
     from ..controllers.measurement import choose_estimator
     from ..controllers.mpc import REST_SPEED
 
     omega = 2 * math.pi / ControllerModel(system).period
-    return choose_estimator(NOISE_STD, float(period), omega, REST_SPEED, grid=(), latency=latency)[0]
+    noise = NOISE_STD if noise_std is None else noise_std
+    return choose_estimator(noise, float(period), omega, REST_SPEED, grid=(), latency=latency)[0]
 
 
 @dataclass(frozen=True)

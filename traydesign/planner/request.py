@@ -51,7 +51,8 @@ class PlanRequest:
         ``R`` (m): plan for the object at the nominal position and displaced by ``R`` in
         ``directions`` (2, 4 or 8) directions at once.
     n : int, optional
-        Intervals of the free-time solve (default: about 20 per second of the move, at least 30).
+        Intervals of the free-time solve (default: about 20 per second of the move, at least 30;
+        12 for a robust plan on a control grid, where that solve only estimates the grid's size).
     period : float, optional
         Put the plan on a control grid of this interval (s): the smoothest feasible input on
         ``N`` intervals of exactly ``period``, ``N`` up from the free-time optimum's.

@@ -24,10 +24,17 @@ from .facets import solve as solve_facets
 from .files import PLAN_FORMAT, PivotInput
 from .model import (Solver, TrayKind, TrayStart, displaced, offset_models, planned_margins, simulate_model,
                     static_friction_limit, unit)
-from .request import MAX_NODES, PlanRequest, feasibility
+from .request import MAX_NODES, PlanRequest, feasibility, max_interval
 from .solve import OUT_OF_BUDGET, Attempt, solve as solve_blocks
 
 STATUSES = ("optimal", "infeasible", "solver_failed", "rejected")
+NODES_PER_S = 20  #: intervals of the free-time solve per second of the estimated duration (at least 30)
+#: the same for the free-time solves of a robust grid plan, which only estimate where the grid search
+#: starts (a coarser relaxation: a lower estimate still, within an interval or two of the grid's
+#: answer), at least one per :func:`~traydesign.planner.request.max_interval`.  Measured on the
+#: scoreboard's ten plans in one session: 225 CPU s instead of 366 (the relaxed solves 1.7-7 s
+#: instead of 4-18), every plan the same grid size, each with the size below certified infeasible
+ESTIMATE_NODES_PER_S = 12
 
 
 @dataclass(frozen=True)
@@ -101,6 +108,27 @@ class FastestPlan(PivotInput):
         atomic_write_json(Path(path), self.to_json())
 
 
+def free_intervals(r: PlanRequest, estimate_only: bool) -> int:
+    """Intervals of the free-time solves of ``r``: ``r.n`` if given, else :data:`NODES_PER_S` per
+    second of a rough duration (at least 30), or :data:`ESTIMATE_NODES_PER_S` where those solves
+    only estimate a robust grid plan's size (``estimate_only``; at least one interval per
+    :func:`~traydesign.planner.request.max_interval`); an even count (a node at the middle of a
+    bang-bang move), at most :data:`~traydesign.planner.request.MAX_NODES`."""
+    if r.n:
+        return int(r.n)
+    if r.tray == TrayKind.STATIC:
+        d = unit(r.direction)
+        T_est = 2 * math.sqrt(r.distance / min(r.a_max, max(static_friction_limit(r.system, r.margin, d), 1e-3)))
+    else:
+        T_est = 2 * math.sqrt(r.distance / r.a_max) + 1.2
+    if estimate_only:
+        n = max(30, math.ceil(ESTIMATE_NODES_PER_S * T_est), math.ceil(T_est / max_interval(r.system, r.tray)))
+    else:
+        n = max(30, math.ceil(NODES_PER_S * T_est))
+    n = min(MAX_NODES, n)
+    return n + n % 2
+
+
 def plan(request: PlanRequest) -> FastestPlan:
     """The minimum-time non-sliding rest-to-rest move for ``request``.
 
@@ -120,12 +148,7 @@ def plan(request: PlanRequest) -> FastestPlan:
     if reason:
         raise ValueError(reason)
     t_start = time.perf_counter()
-    if r.tray == TrayKind.STATIC:
-        T_est = 2 * math.sqrt(r.distance / min(r.a_max, max(static_friction_limit(r.system, r.margin, d), 1e-3)))
-    else:
-        T_est = 2 * math.sqrt(r.distance / r.a_max) + 1.2
-    n_free = int(r.n or min(MAX_NODES, max(30, math.ceil(20 * T_est))))
-    n_free += n_free % 2  # an even count puts a node at the middle of a bang-bang move
+    n_free = free_intervals(r, estimate_only=r.period is not None and len(models) > 1)
     strategy = solve_blocks if r.solver == Solver.BLOCKS else solve_facets
     out = strategy(r, models, d, n_free)
     solve_s = time.perf_counter() - t_start

@@ -86,11 +86,12 @@ def plan_request(candidate: Candidate, task: Task, model: ControllerModel) -> Mo
 def board_requests(candidates: Iterable[Candidate],
                    settings: Iterable[tuple[Task, ControllerModel]]) -> list[MoveRequest]:
     """Every distinct plan the ``candidates`` need over the ``(task, belief)`` ``settings``, each
-    once, the robust (slowest) ones first."""
+    once, the slowest first (the robust ones, the longest moves first among each kind: a map of
+    them then ends on short tasks, not on one long straggler)."""
     settings = list(settings)
     found = dict.fromkeys(r for c in candidates for task, model in settings
                           if (r := plan_request(c, task, model)) is not None)
-    return sorted(found, key=lambda r: not isinstance(r, FastestRequest))
+    return sorted(found, key=lambda r: (not isinstance(r, FastestRequest), -r.distance))
 
 
 def solve_plan(request: MoveRequest) -> GridMove | NoPlan:
