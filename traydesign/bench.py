@@ -1157,7 +1157,7 @@ def format_text(res: dict[str, Any]) -> str:
                      f"warm {res['replan_warm_within_deadline']}, cold {res['replan_cold_within_deadline']} of "
                      f"{res['replan_solves']}; re-planner built in {res['replan_build_cpu_s']:.2f} s CPU")
     known = {"step", "contact", "nominal", "engines", "environment", "codegen", "codegen-mpc", "waiter",
-             "executors", "fastest", "estimator", "mpc", "studies", "ocp", "blas", "replan"}
+             "executors", "fastest", "estimator", "mpc", "studies", "ocp", "blas", "replan", "grid"}
     extra = [n for n in res.get("sections", []) if n not in known]
     if extra:
         lines.append(f"other sections: {', '.join(extra)} (see --json)")

@@ -1,0 +1,45 @@
+"""The bench's grid section: today's grid search beside the earlier one on the same requests,
+ratios and verdicts from what each path returned (the plans themselves are stood in for: a
+real run takes minutes and belongs to ``traydesign bench``)."""
+
+from __future__ import annotations
+
+from traydesign import bench
+from traydesign.planner.transport import NODES_PER_S, free_intervals
+
+
+def test_the_grid_section_puts_both_searches_side_by_side(monkeypatch):
+    calls = []
+
+    def fake(system, kw, solver, max_iter=3000, budget_s=None, accept=False, seed_scale=1.0):
+        calls.append(dict(kw))
+        earlier = kw.get("quick_infeasible") is False
+        n = 66 if earlier and kw["distance"] == 3.0 else 65
+        return {"wall_s": 4.0 if earlier else 2.0, "cpu_s": 3.0 if earlier else 1.5, "outcome": "accepted",
+                "status": "optimal", "T_s": n * 0.04, "iterations": 100, "message": "", "intervals": n,
+                "attempts": [], "s_min_simulated": 0.001}
+
+    monkeypatch.setattr(bench, "_timed_plan", fake)
+    res = bench.bench_grid(bench.BenchConfig())
+    assert len(calls) == 2 * len(bench.GRID_CASES)
+    for name, kw in bench.GRID_CASES:
+        today, earlier = [c for c in calls if c["distance"] == kw["distance"]
+                          and c.get("robust_offset") == kw["robust_offset"]][:2]
+        assert "n" not in today and "quick_infeasible" not in today  # today's defaults
+        assert earlier["quick_infeasible"] is False and earlier["n"] % 2 == 0
+        assert earlier["n"] >= 30 and earlier["n"] > NODES_PER_S * 2  # the earlier 20-a-second estimate
+        assert res[name]["ratio_cpu_earlier_over_today"] == 2.0
+        assert res[name]["same_plan"] is (kw["distance"] != 3.0)
+    assert res["grid_ratio_median_cpu"] == 2.0 and res["grid_today_summary"]["worst_wall_s"] == 2.0
+    text = bench.format_text({**res, "sections": ["grid"], "bench_wall_s": 1.0})
+    assert "robust grid plans, today's search vs the earlier one" in text and "other sections" not in text
+    assert text.count("same plan: NO") == 1 and "median CPU ratio earlier / today: 2.00x" in text
+
+
+def test_the_earlier_estimate_is_the_planners_default_on_twenty_intervals_a_second():
+    from traydesign.params import preset
+    from traydesign.planner import PlanRequest
+
+    kw = dict(bench.GRID_CASES[0][1])
+    r = PlanRequest(preset("paper"), **kw)
+    assert free_intervals(r, estimate_only=False) == 64 and free_intervals(r, estimate_only=True) == 40
