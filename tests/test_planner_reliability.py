@@ -202,3 +202,22 @@ def test_a_robust_grid_plan_estimates_its_size_on_a_coarser_free_time_problem():
     short = PAPER.with_(length=0.02)  # a fast swing: the coarse estimate still resolves it
     n = free_intervals(PlanRequest(short, 1.0, a_max=1.0, robust_offset=0.01, period=0.04), estimate_only=True)
     assert T_est / n <= max_interval(short, TrayKind.HANGING) and n % 2 == 0
+
+
+def test_models_within_two_millimetres_get_the_rest_band_and_are_checked_not_solved():
+    """An object displaced by at most NEAR_OFFSET has rest rows that would nearly repeat the
+    nominal model's (IPOPT stalled on them for minutes): they get the band, so the robust plan
+    is the nominal optimum checked on them, replayed and accepted on every planned model."""
+    nominal = PAPER
+    assert not PR.banded(nominal, nominal, X)
+    assert PR.banded(displaced(PAPER, PR.NEAR_OFFSET, 0.0), nominal, X)
+    assert PR.banded(displaced(PAPER, -0.0015, 0.0), nominal, X)
+    assert not PR.banded(displaced(PAPER, 0.0021, 0.0), nominal, X)  # along the move, farther: exact rows
+    assert PR.banded(displaced(PAPER, 0.0, 0.05), nominal, X)  # across it: the band at any offset
+    models = [displaced(PAPER, dx, dy) for dx, dy in offset_models(PAPER, 0.002, 2)]
+    assert S.along(models, X) == [0]
+    robust = plan(PlanRequest(PAPER, 1.0, a_max=1.0, robust_offset=0.002, directions=2))
+    nom = plan(PlanRequest(PAPER, 1.0, a_max=1.0))
+    assert robust.accepted and len(robust.checks) == 3 and all(c.s_min >= 0 for c in robust.checks)
+    assert [a.what for a in robust.attempts] == ["nominal", "robust on 1 of 3 models"]
+    assert abs(robust.T - nom.T) < 1e-6

@@ -49,6 +49,12 @@ SUBSTEPS = 2  #: RK4 steps per interval
 #: 5.7 rad/s).  The other models keep equalities: a band on all of them buys speed from the slack
 #: (0.5 m, 2 cm along the move: 1.735 s instead of 1.833 s), which is not the same problem
 REST_TOL = np.array([1e-4, 1e-3])
+#: m: a model whose object is displaced at most this far from the nominal one's (along the move
+#: too) gets the band as well: its exact rest rows would nearly repeat the nominal model's, and
+#: IPOPT stalls on them (a 0.7 mm robust plan, 4.65 m: not established in 60 CPU s; a 2 mm one,
+#: 3.26 m: 39 s).  With the band both are checked at the nominal optimum and met (2-3 s); where
+#: the exact rows converge too (1.4-2 mm offsets, 2 and 8 directions) the duration agrees to 6e-6 s
+NEAR_OFFSET = 2e-3
 
 
 @dataclass(frozen=True)
@@ -215,10 +221,13 @@ def _rest_fn(m: TraySystem, d3: np.ndarray) -> ca.Function:
 
 
 def banded(m: TraySystem, nominal: TraySystem, direction: np.ndarray) -> bool:
-    """Whether ``m``'s object is displaced from ``nominal``'s across the line of the move along
-    the unit ``direction`` (world xy = body xy at rest): its rest rows are the band :data:`REST_TOL`."""
+    """Whether ``m``'s rest rows are the band :data:`REST_TOL`: its object is displaced from
+    ``nominal``'s across the line of the move along the unit ``direction`` (world xy = body xy at
+    rest), or by at most :data:`NEAR_OFFSET` in any direction (not at all: the nominal model)."""
     off = np.array([m.obj.offset_x - nominal.obj.offset_x, m.obj.offset_y - nominal.obj.offset_y])
-    return abs(float(off @ np.array([-direction[1], direction[0]]))) > 1e-12
+    across = abs(float(off @ np.array([-direction[1], direction[0]]))) > 1e-12
+    near = 0.0 < float(np.linalg.norm(off)) <= NEAR_OFFSET * (1 + 1e-9)
+    return across or near
 
 
 def _mirrors(models: list[TraySystem], direction: np.ndarray) -> list[bool]:

@@ -208,8 +208,10 @@ def _solve(what: str, mv: Move, models: list[TraySystem], n: int, period: float 
 
 
 def along(models: list[TraySystem], d: np.ndarray) -> list[int]:
-    """Indices of the nominal model (first) and of the offset models displaced along the unit
-    ``d`` from it (body frame = world frame at rest, xy): the first working set of a robust solve."""
+    """Indices of the nominal model (first) and of the offset models with exact rest rows
+    (displaced along the unit ``d`` from it by more than
+    :data:`~traydesign.planner.problem.NEAR_OFFSET`; body frame = world frame at rest, xy): the
+    first working set of a robust solve."""
     return [0] + [i for i, m in enumerate(models[1:], 1) if not banded(m, models[0], d)]
 
 
