@@ -57,7 +57,7 @@ OPTIONS = ("opt_in",)
 
 def config(quick: bool = False, opt_in: tuple[str, ...] = ()) -> dict:
     """Everything that determines the scoreboard.  ``quick``: 4 candidates x 2 scenarios, short runs.
-    ``opt_in``: candidates of :data:`OPT_IN` to run too (e.g. ``("fastest+mpc",)``)."""
+    ``opt_in``: candidates of :data:`OPT_IN` to run too (e.g. ``("fastest-replan+mpc",)``)."""
     if isinstance(opt_in, str) or not all(isinstance(c, str) for c in opt_in):
         raise ValueError(f"opt_in: expected a list of candidate names, got {opt_in!r}")
     bad = sorted(set(opt_in) - set(OPT_IN))

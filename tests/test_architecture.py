@@ -18,7 +18,7 @@ ROOT = Path(__file__).resolve().parents[1]
 #: the layers, lowest first (docs/architecture.md's table); a module imports from its own layer and
 #: the layers before it only.  ``traydesign`` is the package's ``__init__`` (its version).
 LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
-    ("foundation", ("traydesign", "params", "limits", "io", "conventions")),
+    ("foundation", ("traydesign", "params", "limits", "io", "conventions", "threads")),
     ("models", ("models",)),
     ("contact", ("contact",)),
     ("controllers", ("controllers",)),

@@ -612,6 +612,8 @@ def test_the_estimator_is_designed_for_the_noise_asked_for():
     assert kal.sigma == 0.002 and kal != default_options("lqr", SYSTEM, estimator="kalman").kalman
     with pytest.raises(ValueError, match="noise_std: only for"):
         default_options("lqr", SYSTEM, noise_std=0.002)
+    with pytest.raises(ValueError, match="noise_std: a given kalman"):
+        default_options("lqr", SYSTEM, estimator="kalman", kalman=kal, noise_std=0.002)
     for bad in (0.0, -1e-3, 1.0, True, "0.002"):
         with pytest.raises(ValueError, match="noise_std must be in"):
             default_options("mpc", SYSTEM, noise_std=bad)

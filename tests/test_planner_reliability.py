@@ -170,7 +170,7 @@ def test_the_relaxed_free_time_is_a_lower_estimate_and_the_grid_plan_replays():
 
 
 def test_the_infeasibility_heuristic_finds_the_same_plan_and_certificate_sooner():
-    from traydesign.planner import native
+    from traydesign import threads
 
     plans = {q: plan(PlanRequest(PAPER, 0.5, a_max=1.0, j_max=5.0, period=0.04, accept=False, quick_infeasible=q))
              for q in (True, False)}
@@ -182,7 +182,13 @@ def test_the_infeasibility_heuristic_finds_the_same_plan_and_certificate_sooner(
         assert p.notes == [f"{n - 1} intervals: infeasible (IPOPT's certificate)"]
     cert = {q: next(a for a in p.attempts if a.certified_infeasible) for q, p in plans.items()}
     assert cert[True].iterations < cert[False].iterations
-    assert native.blas_threads() in (None, 1)  # every solve on one BLAS thread: the same iterates anywhere
+    assert threads.casadi_blas_threads() in (None, 1)  # every solve on one BLAS thread: the same iterates anywhere
+    if threads.casadi_blas_threads() is not None:  # and it is the library MUMPS runs on, not a second copy
+        import ctypes
+        import os
+
+        loaded = ctypes.CDLL(threads.OPENBLAS, mode=os.RTLD_NOLOAD | os.RTLD_LAZY)
+        assert loaded._handle == threads.casadi_openblas()._handle
 
 
 def test_the_request_refuses_a_non_boolean_heuristic_switch():
@@ -199,9 +205,8 @@ def test_a_robust_grid_plan_estimates_its_size_on_a_coarser_free_time_problem():
     assert free_intervals(grid, estimate_only=True) == 40 == math.ceil(ESTIMATE_NODES_PER_S * T_est) + 1
     assert free_intervals(grid, estimate_only=False) == 64 == math.ceil(NODES_PER_S * T_est)
     assert free_intervals(PlanRequest(PAPER, 1.0, n=50, period=0.04), estimate_only=True) == 50
-    short = PAPER.with_(length=0.02)  # a fast swing: the coarse estimate still resolves it
-    n = free_intervals(PlanRequest(short, 1.0, a_max=1.0, robust_offset=0.01, period=0.04), estimate_only=True)
-    assert T_est / n <= max_interval(short, TrayKind.HANGING) and n % 2 == 0
+    assert free_intervals(PlanRequest(PAPER, 1.0, n=31), estimate_only=False) == 32  # counts are even
+    assert max_interval(PAPER, TrayKind.HANGING) > T_est / 40  # the paper's swing: 12 a second resolve it
 
 
 def test_models_within_two_millimetres_get_the_rest_band_and_are_checked_not_solved():
@@ -221,3 +226,32 @@ def test_models_within_two_millimetres_get_the_rest_band_and_are_checked_not_sol
     assert robust.accepted and len(robust.checks) == 3 and all(c.s_min >= 0 for c in robust.checks)
     assert [a.what for a in robust.attempts] == ["nominal", "robust on 1 of 3 models"]
     assert abs(robust.T - nom.T) < 1e-6
+
+
+def test_the_coarse_estimate_still_resolves_a_fast_swing(monkeypatch):
+    from traydesign.planner import transport
+
+    monkeypatch.setattr(transport, "max_interval", lambda system, tray: 0.01)  # a swing 20 times faster
+    grid = PlanRequest(PAPER, 1.0, a_max=1.0, robust_offset=0.05, directions=2, period=0.04)
+    assert transport.free_intervals(grid, estimate_only=True) == 320  # 3.2 s / 0.01 s, not 12 a second
+
+
+def test_a_certified_free_time_solve_is_not_a_certified_grid_size(monkeypatch):
+    """The robust free-time solve certified infeasible on 40 intervals (then solved from the seed):
+    the grid search still tries a 40-interval grid on its way down."""
+    seen = []
+
+    def fake(what, mv, models, n, period, accel, T, max_iter, cap_s=None, relaxed_rest=False):
+        seen.append(what)
+        if period is None:
+            status = S.INFEASIBLE if what == "robust, rest relaxed" else "Solve_Succeeded"
+            return {"T": 1.77, "accel": np.zeros(n), "states": []}, S.Attempt(what, n, 1.77, status, 5, 0.0, 0.0)
+        status = "Solve_Succeeded" if n >= 38 else S.INFEASIBLE
+        return ({"T": n * period, "accel": np.zeros(n), "states": []},
+                S.Attempt(what, n, n * period, status, 5, 0.0, 0.0))
+
+    monkeypatch.setattr(S, "_solve", fake)
+    models = [PAPER, displaced(PAPER, 0.05, 0.0), displaced(PAPER, -0.05, 0.0)]
+    out = S.solve(PlanRequest(PAPER, 1.0, a_max=1.0, period=0.04), models, X, 40)
+    assert "grid 40" in seen and out.ok and len(out.accel) == 38
+    assert out.notes == ["37 intervals: infeasible (IPOPT's certificate)"]

@@ -88,12 +88,15 @@ def default_jobs() -> int:
 
 
 def single_threaded_blas() -> None:
-    """Limit BLAS/OpenMP to one thread in this process.  Every matrix here is small (the largest,
+    """Limit BLAS/OpenMP to one thread in this process (numpy's and CasADi's).  Every matrix here is small (the largest,
     an MPC condensation, is 1,088 x 38), so threads only contend with each other and with the
     other workers of a map: a condensed MPC QP builds in 10 ms on one thread and 35-130 ms on two."""
     from threadpoolctl import threadpool_limits
 
+    from .threads import casadi_single_threaded
+
     threadpool_limits(1)
+    casadi_single_threaded()  # CasADi's own OpenBLAS, which threadpoolctl does not see
 
 
 def current_executor() -> str:

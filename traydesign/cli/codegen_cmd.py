@@ -48,7 +48,7 @@ def register(sub) -> None:
                         "the linearized swing with the commanded pivot acceleration, the estimator rule's for the "
                         "system at --period). Default: for mpc the controllers study's hardware estimator "
                         "(scoreboard.hardware_estimator()), else ema")
-    p.add_argument("--noise-std", type=positive_float("noise-std", maximum=limits.NOISE_STD.value), default=None, metavar="M",
+    p.add_argument("--noise-std", type=positive_float("noise-std", maximum=limits.NOISE_STD), default=None, metavar="M",
                    help="tray-position noise (m, each axis) the default mpc estimator or --estimator kalman is "
                         "designed for (default 0.001, the scoreboard's hardware loop; for a noise known only to lie "
                         "in a band, its top, as the robustness study's loops)")

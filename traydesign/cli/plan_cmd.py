@@ -39,7 +39,8 @@ def register(sub) -> None:
     f.add_argument("--robust-directions", type=int, choices=(2, 4, 8), default=4,
                    help="offset models around the nominal one: 4 (default) or 8 directions, or 2 (along body x)")
     f.add_argument("--intervals", type=int, default=None, metavar="N",
-                   help="shooting intervals (default about 20 per second of the move; 8..400)")
+                   help="shooting intervals of the free-time solves (default about 20 per second of the move, 12 for a robust "
+                        "plan with --period, where they only estimate the grid's size; 8..400, made even)")
     f.add_argument("--period", type=positive_float("period"), default=None, metavar="S",
                    help="put the plan on a control grid of this interval, s (e.g. 0.04 for 25 Hz; at most 1 s and 400 intervals)")
     f.add_argument("--budget", type=positive_float("budget"), default=None, metavar="S",

@@ -393,6 +393,8 @@ def default_options(controller: str, system: TraySystem, noise_std: float | None
             raise ValueError(f"noise_std must be in (0, {top.text()}] ({top.why}), got {noise_std!r}")
         if not rule and overrides.get("estimator") != "kalman":
             raise ValueError("noise_std: only for the estimator an mpc gets by default or for the kalman estimator")
+        if overrides.get("kalman") is not None:
+            raise ValueError("noise_std: a given kalman estimator carries its own noise (sigma)")
     noise = float(NOISE_STD if noise_std is None else noise_std)
     if rule:
         from ..scoreboard import hardware_estimator

@@ -17,7 +17,8 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from .native import native, single_threaded
+from ..threads import casadi_single_threaded
+from .native import native
 
 
 @dataclass(frozen=True)
@@ -181,6 +182,6 @@ class BlockNLP:
 
     def solver(self, options: dict) -> ca.Function:
         """An IPOPT ``nlpsol`` on the assembled derivatives."""
-        single_threaded()
+        casadi_single_threaded()
         nlp, jac_g, hess = self.functions()
         return ca.nlpsol("transport", "ipopt", nlp, {**options, "jac_g": jac_g, "hess_lag": hess})

@@ -29,7 +29,7 @@ import numpy as np
 
 from ..models import DELTA_HANGING, contact_demand, pendulum3d, rk4_step, spherical
 from ..params import GRAVITY, TraySystem
-from .native import single_threaded
+from ..threads import casadi_single_threaded
 
 
 @dataclass(frozen=True)
@@ -80,7 +80,7 @@ def _ipopt_opts(max_iter: int, hessian: str = "exact") -> dict:
 def _solve(opti: ca.Opti, max_iter: int, hessian: str = "exact"):
     """Solve with IPOPT (``hessian``: ``"exact"`` or ``"limited-memory"``); on failure keep the
     last iterate (``opti.debug``) and report it."""
-    single_threaded()
+    casadi_single_threaded()
     opti.solver("ipopt", _ipopt_opts(max_iter, hessian))
     try:
         sol, ok = opti.solve(), True

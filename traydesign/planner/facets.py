@@ -29,7 +29,7 @@ import numpy as np
 from ..models import contact_demand, hanging_rotation
 from ..params import TraySystem
 from .model import TrayKind, force_guess, geometry, simulate_model, static_friction_limit, step_fn
-from .native import single_threaded
+from ..threads import casadi_single_threaded
 from .problem import FACETS, FORCE_WEIGHT
 from .request import MAX_NODES, PlanRequest
 from .solve import OUT_OF_BUDGET, Attempt, Budget, Outcome, resample, seed_move
@@ -183,7 +183,7 @@ class _Problem:
             opti.set_initial(F, force_guess(m, self.tray, zs, v, accel, d3).T)
 
     def solve(self, max_iter: int, budget: Budget):
-        single_threaded()
+        casadi_single_threaded()
         self.opti.solver("ipopt", _ipopt(max_iter, budget))
         try:
             sol, ok = self.opti.solve(), True

@@ -5,17 +5,10 @@ The planner's costliest stage functions -- the Jacobian and the Lagrangian Hessi
 interval of the pendulum -- take the system's parameters as inputs, so one compiled library
 serves every system, distance and grid.  Without a compiler (or with ``TRAYDESIGN_NATIVE=0``)
 CasADi's virtual machine evaluates the same functions (the same numbers, several times slower).
-
-Every IPOPT solve of the planner runs CasADi's own OpenBLAS (MUMPS's dense kernels) on one thread
-(:func:`single_threaded`): the same request then takes the same iterates wherever it is solved (a
-command, a pool worker, a Dask worker; on two threads the factorizations round differently and a
-grid attempt can end on another size), and two workers of a map do not fight over the two cores.
 """
 
 from __future__ import annotations
 
-import ctypes
-import functools
 import hashlib
 import os
 import shutil
@@ -75,31 +68,3 @@ def native(fn: ca.Function, key: str) -> ca.Function:
     except RuntimeError:
         return fn
 
-
-#: CasADi's bundled OpenBLAS, the library MUMPS links to (beside ``casadi/__init__.py``)
-OPENBLAS = "libcasadi-tp-openblas.so.0"
-
-
-@functools.cache
-def _openblas():
-    lib = Path(ca.__file__).with_name(OPENBLAS)
-    try:
-        return ctypes.CDLL(str(lib)) if lib.is_file() else None
-    except OSError:
-        return None
-
-
-def single_threaded() -> None:
-    """CasADi's OpenBLAS on one thread in this process (nothing if this CasADi build has none).
-    Measured on a scoreboard grid plan (1 m, 3 models), alone on the two cores: 18.7 s wall and
-    16.7 s CPU on one thread against 12.0 s and 22.4 s on two -- and two plans at once, as a study
-    solves them, share the cores instead of each spinning two threads."""
-    lib = _openblas()
-    if lib is not None:
-        lib.openblas_set_num_threads(1)
-
-
-def blas_threads() -> int | None:
-    """The threads CasADi's OpenBLAS uses now (``None`` if this build has none)."""
-    lib = _openblas()
-    return None if lib is None else int(lib.openblas_get_num_threads())

@@ -36,7 +36,7 @@ import casadi as ca
 import numpy as np
 
 from ..models import rk4_step, spherical
-from .native import single_threaded
+from ..threads import casadi_single_threaded
 
 SUBSTEPS = 3  #: RK4 steps per interval (as the minimum-time grid plan)
 OK_STATUSES = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
@@ -162,7 +162,7 @@ class ShrinkingHorizon:
                 "ipopt.constr_viol_tol": 1e-8, "ipopt.max_iter": settings.max_iter, "show_eval_warnings": False}
         if settings.deadline_s is not None:
             opts["ipopt.max_cpu_time"] = float(settings.deadline_s)
-        single_threaded()
+        casadi_single_threaded()
         self.solver = ca.nlpsol("replan", "ipopt", nlp, opts)
         self.n_x, self.n_g = x.shape[0], nlp["g"].shape[0]
         inf = np.inf

@@ -52,7 +52,8 @@ class PlanRequest:
         ``directions`` (2, 4 or 8) directions at once.
     n : int, optional
         Intervals of the free-time solve (default: about 20 per second of the move, at least 30;
-        12 for a robust plan on a control grid, where that solve only estimates the grid's size).
+        12 for a robust plan on a control grid on the block path, where that solve only estimates
+        the grid's size; an odd count is made even).
     period : float, optional
         Put the plan on a control grid of this interval (s): the smoothest feasible input on
         ``N`` intervals of exactly ``period``, ``N`` up from the free-time optimum's.
@@ -69,7 +70,7 @@ class PlanRequest:
         by it leaves the plan not established (``solver_failed``), never infeasible.  ``None``:
         unbounded.
     quick_infeasible : bool
-        Grid attempts with IPOPT's heuristic for problems expected to be infeasible
+        Grid attempts of the block path with IPOPT's heuristic for problems expected to be infeasible
         (``expect_infeasible_problem``, :data:`traydesign.planner.solve.GRID_QUICK`): it enters
         the restoration phase as soon as the constraint violation stalls, so a grid size that is
         infeasible gets its certificate in fewer iterations (default; ``False``: IPOPT's plain

@@ -48,9 +48,10 @@ IPOPT = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.
 #: IPOPT options added on the grid attempts (:attr:`PlanRequest.quick_infeasible`): most of them
 #: are infeasible (the search starts below the answer and proves the size below it) and IPOPT's
 #: heuristic reaches the certificate sooner.  Measured on the ten scoreboard plans (one thread,
-#: the same run): CPU 455 s -> 389 s; certificates in 26 instead of 52 iterations (1 m), 61 instead
-#: of 112 (3 m), 25 instead of 125; every plan the same duration but one (4.24 s instead of 4.20 s:
-#: a 105-interval attempt that converged in 262 iterations without it stopped at the cap with it)
+#: the same session, with a 400-iteration cap and no retry from a neighbour): CPU 455 s -> 389 s;
+#: certificates in 26 instead of 52 iterations (1 m), 61 instead of 112 (3 m), 25 instead of 125;
+#: every plan the same duration but one (a 105-interval attempt that converged in 262 iterations
+#: without it stopped at the cap with it; the retry of :func:`_down` now finds that size)
 GRID_QUICK = {"ipopt.expect_infeasible_problem": "yes"}
 GRID_TRIES = 6  #: grid sizes tried from the first estimate up
 GRID_DOWN = 12  #: at most this many intervals below a first grid size that worked are tried
@@ -300,7 +301,7 @@ def solve(request: PlanRequest, models: list[TraySystem], d: np.ndarray, n_free:
     if N0 > MAX_NODES:
         raise ValueError(f"period: {period:g} s puts the {best['T']:.3f} s move on {N0} intervals, "
                          f"more than {MAX_NODES}")
-    found, below = None, None
+    found, below, certified = None, None, set()
     for N in range(N0, min(N0 + GRID_TRIES, MAX_NODES + 1)):
         grid, atts = _grid(mv, models, N, period, best["accel"], best["T"], max_iter)
         attempts += atts
@@ -310,6 +311,8 @@ def solve(request: PlanRequest, models: list[TraySystem], d: np.ndarray, n_free:
             break
         notes.append(_grid_note(N, att))
         below = att
+        if att.certified_infeasible:
+            certified.add(N)
     if found is None:
         return Outcome(grid["accel"], period, False, attempts[-1].status, attempts, notes)
     # unless the size below the found one is certified infeasible, shorter grids are tried from the
@@ -317,7 +320,6 @@ def solve(request: PlanRequest, models: list[TraySystem], d: np.ndarray, n_free:
     # attempt from the stretched estimate that was not established often converges from a
     # feasible neighbour
     if below is None or not below.certified_infeasible:
-        certified = {a.n for a in attempts if a.certified_infeasible and a.n < len(found["accel"])}
         found = _down(mv, models, found, period, max_iter, attempts, notes, certified)
     return Outcome(found["accel"], period, True, "Solve_Succeeded", attempts, notes)
 

@@ -29,9 +29,10 @@ from .solve import OUT_OF_BUDGET, Attempt, solve as solve_blocks
 
 STATUSES = ("optimal", "infeasible", "solver_failed", "rejected")
 NODES_PER_S = 20  #: intervals of the free-time solve per second of the estimated duration (at least 30)
-#: the same for the free-time solves of a robust grid plan, which only estimate where the grid search
-#: starts (a coarser relaxation: a lower estimate still, within an interval or two of the grid's
-#: answer), at least one per :func:`~traydesign.planner.request.max_interval`.  Measured on the
+#: the same for the block path's free-time solves of a robust grid plan, which only estimate where
+#: the grid search starts (fewer evaluation points, usually a little below the finer estimate and
+#: within a few intervals of the grid's answer; one above it is covered by the walk down from the
+#: first size that works), at least one per :func:`~traydesign.planner.request.max_interval`.  Measured on the
 #: scoreboard's ten plans in one session: 225 CPU s instead of 366 (the relaxed solves 1.7-7 s
 #: instead of 4-18), every plan the same grid size, each with the size below certified infeasible
 ESTIMATE_NODES_PER_S = 12
@@ -115,7 +116,7 @@ def free_intervals(r: PlanRequest, estimate_only: bool) -> int:
     :func:`~traydesign.planner.request.max_interval`); an even count (a node at the middle of a
     bang-bang move), at most :data:`~traydesign.planner.request.MAX_NODES`."""
     if r.n:
-        return int(r.n)
+        return int(r.n) + int(r.n) % 2
     if r.tray == TrayKind.STATIC:
         d = unit(r.direction)
         T_est = 2 * math.sqrt(r.distance / min(r.a_max, max(static_friction_limit(r.system, r.margin, d), 1e-3)))
@@ -148,7 +149,7 @@ def plan(request: PlanRequest) -> FastestPlan:
     if reason:
         raise ValueError(reason)
     t_start = time.perf_counter()
-    n_free = free_intervals(r, estimate_only=r.period is not None and len(models) > 1)
+    n_free = free_intervals(r, estimate_only=r.solver == Solver.BLOCKS and r.period is not None and len(models) > 1)
     strategy = solve_blocks if r.solver == Solver.BLOCKS else solve_facets
     out = strategy(r, models, d, n_free)
     solve_s = time.perf_counter() - t_start
