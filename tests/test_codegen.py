@@ -600,7 +600,7 @@ def test_the_estimator_is_designed_for_the_noise_asked_for():
     asked for 2 mm carry the same filter; other estimators refuse it; bad values name the option."""
     from traydesign.codegen.step import default_options
     from traydesign.scoreboard import NOISE_STD, hardware_estimator
-    from studies import robustness
+    from traydesign.studies import robustness
 
     cfg = robustness.config()
     study_est = hardware_estimator(cfg["noise_std"], cfg["control_period"], cfg["preset"])
