@@ -88,9 +88,10 @@ def default_jobs() -> int:
 
 
 def single_threaded_blas() -> None:
-    """Limit BLAS/OpenMP to one thread in this process (numpy's and CasADi's).  Every matrix here is small (the largest,
-    an MPC condensation, is 1,088 x 38), so threads only contend with each other and with the
-    other workers of a map: a condensed MPC QP builds in 10 ms on one thread and 35-130 ms on two."""
+    """Limit BLAS/OpenMP to one thread in this process (numpy's and CasADi's,
+    :mod:`traydesign.threads`).  Every matrix here is small (the largest, an MPC condensation, is
+    1,088 x 38), so threads only contend with each other and with the other workers of a map: a
+    condensed MPC QP builds in 10 ms on one thread and 35-130 ms on two."""
     from threadpoolctl import threadpool_limits
 
     from .threads import casadi_single_threaded

@@ -67,4 +67,3 @@ def native(fn: ca.Function, key: str) -> ca.Function:
         return ca.external(name, str(lib))
     except RuntimeError:
         return fn
-
