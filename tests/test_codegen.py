@@ -624,6 +624,8 @@ def test_the_noise_option_errors_are_one_line(capsys):
         assert main(["codegen", *argv, "--out", "/nonexistent/x"]) == 2
         err = capsys.readouterr().err
         assert "noise" in err and len(err.strip().splitlines()) == 1
+    assert main(["codegen", "--controller", "lqr", "--noise-std", "0.002", "--out", "/nonexistent/x"]) == 2
+    assert "error: noise-std: only for" in capsys.readouterr().err  # the option's name, not the API's
 
 
 @needs_gcc

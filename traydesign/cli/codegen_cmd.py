@@ -104,6 +104,9 @@ def run(args) -> int:
         raise ValueError("alpha: --estimator holt needs --alpha and --beta")
     if args.estimator != "holt" and (args.alpha is not None or args.beta is not None):
         raise ValueError("alpha: --alpha/--beta need --estimator holt")
+    if args.noise_std is not None and not (args.estimator == "kalman" or (
+            args.estimator is None and PLANNED.get(args.controller, args.controller) == "mpc")):
+        raise ValueError("noise-std: only for the estimator an mpc gets by default or for --estimator kalman")
     extra = {"tau": args.tau} if args.tau is not None else {}
     if args.tray_rest is not None:
         extra["tray_rest_xy"] = args.tray_rest
