@@ -16,7 +16,9 @@ The ``hardware`` scenario's loop: velocity-controlled base at 25 Hz, tray positi
 differences with exponential or Holt smoothing, and the steady-state Kalman filter of the
 linearized swing driven by the known pivot acceleration -- by the worst noise-plus-lag error
 over the swing frequencies of rope lengths 0.8-1.2 times the model's (no closed-loop number);
-the same for every candidate and reported in the summary.
+the same for every candidate and reported in the summary.  The linear MPC in that loop runs its
+near-rest schedule for that noise (:func:`traydesign.scoreboard.near_rest_schedule`): below three
+times the swing amplitude the noise alone shows at rest it acts with the input ten times dearer.
 """
 
 from __future__ import annotations
@@ -33,8 +35,8 @@ from traydesign.parallel import pmap
 from traydesign.planner.bounds import equivalent_length, min_time_transport
 from traydesign.scoreboard import (CANDIDATES, KIND_NAMES, REPLAN_CANDIDATES, RULE, SETTLE_SPEED, Candidate,
                                    NoPlan, Scenario, Task, board_requests, build, hardware_estimator,
-                                   infeasible_scenarios, is_accurate, is_safe, pick_winner, plan_from, scenario,
-                                   scenario_kind, settle_time, solve_plan, wrap_loop)
+                                   infeasible_scenarios, is_accurate, is_safe, loop_mpc_options, pick_winner,
+                                   plan_from, scenario, scenario_kind, settle_time, solve_plan, wrap_loop)
 from traydesign.models import so3_exp, tray_tilt_rad
 from traydesign.sim import simulate
 from traydesign.study import StudyOutput
@@ -150,9 +152,11 @@ def _run_task(args: tuple) -> dict:
         return {"metrics": {"task_time": None, "peak_swing_deg": None, "s_min": None, "peak_accel": None,
                             "peak_speed": None, "final_pivot_error": None, "compute_us": None, "t_arrival": None,
                             "note": plan.reason}, "series": {}}
-    ctrl, info = build(cand, task, sc.model, {"horizon": cfg["mpc_horizon"]}, plan=plan)
-    outer, timed = wrap_loop(ctrl, sc.loop, task, seed=cfg["seed"], noise_std=cfg["noise_std"],
-                             estimator=estimator_of(cfg))
+    est = estimator_of(cfg)
+    mpc_options = {"horizon": cfg["mpc_horizon"]} | loop_mpc_options(cand, sc.loop, est, cfg["noise_std"],
+                                                                    task.control_period, sc.model)
+    ctrl, info = build(cand, task, sc.model, mpc_options, plan=plan)
+    outer, timed = wrap_loop(ctrl, sc.loop, task, seed=cfg["seed"], noise_std=cfg["noise_std"], estimator=est)
     res = simulate(sc.system, outer, duration=sc.duration, dt=cfg["dt"], initial_rotvec=sc.rotvec,
                    target_world=task.target_world)
     out = transport_metrics(res, task, timed, info)

@@ -11,7 +11,8 @@ situations (common random numbers: sample ``i`` has the seed :func:`sample_seed`
 which fixes its parameters and its measurement noise), each on the full tray-object simulator in
 the scoreboard's transport task (:mod:`traydesign.studies.controllers`: move ``distance`` m along +x under
 v = 1 m/s, a = 1 m/s^2, j = 5 m/s^3 on the velocity-controlled 25 Hz base with the tray
-estimator the scoreboard's rule chooses for the largest tray noise the model declares) and judged
+estimator the scoreboard's rule chooses for the largest tray noise the model declares, and the
+linear MPC's near-rest schedule for that noise) and judged
 by its pass rule (:func:`traydesign.scoreboard.qualifies`: settled, ``s_min >= 0``, final error
 < 1 cm).  A planned candidate's move is solved once, for the nominal belief at rest, and handed to
 every sample.  The controllers are designed for the nominal preset: none of the sampled values is
@@ -50,7 +51,8 @@ from traydesign import uncertainty as unc
 from traydesign.controllers.shaping import GridMove, MotionLimits
 from traydesign.parallel import current_executor, pmap
 from traydesign.scoreboard import (CANDIDATES, Candidate, ControllerModel, Loop, MoveRequest, Task, board_requests,
-                                   build, calibrated_start, plan_from, qualifies, solve_plan, wrap_loop)
+                                   build, calibrated_start, loop_mpc_options, plan_from, qualifies, solve_plan,
+                                   wrap_loop)
 from traydesign.sim import simulate
 from traydesign.study import StudyOutput
 
@@ -151,12 +153,16 @@ def run_candidate(cfg: dict, cand: str, sseed: int, values: dict, plans: Plans) 
     # disturbance), whose tray offset a calibration at rest measured (as in the scoreboard)
     rotvec, rest_xy = calibrated_start(sit["system"], sit["rotvec"])
     candidate, belief = Candidate.parse(cand), ControllerModel(model.nominal(), tray_rest_xy=rest_xy)
-    ctrl, info = build(candidate, task, belief, {"horizon": cfg["mpc_horizon"]},
-                       plan=plan_from(plans, candidate, task, belief))
+    # the loop's estimator (and the MPC's near-rest schedule) are designed for the declared noise
+    # band's top, the controllers do not know the sample's noise
+    loop, est = Loop(cfg["loop"]), estimator_of(cfg)
+    mpc_options = {"horizon": cfg["mpc_horizon"]} | loop_mpc_options(candidate, loop, est, cfg["noise_std"],
+                                                                    task.control_period, belief)
+    ctrl, info = build(candidate, task, belief, mpc_options, plan=plan_from(plans, candidate, task, belief))
     # the base's true acceleration limit clamps the loop; the controllers plan with the nominal one
     base_task = Task(cfg["distance"], MotionLimits(lim.v_max, sit["a_max"], lim.j_max), cfg["control_period"])
-    outer, timed = wrap_loop(ctrl, Loop(cfg["loop"]), base_task, seed=sseed, noise_std=sit["noise_std"],
-                             estimator=estimator_of(cfg), latency=sit["latency"])
+    outer, timed = wrap_loop(ctrl, loop, base_task, seed=sseed, noise_std=sit["noise_std"], estimator=est,
+                             latency=sit["latency"])
     res = simulate(sit["system"], outer, duration=cfg["duration"], dt=cfg["dt"], mode=cfg["mode"],
                    initial_rotvec=rotvec, target_world=task.target_world)
     m = transport_metrics(res, task, timed, info)

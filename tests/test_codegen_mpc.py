@@ -21,7 +21,7 @@ from hypothesis import strategies as st
 
 from traydesign import params
 from traydesign.cli import main
-from traydesign.codegen import build_step, default_options, emit, verify
+from traydesign.codegen import build_step, default_options, emit, hardware_schedule, verify
 from traydesign.codegen.binding import CompiledStep, PythonStep
 from traydesign.codegen.mpc_law import law_function, qp_module, scoreboard_mpc, step_inputs
 from traydesign.codegen.qp_module import MODE_REINIT, MODE_SOLVE
@@ -38,9 +38,13 @@ OPTIONS = default_options("mpc", SYSTEM)
 FROM_SCRATCH = MODE_SOLVE + MODE_REINIT  # set the workspace up with this state's data, then solve cold  # the CLI's defaults: the scoreboard's hardware estimator
 
 
+SCHEDULE = hardware_schedule("mpc", SYSTEM)  # the CLI's default mpc: the scoreboard's near-rest schedule too
+
+
 @pytest.fixture(scope="module")
 def spec():
-    return build_step("mpc", SYSTEM, OPTIONS)
+    """The step the CLI's default ``--controller mpc`` builds."""
+    return build_step("mpc", SYSTEM, OPTIONS, **SCHEDULE)
 
 
 @pytest.fixture(scope="module")
@@ -68,7 +72,7 @@ def test_law_reproduces_linear_mpc_step(spec):
     persistent workspaces) on random states: bit for bit (1e-12) in one call, to 1e-7 when
     continued (another path to the same vertex, which daqp ends within its tolerances, 8e-9
     seen); a stopped call commands -K x."""
-    mpc = scoreboard_mpc(SYSTEM)
+    mpc = scoreboard_mpc(SYSTEM, **SCHEDULE)
     K = np.asarray(mpc.model["K"])
     rng = np.random.default_rng(5)
     n_active = n_continued = 0
@@ -273,7 +277,7 @@ def test_hot_started_law_equals_a_solve_from_scratch_along_the_closed_loop(spec)
     budget stopped, which command -K x."""
     from conftest import recorded_mpc_states
 
-    mpc = scoreboard_mpc(SYSTEM)
+    mpc = scoreboard_mpc(SYSTEM, **SCHEDULE)
     xs = recorded_mpc_states(mpc, SYSTEM)[::2]
     spec.law.qp_module.setup_all()
     law = spec.law.function

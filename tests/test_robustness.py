@@ -387,3 +387,17 @@ def test_delayed_measurement():
     assert seen == [0.0, 0.0, 0.0, 1.0, 2.0]
     with pytest.raises(ValueError):
         Delayed(Probe(), -1)
+
+
+def test_near_rest_schedule_settles_a_sample_the_fast_weights_keep_jittering(monkeypatch):
+    """Sample 7 of the default study (1.8 mm noise, two periods late): with the fast weights alone the
+    settled tray is kept over the 1 cm/s settle speed by the noise fed back; with the near-rest
+    schedule (what the study runs) it settles."""
+    cfg = R.config(candidates=["ruckig-zv+mpc"])
+    seed, values = R.sample(cfg, 7)
+    scheduled = R.run_candidate(cfg, "ruckig-zv+mpc", seed, values, {})
+    monkeypatch.setattr(R, "loop_mpc_options", lambda *args: {})
+    fast_only = R.run_candidate(cfg, "ruckig-zv+mpc", seed, values, {})
+    assert scheduled["passes"] and scheduled["task_time"] is not None
+    assert fast_only["unsettled"] and not fast_only["passes"]
+    assert fast_only["s_min"] == pytest.approx(scheduled["s_min"], rel=0.2)  # the move is the same

@@ -378,3 +378,26 @@ def test_opt_in_candidates_join_the_field_only_when_asked():
         study.config(opt_in="mpc-nl")
     assert_one_line_error(run_cli(["study", "controllers", "--opt-in", "mpc,bogus", "--quick"]), "opt_in", "bogus")
     assert_one_line_error(run_cli(["study", "robustness", "--opt-in", "mpc-nl"]), "--opt-in", "robustness")
+
+
+def test_loop_mpc_options_schedule_only_the_linear_mpc_in_the_hardware_loop():
+    from traydesign.controllers.mpc import FAST_WEIGHTS, QUIET_WEIGHTS, LinearMPC, blend_amplitudes
+
+    model, est = ControllerModel(preset("paper")), board.hardware_estimator(1e-3)
+    opts = board.loop_mpc_options(Candidate.parse("ruckig-zv+mpc"), board.Loop.HARDWARE, est, 1e-3, 0.04, model)
+    assert set(opts) == {"quiet_q_diag", "blend"}
+    np.testing.assert_allclose(opts["quiet_q_diag"], 0.1 * np.array(FAST_WEIGHTS))
+    assert opts["quiet_q_diag"] == QUIET_WEIGHTS
+    # three times the swing amplitude (rad) that the estimator's noise alone shows at rest
+    sp, sv = est.noise_std(1e-3, 0.04)
+    lt, omega = float(np.linalg.norm(model.system.tray_body.c)), math.sqrt(9.81 / model.length)
+    a0, a1 = opts["blend"]
+    assert a0 == pytest.approx(3 * math.sqrt(2 * (sp**2 + (sv / omega) ** 2)) / lt, rel=1e-3) and a1 == 2 * a0
+    assert blend_amplitudes(est, 2e-3, 0.04, lt, omega)[0] == pytest.approx(2 * a0)  # linear in the noise
+    for cand, loop, e in (("ruckig-zv+mpc", board.Loop.IDEAL, est), ("ruckig-zv+lqr", board.Loop.HARDWARE, est),
+                          ("mpc-nl", board.Loop.HARDWARE, est), ("mpc", board.Loop.HARDWARE, None),
+                          ("ruckig", board.Loop.HARDWARE, est)):
+        assert board.loop_mpc_options(Candidate.parse(cand), loop, e, 1e-3, 0.04, model) == {}
+    ctrl, _ = board.build(Candidate.parse("mpc"), board.Task(1.0), model, {"horizon": 2.0} | opts)
+    mpc = ctrl.segments[-1][1]  # the plain ruckig move, then the stabilizer
+    assert isinstance(mpc, LinearMPC) and mpc.quiet_qp is not None and mpc.cfg.blend == (a0, a1)

@@ -30,7 +30,8 @@ from ..params import TraySystem
 from .bench import bench_codegen, calls_for, time_c, time_evaluator
 from .binding import CompiledStep, PythonStep, StepController
 from .emit import Generated, RecordedLog, build, generate, load
-from .step import BUILTIN, STATUS_QP_FAILED, LawSpec, StepOptions, StepSpec, build_step, default_options
+from .step import (BUILTIN, STATUS_QP_FAILED, LawSpec, StepOptions, StepSpec, build_step, default_options,
+                   hardware_schedule)
 
 #: the verification tolerance (max abs error of any output, compiled vs Python)
 TOLERANCE = 1e-12
@@ -62,8 +63,9 @@ def codegen(controller: str, system: TraySystem, out_dir: str | Path, options: S
     out = emit.check_out(out_dir, force)
     say = progress or (lambda text: None)
     t0 = time.perf_counter()
-    if options is None:  # the CLI's defaults (for the mpc: the scoreboard's estimator)
+    if options is None:  # the CLI's defaults (for the mpc: the scoreboard's estimator and near-rest schedule)
         options = default_options(controller, system)
+        law_options = hardware_schedule(controller, system, period=options.period) | law_options
     limits.check_resolves("period", options.period, system.swing_period(), limits.PERIODS_PER_SWING)
     say("building the step")
     spec = build_step(controller, system, options, distance=distance, **law_options)
@@ -142,6 +144,6 @@ def _timing(spec: StepSpec, compiled: CompiledStep, work: Path, log: RecordedLog
             "ns_per_call_python_binding": time_evaluator(compiled, log.inputs, calls_py), "bench_c": tc}
 
 
-__all__ = ["BUILTIN", "CompiledStep", "default_options", "Generated", "LawSpec", "PythonStep", "RecordedLog",
+__all__ = ["BUILTIN", "CompiledStep", "default_options", "hardware_schedule", "Generated", "LawSpec", "PythonStep", "RecordedLog",
            "StepController", "StepOptions", "StepSpec", "TOLERANCE", "bench_codegen", "build", "build_step",
            "codegen", "generate", "load"]

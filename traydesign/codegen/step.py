@@ -84,9 +84,9 @@ from ..controllers.lqr import GAMMA_MAX_DEFAULT, design_lqr
 from ..controllers.measurement import VERTICAL_MIN, Estimator, KalmanEstimator, rest_offset
 from ..controllers.shaping import Feedforward, GridMove, MotionLimits
 from ..models import STATE_NAMES, model_length
-from ..params import TraySystem
-from ..scoreboard import (FASTEST_ROBUST_OFFSET, FIELD, Candidate, ControllerModel, MoveKind, Task,
-                          solve_candidate_plan)
+from ..params import PRESETS, TraySystem
+from ..scoreboard import (FASTEST_ROBUST_OFFSET, FIELD, NOISE_STD, Candidate, ControllerModel, MoveKind, Task,
+                          hardware_estimator, near_rest_schedule, solve_candidate_plan)
 from .law import (LAW_STATUS_CODES, STATUS_BAD_DT, STATUS_BAD_MEASUREMENT, STATUS_BAD_STATE, STATUS_CODES,
                   STATUS_OK, STATUS_PLAN, STATUS_PLAN_SKIPPED, STATUS_QP_FAILED, STATUS_QP_REINIT, STATUS_STARTUP,
                   LawSpec)
@@ -381,8 +381,6 @@ def default_options(controller: str, system: TraySystem, noise_std: float | None
     noise is only known to lie in a band is best served by the band's top (what the Monte Carlo's
     loops are designed for, :mod:`studies.robustness`).
     """
-    from ..scoreboard import NOISE_STD
-
     bad = sorted(set(overrides) - set(StepOptions.__dataclass_fields__))
     if bad:
         raise ValueError(f"{bad[0]}: not a step option")
@@ -397,9 +395,6 @@ def default_options(controller: str, system: TraySystem, noise_std: float | None
             raise ValueError("noise_std: a given kalman estimator carries its own noise (sigma)")
     noise = float(NOISE_STD if noise_std is None else noise_std)
     if rule:
-        from ..scoreboard import hardware_estimator
-        from ..params import PRESETS
-
         overrides.pop("estimator", None)
         period = overrides.get("period", StepOptions.period)
         name = system.name if system.name in PRESETS else "paper"
@@ -431,13 +426,28 @@ def rule_kalman(system: TraySystem, period: float, latency: int = 0, noise_std: 
     """The Kalman estimator the estimator rule picks among its Kalman family for ``system``
     (its identified swing frequency), the tray-position noise ``noise_std`` (m; default the
     hardware loop's), ``period`` (s) and the tray measurement's ``latency`` (periods)."""
-    from ..scoreboard import NOISE_STD
     from ..controllers.measurement import choose_estimator
     from ..controllers.mpc import REST_SPEED
 
     omega = 2 * math.pi / ControllerModel(system).period
     noise = NOISE_STD if noise_std is None else noise_std
     return choose_estimator(noise, float(period), omega, REST_SPEED, grid=(), latency=latency)[0]
+
+
+def hardware_schedule(controller: str, system: TraySystem, noise_std: float | None = None,
+                      period: float = 0.04) -> dict:
+    """The law options an ``mpc`` (or a planned ``+mpc``) controller takes with the scoreboard's
+    hardware-loop estimator (the :func:`default_options` of an MPC without ``estimator``): the
+    near-rest schedule the scoreboard's and the Monte Carlo's MPC run in that loop,
+    :func:`traydesign.scoreboard.near_rest_schedule` of
+    :func:`traydesign.scoreboard.hardware_estimator` for ``noise_std`` (m; default the hardware
+    loop's) and ``period`` (s), on the nominal belief of ``system``.  ``{}`` for other
+    controllers."""
+    if PLANNED.get(controller, controller) != "mpc":
+        return {}
+    noise = float(NOISE_STD if noise_std is None else noise_std)
+    est = hardware_estimator(noise, float(period), system.name if system.name in PRESETS else "paper")
+    return near_rest_schedule(est, noise, float(period), ControllerModel(system))
 
 
 @dataclass(frozen=True)

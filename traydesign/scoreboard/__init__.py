@@ -17,7 +17,7 @@ Layer: above the planners (the plans step calls them), below the studies and the
 
 from .candidates import (CANDIDATES, FASTEST_ROBUST_OFFSET, FIELD, NAMES, REPLAN_CANDIDATES,
                          Candidate, ControllerModel, Move, MoveKind, Stabilizer, StabilizerKind, Task, build)
-from .loop import NOISE_STD, Loop, Timed, hardware_estimator, wrap_loop
+from .loop import NOISE_STD, Loop, Timed, hardware_estimator, loop_mpc_options, near_rest_schedule, wrap_loop
 from .plans import (FastestRequest, MinTimeRequest, MoveRequest, NoPlan, board_requests, build_solving_plan, plan_from,
                     plan_request, solve_candidate_plan, solve_plan)
 from .rules import (RULE, SETTLE_HOLD, SETTLE_POSITION, SETTLE_SPEED, infeasible_scenarios, is_accurate, is_safe,
@@ -29,6 +29,7 @@ __all__ = ["CANDIDATES", "FASTEST_ROBUST_OFFSET", "FIELD", "KINDS", "KIND_NAMES"
            "NOISE_STD", "RULE", "SETTLE_HOLD", "SETTLE_POSITION", "SETTLE_SPEED", "Candidate", "ControllerModel",
            "FastestRequest", "Loop", "MinTimeRequest", "Move", "MoveKind", "MoveRequest", "NoPlan", "Scenario",
            "ScenarioKind", "Stabilizer", "StabilizerKind", "Task", "Timed", "board_requests", "build", "build_solving_plan",
-           "calibrated_start", "hardware_estimator", "infeasible_scenarios", "is_accurate", "is_safe", "pick_winner",
+           "calibrated_start", "hardware_estimator", "infeasible_scenarios", "is_accurate", "is_safe", "loop_mpc_options",
+           "near_rest_schedule", "pick_winner",
            "plan_from", "plan_request", "qualifies", "scenario", "scenario_kind", "scenario_name", "settle_time",
            "solve_candidate_plan", "solve_plan", "wrap_loop"]

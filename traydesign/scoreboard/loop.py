@@ -13,9 +13,10 @@ import numpy as np
 
 from ..controllers.base import Controller, Observation, Sampled, VelocityCommandLoop
 from ..controllers.measurement import Delayed, Estimator, Measured, choose_estimator
-from ..controllers.mpc import REST_SPEED
+from ..controllers.mpc import QUIET_WEIGHTS, REST_SPEED, blend_amplitudes
 from ..controllers.shaping import swing_period
-from .candidates import Task
+from ..params import GRAVITY
+from .candidates import Candidate, ControllerModel, StabilizerKind, Task
 
 NOISE_STD = 1e-3  #: m, tray-position noise of the hardware-like loop (each axis)
 
@@ -36,6 +37,31 @@ def hardware_estimator(noise_std: float = NOISE_STD, period: float = 0.04, prese
 
     omega = 2 * math.pi / swing_period(preset(preset_name), (1.0, 0.0, 0.0))
     return choose_estimator(noise_std, period, omega, REST_SPEED)[0]
+
+
+def near_rest_schedule(estimator: Estimator, noise_std: float, period: float, model: ControllerModel) -> dict:
+    """The linear MPC's near-rest schedule for a loop that measures the tray with ``noise_std`` (m,
+    each axis) through ``estimator`` at ``period`` (s): the MPC options ``quiet_q_diag`` =
+    :data:`~traydesign.controllers.mpc.QUIET_WEIGHTS` and ``blend`` (rad) =
+    :func:`~traydesign.controllers.mpc.blend_amplitudes` of the believed tray (its centre's distance
+    from the pivot, the swing frequency ``sqrt(g / length)`` of the believed length, which the
+    MPC's blend measures the amplitude with).  Below ``blend[0]`` the MPC acts with the input ten
+    times dearer, so the noise a settled tray is measured with is not fed back at full gain."""
+    tray_distance = float(np.linalg.norm(model.system.tray_body.c))
+    omega = math.sqrt(GRAVITY / model.length)
+    return {"quiet_q_diag": QUIET_WEIGHTS, "blend": blend_amplitudes(estimator, noise_std, period, tray_distance, omega)}
+
+
+def loop_mpc_options(candidate: Candidate, loop: Loop, estimator: Estimator | None, noise_std: float, period: float,
+                     model: ControllerModel) -> dict:
+    """The MPC options ``candidate``'s stabilizer takes from the ``loop`` it runs in: in the
+    hardware loop the linear MPC's :func:`near_rest_schedule` for the loop's ``estimator`` and
+    ``noise_std``; nothing in the ideal loop (exact measurements), without an estimator or for
+    any other stabilizer."""
+    stab = candidate.stabilizer
+    if loop is not Loop.HARDWARE or estimator is None or stab is None or stab.kind is not StabilizerKind.MPC:
+        return {}
+    return near_rest_schedule(estimator, noise_std, period, model)
 
 
 class Timed:

@@ -14,13 +14,13 @@ from .linear import LinearMPC, gravity_period, make_mpc, make_safety_filter
 from .nonlinear import NL_SOLVERS, NonlinearMPC
 from .qp import (CODEGEN_PLUGINS, CondensedQP, MPCConfig, ShearModel, build_qp, default_blocks, discretize,
                  shear_model, state_weights)
-from .tuning import (FAST_WEIGHTS, REST_POSITION, REST_SPEED, TUNED_SLACK_WEIGHT, WEIGHT_BOX, blend_amplitudes,
+from .tuning import (FAST_WEIGHTS, QUIET_WEIGHTS, REST_POSITION, REST_SPEED, TUNED_SLACK_WEIGHT, WEIGHT_BOX, blend_amplitudes,
                      damping_objective, hardware_jitter, hardware_loop_matrices, linear_settle_time, tune_weights,
                      unconstrained_gain)
 from .workspace import QPWorkspace
 
 __all__ = ["CODEGEN_PLUGINS", "CondensedQP", "FAST_WEIGHTS", "LinearMPC", "MPCConfig", "NL_SOLVERS", "NonlinearMPC",
-           "QPWorkspace", "REST_POSITION", "REST_SPEED", "ShearModel", "TUNED_SLACK_WEIGHT", "WEIGHT_BOX",
+           "QPWorkspace", "QUIET_WEIGHTS", "REST_POSITION", "REST_SPEED", "ShearModel", "TUNED_SLACK_WEIGHT", "WEIGHT_BOX",
            "blend_amplitudes", "build_qp", "damping_objective", "default_blocks", "discretize", "gravity_period",
            "hardware_jitter", "hardware_loop_matrices", "linear_settle_time", "make_mpc", "make_safety_filter",
            "shear_model", "state_weights", "tune_weights", "unconstrained_gain"]
