@@ -22,7 +22,8 @@ Per sample, the object's margin at rest on the sampled tray: ``p_slide_at_rest``
 of samples where it is negative (the object slides before any move: no controller keeps it).
 Per candidate: ``p_slide`` (fraction with ``s_min < 0``; a run without a successful contact
 solve counts as a slide; ``slid_at_rest`` of them on such a sample, ``slid_safe_at_rest`` on the
-others), ``p_unsettled`` (never settled by the rule), ``p_fail`` (fails the pass rule), each with
+others, and of those ``slid_safe_rest_margin``: the median and largest margin (N) the object had
+at rest, and how many samples had more, none of which slid), ``p_unsettled`` (never settled by the rule), ``p_fail`` (fails the pass rule), each with
 its Wilson 95 % interval; task time and final error percentiles (an
 unsettled sample's task time counts as infinite, so a percentile that lands on one is ``null``);
 the worst samples (lowest ``s_min``); and the sensitivity: Spearman's rank correlation of
@@ -275,6 +276,14 @@ def _summarize(outs: list[dict], cand: str, seeds: list[int], values: list[dict]
     rest_ok = [not o["rest_margin"] < 0 for o in outs]
     res["slid_at_rest"] = sum(m["slid"] and not ok for m, ok in zip(ms, rest_ok))
     res["slid_safe_at_rest"] = sum(m["slid"] and ok for m, ok in zip(ms, rest_ok))
+    # which physics: how much margin the object had at rest where it slid anyway, and how many
+    # samples with more margin at rest than that all held
+    rest = np.array([o["rest_margin"] for o in outs], float)
+    slid_safe = [r for m, r, ok in zip(ms, rest, rest_ok) if m["slid"] and ok]
+    top = max(slid_safe) if slid_safe else None
+    res["slid_safe_rest_margin"] = None if top is None else {
+        "median_N": float(np.median(slid_safe)), "max_N": float(top),
+        "samples_with_more": int(np.sum(rest > top))}
     k_fail = sum(not m["passes"] for m in ms)
     res["p_fail"], res["p_fail_ci95"] = k_fail / n, list(wilson_interval(k_fail, n))
     tt = np.array([math.inf if m["task_time"] is None else m["task_time"] for m in ms])

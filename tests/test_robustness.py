@@ -401,3 +401,20 @@ def test_near_rest_schedule_settles_a_sample_the_fast_weights_keep_jittering(mon
     assert scheduled["passes"] and scheduled["task_time"] is not None
     assert fast_only["unsettled"] and not fast_only["passes"]
     assert fast_only["s_min"] == pytest.approx(scheduled["s_min"], rel=0.2)  # the move is the same
+
+
+def test_slid_safe_rest_margin_counts_the_samples_that_held_with_more(monkeypatch):
+    """The margin at rest of the samples that slid although the object held at rest: median and
+    largest, and how many samples had more (stand-in runs: which samples slide is given)."""
+    rest = [0.03, -0.01, 0.002, 0.05, 0.004, 0.2]
+    slid = [False, True, True, False, True, False]
+    outs = [{"rest_margin": r, "runs": {"c": {"slid": s, "unsettled": False, "passes": not s, "task_time": 3.0,
+                                              "final_pivot_error": 1e-3, "s_min": -0.01 if s else 0.1}}}
+            for r, s in zip(rest, slid)]
+    values = [dict(unc.parse(R.config()["uncertainty"]).sample(i)) for i in range(len(rest))]
+    res, _ = R._summarize(outs, "c", list(range(len(rest))), values)
+    assert res["slid_at_rest"] == 1 and res["slid_safe_at_rest"] == 2
+    t = res["slid_safe_rest_margin"]
+    assert t["max_N"] == 0.004 and t["median_N"] == pytest.approx(0.003) and t["samples_with_more"] == 3
+    outs2 = [{**o, "runs": {"c": {**o["runs"]["c"], "slid": False, "passes": True}}} for o in outs]
+    assert R._summarize(outs2, "c", list(range(len(rest))), values)[0]["slid_safe_rest_margin"] is None

@@ -254,6 +254,14 @@ def section(doc: Doc, results: Sequence[CachedResult]) -> None:
                                     if r.summary["p_slide_at_rest"] > 0 else "")
                                  for r in floor)
                      + ". A P(slide) below that floor is out of every controller's reach."))
+    thin = [(model_name(r.summary), c, res["slid_safe_rest_margin"]) for r in results
+            for c, res in r.summary["results"].items() if res.get("slid_safe_rest_margin")]
+    if thin:
+        doc.add(Para("Where the object holds at rest and slides during the task anyway, it held by little: "
+                     + "; ".join(f"{c} under {m}: margin at rest median {fmt(t['median_N'], 3, 'N')}, at most "
+                                 f"{fmt(t['max_N'], 3, 'N')} (all {t['samples_with_more']} samples with more held)"
+                                 for m, c, t in thin)
+                     + "."))
     worst = [[c, model_name(r.summary), ", ".join(f"{w['index']} ({fmt(w['s_min'], 3, 'N')})"
                                                  for w in r.summary["results"][c]["worst_samples"])]
              for c in _all_cands(results) for r in results if c in r.summary["results"]]
