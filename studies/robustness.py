@@ -19,12 +19,14 @@ every sample.  The controllers are designed for the nominal preset: none of the 
 known to them (the declared model's noise band is: the estimator is designed for its top).
 
 Per sample, the object's margin at rest on the sampled tray: ``p_slide_at_rest`` is the fraction
-of samples where it is negative (the object slides before any move: no controller keeps it).
+of samples where it is negative (the object slides before any move: no controller keeps it),
+``rest_margin_median_N`` its median (N).
 Per candidate: ``p_slide`` (fraction with ``s_min < 0``; a run without a successful contact
 solve counts as a slide; ``slid_at_rest`` of them on such a sample, ``slid_safe_at_rest`` on the
 others, and of those ``slid_safe_rest_margin``: the median and largest margin (N) the object had
-at rest, and how many samples had more, none of which slid), ``p_unsettled`` (never settled by the rule), ``p_fail`` (fails the pass rule), each with
-its Wilson 95 % interval; task time and final error percentiles (an
+at rest, and how many samples had more, none of which slid), ``p_unsettled`` (never settled by
+the rule), ``p_fail`` (fails the pass rule), each with its Wilson 95 % interval; task time and
+final error percentiles (an
 unsettled sample's task time counts as infinite, so a percentile that lands on one is ``null``);
 the worst samples (lowest ``s_min``); and the sensitivity: Spearman's rank correlation of
 ``s_min`` with each sampled parameter (and the offset's distance from the centre,
@@ -332,6 +334,7 @@ def run(config: dict, jobs: int | None = None, progress: bool | None = None) -> 
     series["rest_margin"] = np.array([o["rest_margin"] for o in outs])
     summary = {"samples": config["samples"], "seed": config["seed"], "executor": current_executor(),
                "p_slide_at_rest": k_rest / len(outs), "p_slide_at_rest_ci95": list(wilson_interval(k_rest, len(outs))),
+               "rest_margin_median_N": float(np.median(series["rest_margin"])),
                "uncertainty": model.as_dict(), "candidates": list(config["candidates"]), "results": results,
                "sensitivity": sensitivity, "sensitivity_fail": sensitivity_fail,
                "sensitivity_method": "spearman rank correlation of s_min (sensitivity) and of the failure "

@@ -21,7 +21,7 @@ from hypothesis import strategies as st
 
 from traydesign import params
 from traydesign.cli import main
-from traydesign.codegen import build_step, default_options, emit, hardware_schedule, verify
+from traydesign.codegen import build_step, default_law_options, default_options, emit, verify
 from traydesign.codegen.binding import CompiledStep, PythonStep
 from traydesign.codegen.mpc_law import law_function, qp_module, scoreboard_mpc, step_inputs
 from traydesign.codegen.qp_module import MODE_REINIT, MODE_SOLVE
@@ -38,7 +38,7 @@ OPTIONS = default_options("mpc", SYSTEM)
 FROM_SCRATCH = MODE_SOLVE + MODE_REINIT  # set the workspace up with this state's data, then solve cold  # the CLI's defaults: the scoreboard's hardware estimator
 
 
-SCHEDULE = hardware_schedule("mpc", SYSTEM)  # the CLI's default mpc: the scoreboard's near-rest schedule too
+SCHEDULE = default_law_options("mpc", SYSTEM, OPTIONS)  # the CLI's default mpc: the near-rest schedule too
 
 
 @pytest.fixture(scope="module")
@@ -71,7 +71,8 @@ def test_law_reproduces_linear_mpc_step(spec):
     stops it, equals LinearMPC.step (CasADi's daqp conic, what the scoreboard ran before the
     persistent workspaces) on random states: bit for bit (1e-12) in one call, to 1e-7 when
     continued (another path to the same vertex, which daqp ends within its tolerances, 8e-9
-    seen); a stopped call commands -K x."""
+    seen); a stopped call commands -K x.  The states swing far beyond the near-rest schedule's
+    blend (its weight is 1: the primary QP alone)."""
     mpc = scoreboard_mpc(SYSTEM, **SCHEDULE)
     K = np.asarray(mpc.model["K"])
     rng = np.random.default_rng(5)
@@ -79,6 +80,7 @@ def test_law_reproduces_linear_mpc_step(spec):
     for _ in range(30):
         x = np.concatenate([rng.uniform(-1, 1, 2), rng.normal(0, 0.3, 2), rng.normal(0, 0.2, 2),
                             rng.normal(0, 0.5, 2), rng.normal(0, 1.0, 2)])
+        assert mpc.blend_weight(x) == 1.0
         u, _, status = spec.law.function(x, ca.DM(0, 1), FROM_SCRATCH)
         assert int(float(status)) & STATUS_QP_REINIT  # asked to set up again: said so
         calls = 1
@@ -274,7 +276,9 @@ def test_hot_started_law_equals_a_solve_from_scratch_along_the_closed_loop(spec)
     """Along a recorded closed loop (every other state: twice the jumps) the hot-started
     workspace (mode solve) gives the command of a solve from scratch (LinearMPC.step, CasADi's
     daqp conic) to 1e-9 (measured ~1e-13), but for the few steps whose solve the iteration
-    budget stopped, which command -K x."""
+    budget stopped, which command -K x (away from rest, where the near-rest schedule's blend
+    weight is 1; a stopped step nearer rest blends the two QPs' answers and fallbacks and is only
+    counted)."""
     from conftest import recorded_mpc_states
 
     mpc = scoreboard_mpc(SYSTEM, **SCHEDULE)
@@ -287,8 +291,10 @@ def test_hot_started_law_equals_a_solve_from_scratch_along_the_closed_loop(spec)
         u, _, status = law(x, ca.DM(0, 1), MODE_SOLVE)
         stopped = float(status) == STATUS_QP_FAILED
         assert stopped or float(status) == 0
-        u_ref = -K @ x if stopped else np.array(mpc.step(*step_inputs(x))[0]).ravel()
         n_stopped += stopped
+        if stopped and mpc.blend_weight(x) < 1:
+            continue
+        u_ref = -K @ x if stopped else np.array(mpc.step(*step_inputs(x))[0]).ravel()
         err = max(err, float(np.max(np.abs(np.array(u).ravel() - u_ref))))
         n_active += np.linalg.norm(u_ref) > 0.9 * mpc.cfg.a_max
     assert err <= 1e-9 and len(xs) >= 100 and n_active > 3 and n_stopped <= 0.05 * len(xs)

@@ -395,6 +395,7 @@ def test_near_rest_schedule_settles_a_sample_the_fast_weights_keep_jittering(mon
     schedule (what the study runs) it settles."""
     cfg = R.config(candidates=["ruckig-zv+mpc"])
     seed, values = R.sample(cfg, 7)
+    assert values["noise_sigma"] == pytest.approx(1.79e-3, abs=1e-5) and values["latency_periods"] == 2
     scheduled = R.run_candidate(cfg, "ruckig-zv+mpc", seed, values, {})
     monkeypatch.setattr(R, "loop_mpc_options", lambda *args: {})
     fast_only = R.run_candidate(cfg, "ruckig-zv+mpc", seed, values, {})
@@ -403,7 +404,7 @@ def test_near_rest_schedule_settles_a_sample_the_fast_weights_keep_jittering(mon
     assert fast_only["s_min"] == pytest.approx(scheduled["s_min"], rel=0.2)  # the move is the same
 
 
-def test_slid_safe_rest_margin_counts_the_samples_that_held_with_more(monkeypatch):
+def test_slid_safe_rest_margin_counts_the_samples_that_held_with_more():
     """The margin at rest of the samples that slid although the object held at rest: median and
     largest, and how many samples had more (stand-in runs: which samples slide is given)."""
     rest = [0.03, -0.01, 0.002, 0.05, 0.004, 0.2]
@@ -418,3 +419,17 @@ def test_slid_safe_rest_margin_counts_the_samples_that_held_with_more(monkeypatc
     assert t["max_N"] == 0.004 and t["median_N"] == pytest.approx(0.003) and t["samples_with_more"] == 3
     outs2 = [{**o, "runs": {"c": {**o["runs"]["c"], "slid": False, "passes": True}}} for o in outs]
     assert R._summarize(outs2, "c", list(range(len(rest))), values)[0]["slid_safe_rest_margin"] is None
+
+
+def test_report_sentence_on_slides_where_the_object_held_at_rest():
+    from traydesign.report.robustness import slides_held_at_rest
+
+    base = json.loads((Path(__file__).parent.parent / "reports" / "data" / "robustness.design-point.json").read_text())
+    res = {"a": {"slid_safe_rest_margin": {"median_N": 0.0073, "max_N": 0.0254, "samples_with_more": 289}},
+           "b": {"slid_safe_rest_margin": {"median_N": 0.01, "max_N": 0.2, "samples_with_more": 0}},
+           "c": {"slid_safe_rest_margin": None}, "old": {}}
+    text = slides_held_at_rest([{**base, "results": res, "rest_margin_median_N": 0.0437}])
+    assert "`a` under design-point: median 0.0073 N, at most 0.0254 N (none of the 289 samples with more slid)" in text
+    assert "`b` under design-point" in text and "(no sample had more)" in text
+    assert "`c`" not in text and "`old`" not in text and text.count("0.0437 N for the median sample") == 2
+    assert slides_held_at_rest([{**base, "results": {"c": {"slid_safe_rest_margin": None}}}]) is None

@@ -385,7 +385,7 @@ def test_loop_mpc_options_schedule_only_the_linear_mpc_in_the_hardware_loop():
 
     model, est = ControllerModel(preset("paper")), board.hardware_estimator(1e-3)
     opts = board.loop_mpc_options(Candidate.parse("ruckig-zv+mpc"), board.Loop.HARDWARE, est, 1e-3, 0.04, model)
-    assert set(opts) == {"quiet_q_diag", "blend"}
+    assert set(opts) == {"quiet_q_diag", "blend", "swing_omega"}
     np.testing.assert_allclose(opts["quiet_q_diag"], 0.1 * np.array(FAST_WEIGHTS))
     assert opts["quiet_q_diag"] == QUIET_WEIGHTS
     # three times the swing amplitude (rad) that the estimator's noise alone shows at rest
@@ -401,3 +401,10 @@ def test_loop_mpc_options_schedule_only_the_linear_mpc_in_the_hardware_loop():
     ctrl, _ = board.build(Candidate.parse("mpc"), board.Task(1.0), model, {"horizon": 2.0} | opts)
     mpc = ctrl.segments[-1][1]  # the plain ruckig move, then the stabilizer
     assert isinstance(mpc, LinearMPC) and mpc.quiet_qp is not None and mpc.cfg.blend == (a0, a1)
+    assert mpc.cfg.swing_omega == opts["swing_omega"] == pytest.approx(omega)  # the blend's frequency
+    x = np.zeros(10)
+    for amp, w in ((a0, 0.0), (a1, 1.0), (0.5 * a0, 0.0), (2 * a1, 1.0)):
+        x[4] = amp  # tilted, at rest: the amplitude is the tilt
+        assert mpc.blend_weight(x) == pytest.approx(w, abs=1e-12)
+    with pytest.raises(ValueError, match="noise_std"):
+        board.near_rest_schedule(est, 0.0, 0.04, model)

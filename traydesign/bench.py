@@ -830,7 +830,8 @@ def _estimator_runs(system, case: EstimatorCase, estimator, seeds: int, duration
 
     from .controllers.base import Hold, VelocityCommandLoop
     from .controllers.shaping import MotionLimits
-    from .scoreboard import NOISE_STD, Candidate, ControllerModel, Loop, Task, build, calibrated_start, wrap_loop
+    from .scoreboard import (NOISE_STD, Candidate, ControllerModel, Loop, Task, build, calibrated_start,
+                             loop_mpc_options, wrap_loop)
     from .sim import simulate
     from .studies import controllers as C
 
@@ -842,7 +843,10 @@ def _estimator_runs(system, case: EstimatorCase, estimator, seeds: int, duration
     task = Task(case.move, MotionLimits(**C.config()["limits"]), ESTIMATOR_PERIOD)
     out = []
     for seed in range(seeds):
-        ctrl, _ = build(Candidate.parse(ESTIMATOR_MOVE), task, ControllerModel(system, 1.0, rest_xy))
+        cand, model = Candidate.parse(ESTIMATOR_MOVE), ControllerModel(system, 1.0, rest_xy)
+        # as on the scoreboard: the MPC runs the near-rest schedule for the loop's estimator
+        ctrl, _ = build(cand, task, model, loop_mpc_options(cand, Loop.HARDWARE, estimator, NOISE_STD,
+                                                            ESTIMATOR_PERIOD, model))
         outer, _ = wrap_loop(ctrl, Loop.HARDWARE, task, seed=seed, noise_std=NOISE_STD, estimator=estimator,
                              latency=ESTIMATOR_LATENCY if case.late else 0)
         out.append(simulate(true, outer, duration=duration, dt=DT, initial_rotvec=rotvec,

@@ -50,7 +50,7 @@ def register(sub) -> None:
                         "(scoreboard.hardware_estimator()), else ema")
     p.add_argument("--noise-std", type=positive_float("noise-std", maximum=limits.NOISE_STD), default=None, metavar="M",
                    help="tray-position noise (m, each axis) the default mpc estimator or --estimator kalman is "
-                        "designed for, and the default mpc's near-rest schedule (default 0.001, the scoreboard's "
+                        "designed for, and an mpc's near-rest schedule (default 0.001, the scoreboard's "
                         "hardware loop; for a noise known only to lie in a band, its top, as the robustness "
                         "study's loops)")
     p.add_argument("--alpha", type=float_arg("alpha", 0.0, maximum=1.0), default=None,
@@ -98,7 +98,7 @@ def _offset_pair(text: str) -> tuple[float, float]:
 
 def run(args) -> int:
     from ..codegen import codegen
-    from ..codegen.step import PLANNED, default_options, hardware_schedule
+    from ..codegen.step import PLANNED, default_law_options, default_options
 
     system = load_system(args)
     if args.estimator == "holt" and (args.alpha is None or args.beta is None):
@@ -117,9 +117,8 @@ def run(args) -> int:
         extra.update(alpha=args.alpha, beta=args.beta)
     options = default_options(args.controller, system, noise_std=args.noise_std, period=args.period,
                               a_max=args.a_max, v_max=args.v_max, pivot_velocity=args.pivot_velocity, **extra)
-    # the default mpc estimator comes with the scoreboard's near-rest schedule for the same noise
-    law_options = hardware_schedule(args.controller, system, args.noise_std, options.period) if (
-        args.estimator is None) else {}
+    # an mpc runs the scoreboard's near-rest schedule for its estimator and noise
+    law_options = default_law_options(args.controller, system, options, args.noise_std)
     for flag, key in (("horizon", "horizon"), ("state-steps", "state_steps"), ("iter-budget", "iter_budget")):
         if getattr(args, key) is not None:
             if PLANNED.get(args.controller, args.controller) != "mpc":

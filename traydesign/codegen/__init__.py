@@ -30,8 +30,8 @@ from ..params import TraySystem
 from .bench import bench_codegen, calls_for, time_c, time_evaluator
 from .binding import CompiledStep, PythonStep, StepController
 from .emit import Generated, RecordedLog, build, generate, load
-from .step import (BUILTIN, STATUS_QP_FAILED, LawSpec, StepOptions, StepSpec, build_step, default_options,
-                   hardware_schedule)
+from .step import (BUILTIN, STATUS_QP_FAILED, LawSpec, StepOptions, StepSpec, build_step, default_law_options,
+                   default_options)
 
 #: the verification tolerance (max abs error of any output, compiled vs Python)
 TOLERANCE = 1e-12
@@ -46,7 +46,9 @@ def codegen(controller: str, system: TraySystem, out_dir: str | Path, options: S
     ``verified_max_abs_err`` (max over ``n_verify`` random valid cases and the log replay),
     ``ns_per_call_c``, ``ns_per_call_python_binding`` (None without ``bench``) and details.
     A solver-based step (the MPC) is timed over fewer calls (:func:`calls_for`) and reports
-    its daqp arena use (``solver``).
+    its daqp arena use (``solver``).  ``options=None``: the CLI's defaults, :func:`default_options`
+    and, for an MPC, :func:`default_law_options` (the scoreboard's hardware estimator and the
+    near-rest schedule for it) under ``law_options``.
 
     The stages: :func:`build_step`, :func:`.verify.record_log` (the Python step in the nominal
     closed loop), :func:`generate`, :func:`build`, :func:`load`, the cross-checks and the timing.
@@ -65,7 +67,7 @@ def codegen(controller: str, system: TraySystem, out_dir: str | Path, options: S
     t0 = time.perf_counter()
     if options is None:  # the CLI's defaults (for the mpc: the scoreboard's estimator and near-rest schedule)
         options = default_options(controller, system)
-        law_options = hardware_schedule(controller, system, period=options.period) | law_options
+        law_options = default_law_options(controller, system, options) | law_options
     limits.check_resolves("period", options.period, system.swing_period(), limits.PERIODS_PER_SWING)
     say("building the step")
     spec = build_step(controller, system, options, distance=distance, **law_options)
@@ -144,6 +146,6 @@ def _timing(spec: StepSpec, compiled: CompiledStep, work: Path, log: RecordedLog
             "ns_per_call_python_binding": time_evaluator(compiled, log.inputs, calls_py), "bench_c": tc}
 
 
-__all__ = ["BUILTIN", "CompiledStep", "default_options", "hardware_schedule", "Generated", "LawSpec", "PythonStep", "RecordedLog",
+__all__ = ["BUILTIN", "CompiledStep", "default_law_options", "default_options", "Generated", "LawSpec", "PythonStep", "RecordedLog",
            "StepController", "StepOptions", "StepSpec", "TOLERANCE", "bench_codegen", "build", "build_step",
            "codegen", "generate", "load"]

@@ -168,9 +168,10 @@ def _run_harness(out: Path, spec, episodes: list[dict], passes: int) -> np.ndarr
 def bench_mpc_paths(preset: str = "paper", n: int = 10_000, passes: int = 3, seed: int = 0,
                     **mpc_options) -> dict[str, Any]:
     """The generated MPC step with its persistent, hot-started workspace against today's
-    set-up-every-call path (the same step, the same QP, solved by CasADi's daqp conic), in the
-    same run, each call timed in C (raw ``*_step`` functions).  ``mpc_options`` override the
-    scoreboard MPC's settings (e.g. ``state_steps``, ``iter_budget``).
+    set-up-every-call path (the same step, the same QP(s), solved by CasADi's daqp conic), in the
+    same run, each call timed in C (raw ``*_step`` functions).  The MPC is the shipped default's
+    (:func:`~.step.default_law_options`: the near-rest schedule's two QPs); ``mpc_options``
+    override its settings (e.g. ``state_steps``, ``iter_budget``).
 
     Inputs: ``n`` steps of aggressive random closed loops (:func:`aggressive_episodes`, 250
     steps each: the step is in the loop, so consecutive inputs are what it sees in operation),
@@ -192,10 +193,11 @@ def bench_mpc_paths(preset: str = "paper", n: int = 10_000, passes: int = 3, see
     from . import emit, verify
     from .law import STATUS_QP_FAILED, LawSpec
     from .mpc_law import law_function, scoreboard_mpc
-    from .step import build_step, default_options
+    from .step import build_step, default_law_options, default_options
 
     system = get_preset(preset)
     options = default_options("mpc", system)
+    mpc_options = default_law_options("mpc", system, options) | mpc_options  # the shipped default's QPs
     spec = build_step("mpc", system, options, **mpc_options)
     mpc = scoreboard_mpc(system, a_max=options.a_max, v_max=options.v_max, period=options.period, **mpc_options)
     old_law = LawSpec("mpc", law_function(mpc, conic=True), uses_integral=mpc.cfg.integral, solver="daqp",

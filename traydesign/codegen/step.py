@@ -434,20 +434,25 @@ def rule_kalman(system: TraySystem, period: float, latency: int = 0, noise_std: 
     return choose_estimator(noise, float(period), omega, REST_SPEED, grid=(), latency=latency)[0]
 
 
-def hardware_schedule(controller: str, system: TraySystem, noise_std: float | None = None,
-                      period: float = 0.04) -> dict:
-    """The law options an ``mpc`` (or a planned ``+mpc``) controller takes with the scoreboard's
-    hardware-loop estimator (the :func:`default_options` of an MPC without ``estimator``): the
-    near-rest schedule the scoreboard's and the Monte Carlo's MPC run in that loop,
-    :func:`traydesign.scoreboard.near_rest_schedule` of
-    :func:`traydesign.scoreboard.hardware_estimator` for ``noise_std`` (m; default the hardware
-    loop's) and ``period`` (s), on the nominal belief of ``system``.  ``{}`` for other
-    controllers."""
+def default_law_options(controller: str, system: TraySystem, options: StepOptions,
+                        noise_std: float | None = None) -> dict:
+    """The law options an ``mpc`` (or a planned ``+mpc``) step takes from the loop its
+    ``options`` describe, as the scoreboard's and the Monte Carlo's MPC do in the hardware loop:
+    the near-rest schedule (:func:`traydesign.scoreboard.near_rest_schedule`) for the step's tray
+    estimator (the Kalman filter or Holt's of ``options``; ``ema``: exponential smoothing with
+    ``alpha = h / (tau + h)`` at the period) and the tray-position noise ``noise_std`` (m; default
+    the Kalman filter's design noise, else the hardware loop's
+    :data:`traydesign.scoreboard.NOISE_STD`), on the nominal belief of ``system``.  ``{}`` for
+    other controllers.  The CLI and :func:`traydesign.codegen.codegen` with default options add
+    them; a caller passing its own options adds them (or not) itself."""
     if PLANNED.get(controller, controller) != "mpc":
         return {}
-    noise = float(NOISE_STD if noise_std is None else noise_std)
-    est = hardware_estimator(noise, float(period), system.name if system.name in PRESETS else "paper")
-    return near_rest_schedule(est, noise, float(period), ControllerModel(system))
+    est = options.tray_estimator()
+    if est is None:  # ema: the weight per sample at the step's period
+        est = Estimator("ema", options.period / (options.tau + options.period))
+    noise = noise_std if noise_std is not None else (options.kalman.sigma if options.estimator == "kalman"
+                                                     else NOISE_STD)
+    return near_rest_schedule(est, noise, options.period, ControllerModel(system))
 
 
 @dataclass(frozen=True)

@@ -200,6 +200,29 @@ def nominal_about(results) -> str:
     return "; ".join(f"the {n} preset, μ = {preset(n).mu:g}" for n in names)
 
 
+def slides_held_at_rest(summaries: Sequence[Mapping[str, Any]]) -> str | None:
+    """The sentence on the slides where the object held at rest: per candidate and uncertainty
+    model its margin at rest there (median, largest; ``slid_safe_rest_margin``), how many samples
+    had more, and the median sample's margin; ``None`` where no candidate slid so (or the data
+    predate those numbers)."""
+    thin = [(s, c, res["slid_safe_rest_margin"]) for s in summaries
+            for c, res in s["results"].items() if res.get("slid_safe_rest_margin")]
+    if not thin:
+        return None
+    return ("Where the object holds at rest and slides during the task anyway, its margin at rest: "
+            + "; ".join(f"`{c}` under {model_name(s)}: median {fmt(t['median_N'], 3, 'N')}, at most "
+                        f"{fmt(t['max_N'], 3, 'N')}" + _more(t["samples_with_more"])
+                        + (f", against {fmt(s['rest_margin_median_N'], 3, 'N')} for the median sample"
+                           if s.get("rest_margin_median_N") is not None else "")
+                        for s, c, t in thin) + ".")
+
+
+def _more(n: int) -> str:
+    """The samples with more margin at rest than any that slid (none of them slid)."""
+    return {0: " (no sample had more)", 1: " (the one sample with more did not slide)"}.get(
+        n, f" (none of the {n} samples with more slid)")
+
+
 def section(doc: Doc, results: Sequence[CachedResult]) -> None:
     """Figures and tables of the ``robustness`` study's ``results`` (one per uncertainty model,
     the default model's first) into ``doc``, side by side."""
@@ -254,14 +277,9 @@ def section(doc: Doc, results: Sequence[CachedResult]) -> None:
                                     if r.summary["p_slide_at_rest"] > 0 else "")
                                  for r in floor)
                      + ". A P(slide) below that floor is out of every controller's reach."))
-    thin = [(model_name(r.summary), c, res["slid_safe_rest_margin"]) for r in results
-            for c, res in r.summary["results"].items() if res.get("slid_safe_rest_margin")]
-    if thin:
-        doc.add(Para("Where the object holds at rest and slides during the task anyway, it held by little: "
-                     + "; ".join(f"{c} under {m}: margin at rest median {fmt(t['median_N'], 3, 'N')}, at most "
-                                 f"{fmt(t['max_N'], 3, 'N')} (all {t['samples_with_more']} samples with more held)"
-                                 for m, c, t in thin)
-                     + "."))
+    held = slides_held_at_rest([r.summary for r in results])
+    if held:
+        doc.add(Para(held))
     worst = [[c, model_name(r.summary), ", ".join(f"{w['index']} ({fmt(w['s_min'], 3, 'N')})"
                                                  for w in r.summary["results"][c]["worst_samples"])]
              for c in _all_cands(results) for r in results if c in r.summary["results"]]

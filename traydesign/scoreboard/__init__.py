@@ -4,7 +4,8 @@ on equal terms, and the rules that judge them.
 * :mod:`.candidates` -- the :class:`Task`, the belief a candidate designs on
   (:class:`ControllerModel`), the typed candidates (a :class:`Move` and a :class:`Stabilizer`;
   :meth:`Candidate.parse` reads a name such as ``ruckig-zv+mpc``) and :func:`build`;
-* :mod:`.loop` -- the ideal and the hardware-like loop around a candidate (:func:`wrap_loop`);
+* :mod:`.loop` -- the ideal and the hardware-like loop around a candidate (:func:`wrap_loop`) and the
+  MPC options a noisy loop asks for (:func:`loop_mpc_options`, the near-rest schedule);
 * :mod:`.replan` -- a planned move that re-plans its rest from the measured state while it runs;
 * :mod:`.plans` -- the planned moves a board needs, solved by the planners and handed to
   :func:`build` (:func:`plan_request`, :func:`solve_plan`);

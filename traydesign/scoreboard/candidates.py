@@ -31,7 +31,8 @@ start the belief carries (:attr:`ControllerModel.start`) and handed to :func:`bu
 
 Stabilizers (:class:`StabilizerKind`): ``lqr`` the paper's integral LQR, ``lqr-noint`` the LQR
 without the integral, ``mpc`` the constrained linear MPC with this project's tuned weights
-(:data:`~traydesign.controllers.mpc.FAST_WEIGHTS`, friction surrogate on), ``mpc-nl`` the same
+(:data:`~traydesign.controllers.mpc.FAST_WEIGHTS`, friction surrogate on; in a noisy loop with its
+near-rest schedule, :func:`~traydesign.scoreboard.loop.loop_mpc_options`), ``mpc-nl`` the same
 MPC on the nonlinear spherical model (:class:`~traydesign.controllers.mpc.NonlinearMPC`, SQP, no
 friction surrogate).  A plain move with a stabilizer is named by the stabilizer alone (``lqr``).
 

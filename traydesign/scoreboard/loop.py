@@ -1,6 +1,7 @@
 """The loop a candidate runs in: an ideal 25 Hz zero-order hold, or the hardware-like loop
-(noisy differentiated tray measurement and a velocity-controlled base); :class:`Timed` records
-the compute time of every controller call."""
+(noisy differentiated tray measurement and a velocity-controlled base), where the linear MPC
+runs its near-rest schedule for the loop's noise (:func:`loop_mpc_options`); :class:`Timed`
+records the compute time of every controller call."""
 
 from __future__ import annotations
 
@@ -42,14 +43,18 @@ def hardware_estimator(noise_std: float = NOISE_STD, period: float = 0.04, prese
 def near_rest_schedule(estimator: Estimator, noise_std: float, period: float, model: ControllerModel) -> dict:
     """The linear MPC's near-rest schedule for a loop that measures the tray with ``noise_std`` (m,
     each axis) through ``estimator`` at ``period`` (s): the MPC options ``quiet_q_diag`` =
-    :data:`~traydesign.controllers.mpc.QUIET_WEIGHTS` and ``blend`` (rad) =
+    :data:`~traydesign.controllers.mpc.QUIET_WEIGHTS`, ``blend`` (rad) =
     :func:`~traydesign.controllers.mpc.blend_amplitudes` of the believed tray (its centre's distance
-    from the pivot, the swing frequency ``sqrt(g / length)`` of the believed length, which the
-    MPC's blend measures the amplitude with).  Below ``blend[0]`` the MPC acts with the input ten
-    times dearer, so the noise a settled tray is measured with is not fed back at full gain."""
+    from the pivot) at ``swing_omega`` = ``sqrt(g / length)`` (rad/s) of the believed length, the
+    frequency the MPC's blend then measures the swing amplitude with.  Below ``blend[0]`` the MPC
+    acts with the input ten times dearer, so the noise a settled tray is measured with is not fed
+    back at full gain.  ``ValueError`` unless ``noise_std`` is positive and finite."""
+    if isinstance(noise_std, bool) or not isinstance(noise_std, (int, float)) or not 0 < noise_std < math.inf:
+        raise ValueError(f"noise_std must be a positive number (m), got {noise_std!r}")
     tray_distance = float(np.linalg.norm(model.system.tray_body.c))
     omega = math.sqrt(GRAVITY / model.length)
-    return {"quiet_q_diag": QUIET_WEIGHTS, "blend": blend_amplitudes(estimator, noise_std, period, tray_distance, omega)}
+    return {"quiet_q_diag": QUIET_WEIGHTS, "swing_omega": omega,
+            "blend": blend_amplitudes(estimator, float(noise_std), period, tray_distance, omega)}
 
 
 def loop_mpc_options(candidate: Candidate, loop: Loop, estimator: Estimator | None, noise_std: float, period: float,

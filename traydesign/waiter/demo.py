@@ -53,14 +53,15 @@ def make_evaluator(controller: str, system: TraySystem, law: str = "compiled", p
     ``codegen_law``) for ``system``: ``law="compiled"`` emits and builds the C library (into
     ``build_dir``; by default a temporary folder, removed once the library is loaded) and binds
     it, ``"python"`` evaluates the same CasADi step in Python."""
-    from ..codegen import PythonStep, build_step, default_options
+    from ..codegen import PythonStep, build_step, default_law_options, default_options
     from ..codegen import emit
 
     if law not in LAWS:
         raise ValueError(f"law: must be one of {', '.join(LAWS)}, got {law!r}")
     if not isinstance(controller, str) or not controller:
         raise ValueError(f"controller: must be a controller name, got {controller!r}")
-    spec = build_step(controller, system, default_options(controller, system, period=period))
+    options = default_options(controller, system, period=period)
+    spec = build_step(controller, system, options, **default_law_options(controller, system, options))
     if law == "python":
         return PythonStep(spec)
     # only the shared library the binding loads (`make` in the folder builds the example and bench)

@@ -175,10 +175,11 @@ FAST_WEIGHTS = (1.0e3, 78.5, 38.5, 3.82, 1e-3)
 #: :data:`FAST_WEIGHTS` times :data:`QUIET_SCALE` (the input ten times dearer), blended in below
 #: the swing amplitudes of :func:`blend_amplitudes` (3x the amplitude the estimator's noise
 #: alone shows at rest).  Why: with the fast weights alone a settled tray measured through 1.5-2
-#: mm of noise is kept jittering at 5-10 mm/s with peaks over the 1 cm/s settle speed (the loop
-#: feeds the noise back at full gain).  Measured on the robustness study's loop (fastest+mpc,
-#: ``hardware`` uncertainty, the Kalman filter designed for 2 mm, 120 samples plus the 4 of 400
-#: that never settled): unsettled 4 of those 4 and 0 of the others with the fast weights alone;
+#: mm of noise is kept jittering at 2-10 mm/s with peaks over the 1 cm/s settle speed (the loop
+#: feeds the noise back at full gain).  Measured on the robustness study's runs
+#: (``studies.robustness.run_candidate``, fastest+mpc, ``hardware`` uncertainty, the Kalman filter
+#: designed for 2 mm; without the schedule: ``loop_mpc_options`` giving no options), samples 0-119
+#: plus the 4 of 400 that never settled: unsettled 4 of those 4 and 0 of the others without it;
 #: with the schedule at scales 0.05 / 0.1 / 0.2 / 0.3: 0 / 0 / 0 / 1 unsettled, median task time
 #: 4.12 / 4.04 / 4.02 / 4.03 s against 3.98 s, 90th percentile 5.29 / 5.26 / 5.24 / 5.24 s against
 #: 5.84 s (0.1: the middle of the range that settles every sample); blending from 4x or 6x the
