@@ -12,6 +12,7 @@ import json
 import sys
 from pathlib import Path
 
+from traydesign.parallel import single_threaded_blas
 from traydesign.report.timings import split_timings
 from traydesign.study import configure, get
 
@@ -24,7 +25,11 @@ STUDIES = ("controllers", "robustness", "waiter", "fastest-transport", "mujoco-c
 
 
 def canonical(name: str) -> str:
-    """The quick study's summary without measured times, as sorted, indented JSON text."""
+    """The quick study's summary without measured times, as sorted, indented JSON text, computed
+    as every command and worker computes: BLAS on one thread (the last digits of some results,
+    e.g. the waiter's MPC design, depend on the thread count; whichever test ran a command before
+    would otherwise decide them)."""
+    single_threaded_blas()
     mod = get(name)
     out = mod.run(configure(mod, True, None), jobs=1, progress=False)
     kept, _ = split_timings(out.summary)

@@ -146,6 +146,6 @@ def _timing(spec: StepSpec, compiled: CompiledStep, work: Path, log: RecordedLog
             "ns_per_call_python_binding": time_evaluator(compiled, log.inputs, calls_py), "bench_c": tc}
 
 
-__all__ = ["BUILTIN", "CompiledStep", "default_law_options", "default_options", "Generated", "LawSpec", "PythonStep", "RecordedLog",
-           "StepController", "StepOptions", "StepSpec", "TOLERANCE", "bench_codegen", "build", "build_step",
+__all__ = ["BUILTIN", "CompiledStep", "default_law_options", "default_options", "Generated", "LawSpec", "PythonStep",
+           "RecordedLog", "StepController", "StepOptions", "StepSpec", "TOLERANCE", "bench_codegen", "build", "build_step",
            "codegen", "generate", "load"]
