@@ -28,8 +28,8 @@ import numpy as np
 
 from ..models import contact_demand, hanging_rotation
 from ..params import TraySystem
-from .model import TrayKind, force_guess, geometry, simulate_model, static_friction_limit, step_fn
 from ..threads import casadi_single_threaded
+from .model import TrayKind, force_guess, geometry, simulate_model, static_friction_limit, step_fn
 from .problem import FACETS, FORCE_WEIGHT
 from .request import MAX_NODES, PlanRequest
 from .solve import OUT_OF_BUDGET, Attempt, Budget, Outcome, resample, seed_move

@@ -335,7 +335,7 @@ def _down(mv: Move, models, found, period, max_iter, attempts, notes, certified=
         down, atts = _grid(mv, models, N, period, found["accel"], len(found["accel"]) * period, max_iter)
         attempts += atts
         att = atts[-1]
-        notes[:] = [note for note in notes if not note.startswith(f"{N} intervals:")]
+        notes[:] = [note for note in notes if not note.startswith(_grid_label(N))]
         if att.ok:
             found, misses = down, 0
         else:
@@ -355,6 +355,11 @@ def _grid(mv: Move, models, N, period, accel, T, max_iter):
     return sol, attempts
 
 
+def _grid_label(N: int) -> str:
+    """How a grid size's note starts (one note per size: its last verdict)."""
+    return f"{N} intervals: "
+
+
 def _grid_note(N: int, att: Attempt) -> str:
-    return f"{N} intervals: " + ("infeasible (IPOPT's certificate)" if att.certified_infeasible
-                                 else f"not established ({att.status})")
+    return _grid_label(N) + ("infeasible (IPOPT's certificate)" if att.certified_infeasible
+                             else f"not established ({att.status})")
