@@ -5,6 +5,7 @@ real run takes minutes and belongs to ``traydesign bench``)."""
 from __future__ import annotations
 
 from traydesign import bench
+from traydesign.planner import RestRows
 from traydesign.planner.transport import NODES_PER_S, free_intervals
 
 
@@ -25,8 +26,9 @@ def test_the_grid_section_puts_both_searches_side_by_side(monkeypatch):
     for name, kw in bench.GRID_CASES:
         today, earlier = [c for c in calls if c["distance"] == kw["distance"]
                           and c.get("robust_offset") == kw["robust_offset"]][:2]
-        assert "n" not in today and "quick_infeasible" not in today  # today's defaults
+        assert "n" not in today and "quick_infeasible" not in today and "rest_rows" not in today  # today's defaults
         assert earlier["quick_infeasible"] is False and earlier["n"] % 2 == 0
+        assert earlier["rest_rows"] == RestRows.PER_MODEL
         assert earlier["n"] >= 30 and earlier["n"] > NODES_PER_S * 2  # the earlier 20-a-second estimate
         assert res[name]["ratio_cpu_earlier_over_today"] == 2.0
         assert res[name]["same_plan"] is (kw["distance"] != 3.0)
@@ -43,3 +45,30 @@ def test_the_earlier_estimate_is_the_planners_default_on_twenty_intervals_a_seco
     kw = dict(bench.GRID_CASES[0][1])
     r = PlanRequest(preset("paper"), **kw)
     assert free_intervals(r, estimate_only=False) == 64 and free_intervals(r, estimate_only=True) == 40
+
+
+def test_the_fastest_sweep_runs_both_ways_of_writing_the_rest_rows_side_by_side(monkeypatch):
+    """Every sweep request once with divided rest rows and once with each model's own; counts,
+    medians and the CPU ratio from what each returned (stood in for)."""
+    calls = []
+
+    def fake(system, kw, solver, max_iter=3000, budget_s=None, accept=False, seed_scale=1.0):
+        calls.append(dict(kw))
+        old = kw.get("rest_rows") == RestRows.PER_MODEL
+        outcome = "not established" if old and kw["distance"] > 3.0 else "accepted"
+        return {"wall_s": 1.0, "cpu_s": 4.0 if old else 2.0, "outcome": outcome, "status": "optimal",
+                "T_s": 2.0, "iterations": 50, "message": "", "intervals": 40, "attempts": [], "s_min_simulated": 0.001}
+
+    monkeypatch.setattr(bench, "_timed_plan", fake)
+    monkeypatch.setattr(bench, "FASTEST_SWEEP", 6)
+    res = bench.bench_fastest(bench.BenchConfig())
+    reqs = bench.sweep_requests(6)
+    far = sum(r["distance"] > 3.0 for r in reqs)
+    assert 0 < far < 6
+    assert [c for c in calls if c.get("rest_rows") == RestRows.DIVIDED] == [{**r, "rest_rows": RestRows.DIVIDED}
+                                                                             for r in reqs]
+    assert res["fastest_sweep_accepted"] == 6 and res["fastest_sweep_per_model_accepted"] == 6 - far
+    assert res["fastest_sweep_per_model_not_established"] == far
+    assert res["fastest_sweep_ratio_cpu_per_model_over_divided"] == 2.0
+    text = bench.format_text({**res, "sections": ["fastest"], "bench_wall_s": 1.0})
+    assert f"each model's own rest rows: {6 - far} accepted, {far} not established" in text and "(2.00x)" in text

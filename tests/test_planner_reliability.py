@@ -255,3 +255,89 @@ def test_a_certified_free_time_solve_is_not_a_certified_grid_size(monkeypatch):
     out = S.solve(PlanRequest(PAPER, 1.0, a_max=1.0, period=0.04), models, X, 40)
     assert "grid 40" in seen and out.ok and len(out.accel) == 38
     assert out.notes == ["37 intervals: infeasible (IPOPT's certificate)"]
+
+
+
+D3 = np.array([1.0, 0.0, 0.0])
+
+
+def _arrival_states(models, accel, h=0.05):
+    return [PR.simulate_states(m, TrayKind.HANGING, accel, h, X)[-1] for m in models]
+
+
+def _rows(fn, zs):
+    return np.asarray(fn(np.concatenate(zs)), float).ravel()
+
+
+def test_divided_rest_rows_are_newtons_recursion_of_the_models_own_rows():
+    """The divided rows equal the textbook recursion on the raw rows (an independent formula), so
+    they vanish together with them: the same equalities."""
+    models = [PAPER, displaced(PAPER, 0.04, 0.0), displaced(PAPER, 0.02, 0.0)]
+    zs = _arrival_states(models, np.random.default_rng(0).uniform(-1, 1, 12))
+    raw = [_rows(PR._rest_fn(m, D3), [z]) for m, z in zip(models, zs)]
+    nu = [PR.swing_node(m, PAPER, D3) for m in models]
+    assert nu[0] == 0.0 and nu[1] > nu[2] > 0  # the object farther out: a longer pendulum
+    div = [_rows(PR.divided_rest_fn(models[:j + 1], D3), zs[:j + 1]) for j in range(3)]
+    first01, first12 = (raw[1] - raw[0]) / (nu[1] - nu[0]), (raw[2] - raw[1]) / (nu[2] - nu[1])
+    np.testing.assert_allclose(div[0], raw[0], rtol=1e-14, atol=1e-16)
+    np.testing.assert_allclose(div[1], first01, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(div[2], (first12 - first01) / (nu[2] - nu[0]), rtol=1e-6, atol=1e-9)
+    with pytest.raises(ValueError, match="alike"):
+        PR.divided_rest_fn([PAPER, displaced(PAPER, 0.04, 0.0), displaced(PAPER, -0.04, 0.0)], D3)
+
+
+def test_the_object_ahead_and_behind_swings_alike_so_only_one_gets_rest_rows():
+    """Twins: the object 4 cm ahead of and behind the nominal position give the same rest rows
+    on any input (a planar pendulum of the same equivalent length); across the move it is not
+    planar.  The NLP keeps the nominal and one of the pair."""
+    ahead, behind, side = displaced(PAPER, 0.04, 0.0), displaced(PAPER, -0.04, 0.0), displaced(PAPER, 0.0, 0.04)
+    zs = _arrival_states([ahead, behind], np.random.default_rng(1).uniform(-1, 1, 12))
+    np.testing.assert_allclose(_rows(PR._rest_fn(ahead, D3), zs[:1]), _rows(PR._rest_fn(behind, D3), zs[1:]),
+                               rtol=1e-9, atol=1e-12)
+    assert PR.twins(ahead, behind, PAPER, D3) and not PR.twins(ahead, PAPER, PAPER, D3)
+    assert not PR.planar(side, D3) and not PR.twins(side, displaced(PAPER, 0.0, -0.04), PAPER, D3)
+    nlp = PR.TransportNLP([PAPER, ahead, behind], TrayKind.HANGING, 0.5, X, 6, 1.0, None, None, None)
+    assert nlp.divided_models == [PAPER, ahead]
+    per_model = PR.TransportNLP([PAPER, ahead, behind], TrayKind.HANGING, 0.5, X, 6, 1.0, None, None, None,
+                                rest_rows=PR.RestRows.PER_MODEL)
+    assert per_model.nlp.n_g == nlp.nlp.n_g + 2
+
+
+def test_divided_rest_rows_are_far_better_conditioned_than_the_models_own():
+    """The rest rows of the nominal model and the object 4 cm ahead and behind, as functions of
+    the shared input (central differences through the simulation): per model they are rank
+    deficient (the twins), without the twin nearly parallel, divided well apart."""
+    models = [PAPER, displaced(PAPER, 0.04, 0.0), displaced(PAPER, -0.04, 0.0)]
+    accel = np.array([0.8, 0.4, 0.0, -0.3, -0.6, -0.3])
+
+    def rows(a, how):
+        zs = _arrival_states(models, a, 0.3)
+        if how == "divided":
+            return np.concatenate([_rows(PR.divided_rest_fn(models[:j + 1], D3), zs[:j + 1]) for j in range(2)])
+        raw = [_rows(PR._rest_fn(m, D3), [z]) for m, z in zip(models, zs)]
+        return np.concatenate(raw if how == "per model" else raw[:2])
+
+    def inverse_condition(how):
+        J = np.column_stack([(rows(accel + 1e-6 * e, how) - rows(accel - 1e-6 * e, how)) / 2e-6 for e in np.eye(6)])
+        sv = np.linalg.svd(J, compute_uv=False)
+        return sv[-1] / sv[0]
+
+    per_model, no_twin, divided = (inverse_condition(h) for h in ("per model", "no twin", "divided"))
+    assert per_model < 1e-9 and divided > 10 * no_twin and divided > 1e-3
+
+def test_divided_rest_rows_give_the_plan_of_the_models_own_rows_and_of_the_facet_nlp():
+    """Same answers, three ways: the robust free-time plan (0.3 m, 2 cm ahead and behind, 12
+    intervals) with divided rest rows, with each model's own (the earlier block NLP) and on the
+    facet NLP (facet rows, MX derivatives, its own seed) agrees to 1e-6 s."""
+    from traydesign.planner import Solver
+
+    kw = dict(a_max=1.0, robust_offset=0.02, directions=2, n=12, accept=False)
+    divided = plan(PlanRequest(PAPER, 0.3, **kw))
+    per_model = plan(PlanRequest(PAPER, 0.3, rest_rows=PR.RestRows.PER_MODEL, **kw))
+    facets = plan(PlanRequest(PAPER, 0.3, solver=Solver.FACETS, **kw))
+    assert divided.status == per_model.status == facets.status == "optimal"
+    assert divided.T == pytest.approx(per_model.T, abs=1e-6) and divided.T == pytest.approx(facets.T, abs=1e-6)
+
+def test_the_request_refuses_a_rest_rows_that_is_not_the_enum():
+    with pytest.raises(ValueError, match="rest_rows must be a RestRows"):
+        PlanRequest(PAPER, 0.5, rest_rows="divided").validate()

@@ -664,6 +664,20 @@ def sweep_requests(count: int, seed: int = 0) -> list[dict[str, Any]]:
     return out
 
 
+def _sweep_summary(key: str, sweep: list[dict[str, Any]]) -> dict[str, Any]:
+    """The sweep's runs under ``key``, its counts by outcome under ``key_<outcome>``, the median
+    CPU s and the worst wall and CPU s of the requests not refused."""
+    out: dict[str, Any] = {key: sweep}
+    for kind in ("accepted", "refused", "infeasible", "rejected", "not established"):
+        out[f"{key}_{kind.replace(' ', '_')}"] = sum(r["outcome"] == kind for r in sweep)
+    solved = [r for r in sweep if r["outcome"] != "refused"]
+    out[f"{key}_wall_s_median"] = float(np.median([r["wall_s"] for r in solved])) if solved else 0.0
+    out[f"{key}_cpu_s_median"] = float(np.median([r["cpu_s"] for r in solved])) if solved else 0.0
+    out[f"{key}_wall_s_max"] = max((r["wall_s"] for r in solved), default=0.0)
+    out[f"{key}_cpu_s_max"] = max((r["cpu_s"] for r in solved), default=0.0)
+    return out
+
+
 def _path_summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
     """Median wall and CPU s over the cases of one path and its worst call."""
     worst = max(rows, key=lambda r: r["wall_s"])
@@ -694,11 +708,12 @@ def bench_grid(cfg: BenchConfig) -> dict[str, Any]:
     (:attr:`~traydesign.planner.PlanRequest.quick_infeasible`); the earlier one estimates on
     :data:`~traydesign.planner.transport.NODES_PER_S` intervals a second
     (:func:`~traydesign.planner.transport.free_intervals`) and solves every attempt with the plain
-    options (both with today's iteration cap and walk down).  Wall and CPU s, iterations, the
+    options and each model's own rest rows (``RestRows.PER_MODEL``; both with today's iteration
+    cap and walk down).  Wall and CPU s, iterations, the
     attempts, medians, the worst plan, the CPU ratio earlier / today and whether both found the
     same plan."""
     from .params import preset
-    from .planner import PlanRequest, Solver, TrayKind, TrayStart
+    from .planner import PlanRequest, RestRows, Solver, TrayKind, TrayStart
     from .planner.transport import free_intervals
 
     system = preset(cfg.preset)
@@ -710,8 +725,8 @@ def bench_grid(cfg: BenchConfig) -> dict[str, Any]:
             kw["start"] = TrayStart(kw["start"])
         n_old = free_intervals(PlanRequest(system, tray=TrayKind.HANGING, **kw), estimate_only=False)
         today = _timed_plan(system, kw, Solver.BLOCKS, budget_s=None, accept=True)
-        earlier = _timed_plan(system, {**kw, "quick_infeasible": False, "n": n_old}, Solver.BLOCKS,
-                              budget_s=None, accept=True)
+        earlier = _timed_plan(system, {**kw, "quick_infeasible": False, "n": n_old, "rest_rows": RestRows.PER_MODEL},
+                              Solver.BLOCKS, budget_s=None, accept=True)
         rows["today"].append({**today, "case": name})
         rows["earlier"].append({**earlier, "case": name})
         out[name] = {"today": today, "earlier": earlier, "ratio_cpu_earlier_over_today": earlier["cpu_s"] / today["cpu_s"],
@@ -732,11 +747,13 @@ def bench_fastest(cfg: BenchConfig) -> dict[str, Any]:
     established") -- wall and CPU s, IPOPT iterations, T, medians, the worst call and the ratios;
     then a reliability sweep of :data:`FASTEST_SWEEP` random requests on the block path within
     :data:`FASTEST_SWEEP_BUDGET_S` each (accepted after the replay of every planned model,
-    refused up front with a reason, certified infeasible, rejected, or not established), and the
+    refused up front with a reason, certified infeasible, rejected, or not established), beside
+    the same sweep with each model's own rest rows (``RestRows.PER_MODEL``, the earlier NLP;
+    ``fastest_sweep_per_model*``, the median CPU ratio), and the
     iteration counts of the first :data:`FASTEST_PERTURBED` accepted ones from seeds scaled by
     1 +- 1e-6."""
     from .params import preset
-    from .planner import Solver
+    from .planner import RestRows, Solver
 
     system = preset(cfg.preset)
     out: dict[str, Any] = {}
@@ -756,15 +773,14 @@ def bench_fastest(cfg: BenchConfig) -> dict[str, Any]:
         out[f"fastest_{key}_summary"] = _path_summary(rows)
     out["fastest_ratio_median_wall"] = (out["fastest_facets_summary"]["wall_s_median"]
                                         / out["fastest_blocks_summary"]["wall_s_median"])
-    sweep = [{"request": kw, **_timed_plan(system, kw, Solver.BLOCKS, budget_s=FASTEST_SWEEP_BUDGET_S, accept=True)}
-             for kw in sweep_requests(FASTEST_SWEEP)]
-    out["fastest_sweep"] = sweep
-    for kind in ("accepted", "refused", "infeasible", "rejected", "not established"):
-        out[f"fastest_sweep_{kind.replace(' ', '_')}"] = sum(r["outcome"] == kind for r in sweep)
-    solved = [r for r in sweep if r["outcome"] != "refused"]
-    out["fastest_sweep_wall_s_median"] = float(np.median([r["wall_s"] for r in solved])) if solved else 0.0
-    out["fastest_sweep_wall_s_max"] = max((r["wall_s"] for r in solved), default=0.0)
-    out["fastest_sweep_cpu_s_max"] = max((r["cpu_s"] for r in solved), default=0.0)
+    for key, rows in (("fastest_sweep", RestRows.DIVIDED), ("fastest_sweep_per_model", RestRows.PER_MODEL)):
+        sweep = [{"request": kw, **_timed_plan(system, {**kw, "rest_rows": rows}, Solver.BLOCKS,
+                                               budget_s=FASTEST_SWEEP_BUDGET_S, accept=True)}
+                 for kw in sweep_requests(FASTEST_SWEEP)]
+        out.update(_sweep_summary(key, sweep))
+    sweep = out["fastest_sweep"]
+    out["fastest_sweep_ratio_cpu_per_model_over_divided"] = (out["fastest_sweep_per_model_cpu_s_median"]
+                                                             / out["fastest_sweep_cpu_s_median"])
     pert = []
     for r in [r for r in sweep if r["outcome"] == "accepted"][:FASTEST_PERTURBED]:
         runs = [_timed_plan(system, r["request"], Solver.BLOCKS, budget_s=FASTEST_SWEEP_BUDGET_S,
@@ -1123,6 +1139,11 @@ def format_text(res: dict[str, Any]) -> str:
                      f"front, {res['fastest_sweep_infeasible']} infeasible, {res['fastest_sweep_rejected']} rejected, "
                      f"{res['fastest_sweep_not_established']} not established; median "
                      f"{res['fastest_sweep_wall_s_median']:.1f} s, worst {res['fastest_sweep_wall_s_max']:.1f} s wall")
+        if "fastest_sweep_per_model" in res:
+            lines.append(f"  the same sweep with each model's own rest rows: {res['fastest_sweep_per_model_accepted']} "
+                         f"accepted, {res['fastest_sweep_per_model_not_established']} not established; median CPU "
+                         f"{res['fastest_sweep_per_model_cpu_s_median']:.1f} s vs {res['fastest_sweep_cpu_s_median']:.1f} s "
+                         f"({res['fastest_sweep_ratio_cpu_per_model_over_divided']:.2f}x)")
         for p in res["fastest_perturbed"]:
             lines.append(f"  seed perturbed by +-1e-6: {p['iterations']} -> {p['perturbed_iterations']} iterations "
                          f"({100 * p['max_relative_change']:.0f} %, goal +-{100 * FASTEST_PERTURBED_SPREAD:.0f} %)")

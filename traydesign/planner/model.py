@@ -32,6 +32,16 @@ class Solver(StrEnum):
     FACETS = "facets"
 
 
+class RestRows(StrEnum):
+    """How the block NLP writes the exact rest rows on arrival of the models displaced along the
+    move (:class:`traydesign.planner.problem.TransportNLP`): ``divided`` (default) as Newton
+    divided differences over the models' CoM shifts, ``per-model`` as each model's own rows (the
+    earlier path, kept for side-by-side benchmarks).  The same equalities either way."""
+
+    DIVIDED = "divided"
+    PER_MODEL = "per-model"
+
+
 class TrayKind(StrEnum):
     """How the tray is held: hanging on its ropes (a 3D pendulum) or rigidly (the holder supplies
     any wrench).  A ``StrEnum``: ``TrayKind("hanging")`` reads a name (the CLI, plan files) and

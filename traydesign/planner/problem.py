@@ -21,8 +21,19 @@ Constraints, each a stage-sized SX function (:mod:`traydesign.planner.blocks`): 
 exact kinematics per interval, RK4 (2 steps) of the combined pendulum per interval and model,
 the object's Newton-Euler wrench and the rope balance per evaluation point and model, the jerk
 rows ``|a_{k+1} - a_k| <= j_max T / n`` (from and to zero), and the tray at rest on arrival in
-the plane of the move.  Objective: ``T`` (free time) or the squared input increments (grid),
-plus ``FORCE_WEIGHT`` times the squared weights (one force distribution out of the flat set).
+the plane of the move.  The models with exact rest rows (the nominal one and those displaced
+along the move) get them as Newton divided differences over their equivalent pendulum lengths
+(:func:`divided_rest_fn`): the same equalities, recombined by an invertible triangular map; a
+model that swings exactly like an earlier one (:func:`twins`: the object as far behind the
+nominal position as another is ahead) gets none, its rows would repeat that one's.  With each
+model's own rows (``RestRows.PER_MODEL``) the twins made the constraints rank deficient and the
+rest nearly parallel: IPOPT regularised the Hessian by up to 1e10 and stopped at "acceptable"
+points above the optimum (0.5 m robust to 2 cm: 1.8995 s where the facet NLP and the divided
+rows give 1.8318 s; 4 m robust to 4.4 cm: 4.5937 s in 36 CPU s, divided 4.5612 s in 10 s) or
+not at all (3.15 m robust to 5 cm in 8 directions: no answer in 60 CPU s, divided 10 s).
+
+Objective: ``T`` (free time) or the squared input increments (grid), plus ``FORCE_WEIGHT`` times
+the squared weights (one force distribution out of the flat set).
 """
 
 from __future__ import annotations
@@ -36,7 +47,8 @@ import numpy as np
 from ..models import contact_demand, inverse_inertia
 from ..params import G_WORLD, TraySystem
 from .blocks import BlockNLP
-from .model import REST, TrayKind, TrayStart, geometry
+from .bounds import equivalent_length
+from .model import REST, RestRows, TrayKind, TrayStart, geometry
 
 FACETS = 8  #: sides of the inscribed friction pyramid (edges of its generator form)
 FORCE_WEIGHT = 1e-6  #: objective weight of the squared generator weights (s/N^2, or (m/s^2)^2/N^2 on a grid)
@@ -220,6 +232,57 @@ def _rest_fn(m: TraySystem, d3: np.ndarray) -> ca.Function:
     return ca.Function("rest", [z], [ca.vertcat(ca.dot(ca.DM(d3), C @ c), ca.dot(across, C @ z[9:12]))])
 
 
+#: relative difference of equivalent lengths below which two models swing alike (:func:`twins`)
+TWIN_TOL = 1e-9
+
+
+def swing_node(m: TraySystem, nominal: TraySystem, d3: np.ndarray) -> float:
+    """``l_eq(m) / l_eq(nominal) - 1`` (dimensionless): how much longer ``m``'s equivalent
+    pendulum is for a swing along ``d3`` (:func:`~traydesign.planner.bounds.equivalent_length`);
+    the node of ``m`` in :func:`divided_rest_fn`."""
+    return equivalent_length(m, d3) / equivalent_length(nominal, d3) - 1.0
+
+
+def planar(m: TraySystem, d3: np.ndarray) -> bool:
+    """Whether a swing of ``m`` driven along ``d3`` stays in the plane of the move: the swing
+    axis ``z x d`` is a principal axis of the combined inertia about the pivot and the CoM has no
+    component along it (body frame = world frame at rest, up to the rest tilt about that axis)."""
+    body = m.combined_body
+    axis = np.cross([0.0, 0.0, 1.0], d3)
+    Ia = body.inertia_pivot @ axis
+    scale = float(np.linalg.norm(body.inertia_pivot))
+    return bool(np.linalg.norm(Ia - (axis @ Ia) * axis) <= 1e-12 * scale
+                and abs(float(axis @ body.c)) <= 1e-12 * float(np.linalg.norm(body.c)))
+
+
+def twins(m: TraySystem, other: TraySystem, nominal: TraySystem, d3: np.ndarray) -> bool:
+    """Whether ``m`` and ``other`` swing alike along ``d3``: both planar (:func:`planar`) with
+    equivalent lengths within :data:`TWIN_TOL`.  A planar swing obeys ``theta'' = -(g sin theta +
+    a cos theta) / l_eq`` whatever the rest tilt, so such models make the same rest rows: the
+    object displaced ahead of and behind the nominal position by the same distance, exactly."""
+    return (planar(m, d3) and planar(other, d3)
+            and abs(swing_node(m, nominal, d3) - swing_node(other, nominal, d3)) <= TWIN_TOL)
+
+
+def divided_rest_fn(models: list[TraySystem], d3: np.ndarray) -> ca.Function:
+    """``[z_0, ..., z_j] (12 (j + 1)) -> r[nu_0, ..., nu_j]`` (2): the Newton divided difference
+    of the rest rows (:func:`_rest_fn`) of ``models`` at their arrival states, over their nodes
+    ``nu`` (:func:`swing_node` from the first).  Rows ``j = 0, 1, ...`` vanish together if and
+    only if every model's own rows do (the map is triangular with a nonzero diagonal), but they
+    stay independent where the models swing almost alike: the first difference is the rows'
+    sensitivity to the pendulum's length, the second its curvature.  ``ValueError`` if two nodes
+    coincide (:data:`TWIN_TOL`)."""
+    nu = [swing_node(m, models[0], d3) for m in models]
+    zs = [ca.SX.sym(f"z{k}", 12) for k in range(len(models))]
+    out = ca.SX.zeros(2)
+    for k, (m, z) in enumerate(zip(models, zs)):
+        gaps = [nu[k] - nu[j] for j in range(len(models)) if j != k]
+        if any(abs(g) <= TWIN_TOL for g in gaps):
+            raise ValueError("divided rest rows: two models swing alike along the move")
+        out = out + _rest_fn(m, d3)(z) / math.prod(gaps)
+    return ca.Function(f"rest_divided_{len(models)}", [ca.vertcat(*zs)], [out])
+
+
 def banded(m: TraySystem, nominal: TraySystem, direction: np.ndarray) -> bool:
     """Whether ``m``'s rest rows are the band :data:`REST_TOL`: its object is displaced from
     ``nominal``'s across the line of the move along the unit ``direction`` (world xy = body xy at
@@ -248,11 +311,13 @@ class TransportNLP:
     again with other margins, bounds on ``T`` and warm starts.  Every model starts from ``start``
     (its own hanging rest by default) with the pivot at rest.  ``relaxed_rest``: the band
     :data:`REST_TOL` on arrival for every model (a relaxation of the problem: its optimum is a
-    lower estimate of the exact one's, e.g. where a grid search starts)."""
+    lower estimate of the exact one's, e.g. where a grid search starts).  ``rest_rows``: how the
+    exact rest rows are written (:class:`~traydesign.planner.model.RestRows`)."""
 
     def __init__(self, models: list[TraySystem], tray: TrayKind, distance: float, direction: np.ndarray, n: int,
                  a_max: float, j_max: float | None, v_max: float | None, period: float | None,
-                 ipopt: dict | None = None, relaxed_rest: bool = False, start: TrayStart = REST):
+                 ipopt: dict | None = None, relaxed_rest: bool = False, start: TrayStart = REST,
+                 rest_rows: RestRows = RestRows.DIVIDED):
         tray = TrayKind(tray)
         self.models, self.tray, self.n, self.period = models, tray, n, period
         self.distance, self.direction = float(distance), np.asarray(direction, float)
@@ -282,6 +347,7 @@ class TransportNLP:
         inp = np.concatenate([np.arange(n), np.arange(n)])
         self.rest_rows: list[slice] = []
         dyn = dynamics_fn()
+        exact = []  # (model, its arrival state's columns) with exact rest rows
         for m, Z, W, cfn, rest in zip(models, Zs, Ws, cfns, _mirrors(models, self.direction)):
             if Z is not None:
                 nlp.add(dyn, np.column_stack([Z[:-1], Z[1:], A, Tcol]), dynamics_params(m, d3, n), compiled=True)
@@ -289,9 +355,16 @@ class TransportNLP:
                                                          np.full((2 * n, 1), L.s_req), W]
             nlp.add(cfn, np.hstack(cols))
             if Z is not None and rest:
-                rows = nlp.add(_rest_fn(m, d3), Z[-1][None, :])
                 if relaxed_rest or banded(m, models[0], self.direction):
-                    self.rest_rows.append(rows)
+                    self.rest_rows.append(nlp.add(_rest_fn(m, d3), Z[-1][None, :]))
+                elif rest_rows == RestRows.PER_MODEL:
+                    nlp.add(_rest_fn(m, d3), Z[-1][None, :])
+                elif not any(twins(m, e, models[0], d3) for e, _ in exact):  # a twin's rows would repeat
+                    exact.append((m, Z[-1]))
+        self.divided_models = [m for m, _ in exact]
+        for j in range(len(exact)):
+            nlp.add(divided_rest_fn(self.divided_models[:j + 1], d3),
+                    np.concatenate([z for _, z in exact[:j + 1]])[None, :])
         self.jerk_rows = None
         if j_max is not None:
             ext = np.concatenate([[L.zero], A, [L.zero]])

@@ -12,7 +12,7 @@ import math
 from dataclasses import dataclass
 
 from ..params import GRAVITY, TraySystem
-from .model import DEFAULT_MARGIN, REST, Solver, TrayKind, TrayStart, rest_margin, start_margin, unit
+from .model import DEFAULT_MARGIN, REST, RestRows, Solver, TrayKind, TrayStart, rest_margin, start_margin, unit
 
 MAX_DISTANCE = 20.0  #: m, longest accepted move (the problem grows with it)
 MAX_NODES = 400  #: largest number of intervals
@@ -75,6 +75,9 @@ class PlanRequest:
         the restoration phase as soon as the constraint violation stalls, so a grid size that is
         infeasible gets its certificate in fewer iterations (default; ``False``: IPOPT's plain
         options on every attempt, the earlier path).
+    rest_rows : RestRows
+        How the block NLP writes the exact rest rows of the models displaced along the move:
+        divided differences (default) or each model's own (the earlier path).
     start : TrayStart
         The tray's state when the move starts, relative to its hanging rest (a measured swing;
         default the rest), the pivot at rest.  Its swing must lie in the plane of the move
@@ -101,6 +104,7 @@ class PlanRequest:
     budget_s: float | None = None
     start: TrayStart = REST
     quick_infeasible: bool = True
+    rest_rows: RestRows = RestRows.DIVIDED
 
     def validate(self) -> None:
         """``ValueError`` with one line naming the field if the request is malformed or asks for
@@ -109,6 +113,9 @@ class PlanRequest:
             raise ValueError(f"tray must be a TrayKind ({', '.join(k.value for k in TrayKind)}), got {self.tray!r}")
         if not isinstance(self.quick_infeasible, bool):
             raise ValueError(f"quick_infeasible must be True or False, got {self.quick_infeasible!r}")
+        if not isinstance(self.rest_rows, RestRows):
+            raise ValueError(f"rest_rows must be a RestRows ({', '.join(k.value for k in RestRows)}), "
+                             f"got {self.rest_rows!r}")
         if not isinstance(self.solver, Solver):
             raise ValueError(f"solver must be a Solver ({', '.join(s.value for s in Solver)}), got {self.solver!r}")
         for name, val, hi in (("distance", self.distance, MAX_DISTANCE), ("a_max", self.a_max, MAX_ACCEL)):

@@ -35,7 +35,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..params import TraySystem
-from .model import TrayKind, TrayStart, force_guess, simulate_model, static_friction_limit
+from .model import RestRows, TrayKind, TrayStart, force_guess, simulate_model, static_friction_limit
 from .problem import REST_TOL, TransportNLP, banded, pyramid_margins, rest_residual, simulate_states
 from .request import MAX_NODES, PlanRequest
 
@@ -134,7 +134,8 @@ class Budget:
 @dataclass(frozen=True)
 class Move:
     """What every solve of one request shares: the tray, the move (``distance`` m along the unit
-    ``d``, world xy), its bounds, the required margin (N), the budget and the tray's start."""
+    ``d``, world xy), its bounds, the required margin (N), the budget, the tray's start and how
+    the NLP is written."""
 
     tray: TrayKind
     distance: float
@@ -146,6 +147,7 @@ class Move:
     budget: Budget
     start: TrayStart
     quick_infeasible: bool = True
+    rest_rows: RestRows = RestRows.DIVIDED
 
 
 def seed_move(system: TraySystem, tray: TrayKind, distance: float, a_max: float, v_max: float | None, n: int,
@@ -192,7 +194,7 @@ def _solve(what: str, mv: Move, models: list[TraySystem], n: int, period: float 
     prob = TransportNLP(models, mv.tray, mv.distance, mv.d, n, mv.a_max, mv.j_max, mv.v_max, period,
                         {**IPOPT, **(GRID_QUICK if period is not None and mv.quick_infeasible else {}),
                          "ipopt.max_iter": max_iter, **mv.budget.options(cap_s)}, relaxed_rest=relaxed_rest,
-                        start=mv.start)
+                        start=mv.start, rest_rows=mv.rest_rows)
     h = T / n
     d3 = np.array([mv.d[0], mv.d[1], 0.0])
     v = np.concatenate([[0.0], np.cumsum(accel) * h])
@@ -276,7 +278,7 @@ def solve(request: PlanRequest, models: list[TraySystem], d: np.ndarray, n_free:
     ``request.seed_scale`` multiplies the seed input (1; a perturbation for reliability checks)."""
     r = request
     mv = Move(r.tray, r.distance, d, r.a_max, r.j_max, r.v_max, r.margin, Budget(r.budget_s), r.start,
-              r.quick_infeasible)
+              r.quick_infeasible, r.rest_rows)
     period, max_iter = r.period, r.max_iter
     accel0, T0 = seed_move(models[0], r.tray, r.distance, r.a_max, r.v_max, n_free, d, r.margin)
     accel0 = accel0 * r.seed_scale
