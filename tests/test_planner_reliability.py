@@ -301,6 +301,13 @@ def test_the_object_ahead_and_behind_swings_alike_so_only_one_gets_rest_rows():
     per_model = PR.TransportNLP([PAPER, ahead, behind], TrayKind.HANGING, 0.5, X, 6, 1.0, None, None, None,
                                 rest_rows=PR.RestRows.PER_MODEL)
     assert per_model.nlp.n_g == nlp.nlp.n_g + 2
+    # the nominal object off the line of the move: ahead and behind share a node but swing out of
+    # the plane, so both keep rows (the one behind its own)
+    off_line = displaced(PAPER, 0.0, 0.01)
+    pair = [displaced(off_line, 0.04, 0.0), displaced(off_line, -0.04, 0.0)]
+    assert not PR.twins(*pair, off_line, D3)
+    nlp = PR.TransportNLP([off_line, *pair], TrayKind.HANGING, 0.5, X, 6, 1.0, None, None, None)
+    assert nlp.divided_models == [off_line, pair[0]] and nlp.nlp.n_g == per_model.nlp.n_g
 
 
 def test_divided_rest_rows_are_far_better_conditioned_than_the_models_own():

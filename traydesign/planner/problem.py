@@ -264,6 +264,12 @@ def twins(m: TraySystem, other: TraySystem, nominal: TraySystem, d3: np.ndarray)
             and abs(swing_node(m, nominal, d3) - swing_node(other, nominal, d3)) <= TWIN_TOL)
 
 
+def _same_node(m: TraySystem, others: list[TraySystem], nominal: TraySystem, d3: np.ndarray) -> bool:
+    """Whether ``m``'s node equals one of ``others``' without being its twin (a swing out of the
+    plane of the move, e.g. the nominal object off the line of the move): its own rows, then."""
+    return any(abs(swing_node(m, nominal, d3) - swing_node(o, nominal, d3)) <= TWIN_TOL for o in others)
+
+
 def divided_rest_fn(models: list[TraySystem], d3: np.ndarray) -> ca.Function:
     """``[z_0, ..., z_j] (12 (j + 1)) -> r[nu_0, ..., nu_j]`` (2): the Newton divided difference
     of the rest rows (:func:`_rest_fn`) of ``models`` at their arrival states, over their nodes
@@ -359,7 +365,11 @@ class TransportNLP:
                     self.rest_rows.append(nlp.add(_rest_fn(m, d3), Z[-1][None, :]))
                 elif rest_rows == RestRows.PER_MODEL:
                     nlp.add(_rest_fn(m, d3), Z[-1][None, :])
-                elif not any(twins(m, e, models[0], d3) for e, _ in exact):  # a twin's rows would repeat
+                elif any(twins(m, e, models[0], d3) for e, _ in exact):
+                    continue  # a twin's rows would repeat that model's
+                elif _same_node(m, [e for e, _ in exact], models[0], d3):
+                    nlp.add(_rest_fn(m, d3), Z[-1][None, :])
+                else:
                     exact.append((m, Z[-1]))
         self.divided_models = [m for m, _ in exact]
         for j in range(len(exact)):
