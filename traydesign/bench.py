@@ -857,12 +857,12 @@ def _estimator_runs(system, case: EstimatorCase, estimator, seeds: int, duration
         loop = VelocityCommandLoop(Hold(), ESTIMATOR_PERIOD)
         return [simulate(true, loop, duration=duration, dt=DT, initial_rotvec=rotvec)], None
     task = Task(case.move, MotionLimits(**C.config()["limits"]), ESTIMATOR_PERIOD)
+    cand, model = Candidate.parse(ESTIMATOR_MOVE), ControllerModel(system, 1.0, rest_xy)
+    # as on the scoreboard: the MPC runs the near-rest schedule for the loop's estimator
+    mpc_options = loop_mpc_options(cand, Loop.HARDWARE, estimator, NOISE_STD, ESTIMATOR_PERIOD, model)
     out = []
     for seed in range(seeds):
-        cand, model = Candidate.parse(ESTIMATOR_MOVE), ControllerModel(system, 1.0, rest_xy)
-        # as on the scoreboard: the MPC runs the near-rest schedule for the loop's estimator
-        ctrl, _ = build(cand, task, model, loop_mpc_options(cand, Loop.HARDWARE, estimator, NOISE_STD,
-                                                            ESTIMATOR_PERIOD, model))
+        ctrl, _ = build(cand, task, model, mpc_options)
         outer, _ = wrap_loop(ctrl, Loop.HARDWARE, task, seed=seed, noise_std=NOISE_STD, estimator=estimator,
                              latency=ESTIMATOR_LATENCY if case.late else 0)
         out.append(simulate(true, outer, duration=duration, dt=DT, initial_rotvec=rotvec,

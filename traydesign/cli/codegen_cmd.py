@@ -98,15 +98,14 @@ def _offset_pair(text: str) -> tuple[float, float]:
 
 def run(args) -> int:
     from ..codegen import codegen
-    from ..codegen.step import PLANNED, default_law_options, default_options
+    from ..codegen.step import PLANNED, default_law_options, default_options, designs_noise
 
     system = load_system(args)
     if args.estimator == "holt" and (args.alpha is None or args.beta is None):
         raise ValueError("alpha: --estimator holt needs --alpha and --beta")
     if args.estimator != "holt" and (args.alpha is not None or args.beta is not None):
         raise ValueError("alpha: --alpha/--beta need --estimator holt")
-    if args.noise_std is not None and not (args.estimator == "kalman" or (
-            args.estimator is None and PLANNED.get(args.controller, args.controller) == "mpc")):
+    if args.noise_std is not None and not designs_noise(args.controller, args.estimator):
         raise ValueError("noise-std: only for the estimator an mpc gets by default or for --estimator kalman")
     extra = {"tau": args.tau} if args.tau is not None else {}
     if args.tray_rest is not None:

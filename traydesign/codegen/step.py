@@ -365,6 +365,12 @@ class StepOptions:
                 f" at the period)", "position": "raw", "source": self.estimator_source}
 
 
+def designs_noise(controller: str, estimator: str | None) -> bool:
+    """Whether a step designs its tray estimator for a given noise: the estimator an ``mpc`` (or
+    planned ``+mpc``) gets by default (``estimator`` None) or a ``kalman`` one."""
+    return estimator == "kalman" or (estimator is None and PLANNED.get(controller, controller) == "mpc")
+
+
 def default_options(controller: str, system: TraySystem, noise_std: float | None = None,
                     **overrides) -> StepOptions:
     """The default :class:`StepOptions` of ``controller`` (the CLI's defaults).
@@ -389,7 +395,7 @@ def default_options(controller: str, system: TraySystem, noise_std: float | None
         top = _limits.NOISE_STD
         if isinstance(noise_std, bool) or not isinstance(noise_std, (int, float)) or not 0 < noise_std <= top.value:
             raise ValueError(f"noise_std must be in (0, {top.text()}] ({top.why}), got {noise_std!r}")
-        if not rule and overrides.get("estimator") != "kalman":
+        if not designs_noise(controller, overrides.get("estimator")):
             raise ValueError("noise_std: only for the estimator an mpc gets by default or for the kalman estimator")
         if overrides.get("kalman") is not None:
             raise ValueError("noise_std: a given kalman estimator carries its own noise (sigma)")

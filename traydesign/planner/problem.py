@@ -255,19 +255,17 @@ def planar(m: TraySystem, d3: np.ndarray) -> bool:
                 and abs(float(axis @ body.c)) <= 1e-12 * float(np.linalg.norm(body.c)))
 
 
+def same_node(m: TraySystem, other: TraySystem, nominal: TraySystem, d3: np.ndarray) -> bool:
+    """Whether ``m`` and ``other`` have the same :func:`swing_node` (within :data:`TWIN_TOL`)."""
+    return abs(swing_node(m, nominal, d3) - swing_node(other, nominal, d3)) <= TWIN_TOL
+
+
 def twins(m: TraySystem, other: TraySystem, nominal: TraySystem, d3: np.ndarray) -> bool:
-    """Whether ``m`` and ``other`` swing alike along ``d3``: both planar (:func:`planar`) with
-    equivalent lengths within :data:`TWIN_TOL`.  A planar swing obeys ``theta'' = -(g sin theta +
-    a cos theta) / l_eq`` whatever the rest tilt, so such models make the same rest rows: the
-    object displaced ahead of and behind the nominal position by the same distance, exactly."""
-    return (planar(m, d3) and planar(other, d3)
-            and abs(swing_node(m, nominal, d3) - swing_node(other, nominal, d3)) <= TWIN_TOL)
-
-
-def _same_node(m: TraySystem, others: list[TraySystem], nominal: TraySystem, d3: np.ndarray) -> bool:
-    """Whether ``m``'s node equals one of ``others``' without being its twin (a swing out of the
-    plane of the move, e.g. the nominal object off the line of the move): its own rows, then."""
-    return any(abs(swing_node(m, nominal, d3) - swing_node(o, nominal, d3)) <= TWIN_TOL for o in others)
+    """Whether ``m`` and ``other`` swing alike along ``d3``: both planar (:func:`planar`) with the
+    same node (:func:`same_node`).  A planar swing obeys ``theta'' = -(g sin theta + a cos theta)
+    / l_eq`` whatever the rest tilt, so such models make the same rest rows: the object displaced
+    ahead of and behind the nominal position by the same distance, exactly."""
+    return planar(m, d3) and planar(other, d3) and same_node(m, other, nominal, d3)
 
 
 def divided_rest_fn(models: list[TraySystem], d3: np.ndarray) -> ca.Function:
@@ -365,12 +363,14 @@ class TransportNLP:
                     self.rest_rows.append(nlp.add(_rest_fn(m, d3), Z[-1][None, :]))
                 elif rest_rows == RestRows.PER_MODEL:
                     nlp.add(_rest_fn(m, d3), Z[-1][None, :])
-                elif any(twins(m, e, models[0], d3) for e, _ in exact):
-                    continue  # a twin's rows would repeat that model's
-                elif _same_node(m, [e for e, _ in exact], models[0], d3):
-                    nlp.add(_rest_fn(m, d3), Z[-1][None, :])
                 else:
-                    exact.append((m, Z[-1]))
+                    # a twin's rows would repeat its model's: none; a node shared out of the plane of
+                    # the move (the nominal object off its line): the model's own rows
+                    match = next((e for e, _ in exact if same_node(m, e, models[0], d3)), None)
+                    if match is None:
+                        exact.append((m, Z[-1]))
+                    elif not twins(m, match, models[0], d3):
+                        nlp.add(_rest_fn(m, d3), Z[-1][None, :])
         self.divided_models = [m for m, _ in exact]
         for j in range(len(exact)):
             nlp.add(divided_rest_fn(self.divided_models[:j + 1], d3),
