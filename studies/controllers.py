@@ -238,14 +238,15 @@ def table(summary: dict) -> str:
     """Ratio to the bound per candidate and scenario (``-``: did not settle), then the winner."""
     scen = summary["scenarios"]
     w = max(8, max(len(s) for s in scen))
+    cw = max(14, max(len(c) for c in summary["candidates"]))  # the candidates' column
     lines = ["task time / bound (- : never settled; * : s_min < 0 or final error >= 1 cm)"]
     # the scenario names as everywhere else, one block of columns per task distance
     blocks: dict[str, list[str]] = {}
     for s in scen:
         blocks.setdefault(s.rsplit("-", 1)[-1] if s[-1:] == "m" else "", []).append(s)
     for cols in blocks.values():
-        lines += ["", "bound (s)      " + " ".join(f"{s:>{w}}" for s in cols),
-                  " " * 15 + " ".join(f"{summary['bounds'][s]:>{w}.3f}" for s in cols)]
+        lines += ["", f"{'bound (s)':{cw}s} " + " ".join(f"{s:>{w}}" for s in cols),
+                  " " * (cw + 1) + " ".join(f"{summary['bounds'][s]:>{w}.3f}" for s in cols)]
         for c in summary["candidates"]:
             cells = []
             for s in cols:
@@ -254,7 +255,7 @@ def table(summary: dict) -> str:
                 if not (is_safe(m) and is_accurate(m)):
                     cell += "*"
                 cells.append(f"{cell:>{w}}")
-            lines.append(f"{c:14s} " + " ".join(cells))
+            lines.append(f"{c:{cw}s} " + " ".join(cells))
     lines += ["", "per candidate: worst s_min (N), worst final error (mm), peak swing (deg), median compute (us)"]
     for c in summary["candidates"]:
         rs = [summary["results"][c][s] for s in scen]
@@ -262,7 +263,7 @@ def table(summary: dict) -> str:
         err = max((r["final_pivot_error"] for r in rs if r["final_pivot_error"] is not None), default=None)
         sw = max((r["peak_swing_deg"] for r in rs if r["peak_swing_deg"] is not None), default=math.nan)
         cu = float(np.median([r["compute_us"] for r in rs if r["compute_us"] is not None] or [math.nan]))
-        lines.append(f"{c:14s} s_min {_fmt(smin, '.4f'):>8}  err {_fmt(None if err is None else 1e3 * err, '.2f'):>8}"
+        lines.append(f"{c:{cw}s} s_min {_fmt(smin, '.4f'):>8}  err {_fmt(None if err is None else 1e3 * err, '.2f'):>8}"
                      f"  swing {sw:6.2f}  compute {cu:8.1f}")
     g = goal(summary)
     lines += ["", "no candidate keeps s_min >= 0 in: " + (", ".join(infeasible_scenarios(

@@ -45,6 +45,7 @@ on every executor (the config travels with each task, whatever the process start
 from __future__ import annotations
 
 import math
+from collections import Counter
 from pathlib import Path
 from typing import Any
 
@@ -53,9 +54,9 @@ import numpy as np
 from traydesign import uncertainty as unc
 from traydesign.controllers.shaping import GridMove, MotionLimits
 from traydesign.parallel import current_executor, pmap
-from traydesign.scoreboard import (CANDIDATES, Candidate, ControllerModel, Loop, MoveRequest, Task, board_requests,
-                                   build, calibrated_start, loop_mpc_options, plan_from, qualifies, solve_plan,
-                                   wrap_loop)
+from traydesign.scoreboard import (CANDIDATES, Candidate, ControllerModel, FastestRequest, Loop, MoveRequest, NoPlan,
+                                   Task, board_requests, build, calibrated_start, loop_mpc_options, plan_from,
+                                   plan_request, qualifies, solve_plan, tray_rest_distance, wrap_loop)
 from traydesign.sim import simulate
 from traydesign.study import StudyOutput
 
@@ -66,10 +67,11 @@ TITLE = "Monte Carlo robustness of the controllers under uncertainty (P(slide), 
 #: options of ``traydesign study robustness`` passed to :func:`config`
 OPTIONS = ("samples", "seed", "candidates", "distance", "duration", "uncertainty")
 
-#: the scoreboard's winner (fastest+mpc, the robust non-sliding plan), the best candidate without a
-#: planner (ruckig-zv+mpc), the fastest nominal one (mintime+mpc, which lets the 5 cm offset object
-#: slide) and the paper's LQR
-DEFAULT_CANDIDATES = ("fastest+mpc", "ruckig-zv+mpc", "mintime+mpc", "lqr")
+#: the scoreboard's winner (fastest-cal+mpc, the robust non-sliding plan at the calibrated rope
+#: length), the same plan at the length the controllers are told (fastest+mpc), the best candidate
+#: without a planner (ruckig-zv+mpc), the fastest nominal one (mintime+mpc, which lets the 5 cm
+#: offset object slide) and the paper's LQR
+DEFAULT_CANDIDATES = ("fastest-cal+mpc", "fastest+mpc", "ruckig-zv+mpc", "mintime+mpc", "lqr")
 QUICK_CANDIDATES = ("lqr", "ruckig-zv+lqr")
 REPORT_SAMPLES = 400  #: samples the report runs per uncertainty model (the CLI's default too; --samples for more)
 QUICK_SAMPLES = 20
@@ -136,32 +138,66 @@ def config(quick: bool = False, samples: int | None = None, seed: int | None = N
 Plans = dict[MoveRequest, GridMove]
 
 
-def solve_plans(cfg: dict, candidates: list[str]) -> Plans:
-    """The plans the planned ``candidates`` play in every sample: solved now, for the task and
-    the nominal belief of ``cfg`` (:func:`traydesign.scoreboard.solve_plan`)."""
-    nominal = ControllerModel(unc.parse(cfg["uncertainty"]).nominal())
-    requests = board_requests([Candidate.parse(c) for c in candidates], [(task_of(cfg, cfg["distance"]), nominal)])
-    return {r: solve_plan(r) for r in requests}
+def situation(cfg: dict, values: dict) -> tuple[dict, np.ndarray | None, ControllerModel]:
+    """The sampled ``values`` of ``cfg`` as a run sees them: the true situation
+    (:meth:`traydesign.uncertainty.Model.apply`), the initial tray rotation vector (rad, world
+    frame; ``None``: level) -- the sampled tray's hanging equilibrium tilted by the sampled
+    disturbance -- and the candidates' belief: the nominal system, with the rest a calibration
+    at rest measured on the sampled tray (its centre's offset and distance from the pivot, as in
+    the scoreboard)."""
+    model = unc.parse(cfg["uncertainty"])
+    sit = model.apply(values)
+    rotvec, rest_xy = calibrated_start(sit["system"], sit["rotvec"])
+    belief = ControllerModel(model.nominal(), tray_rest_xy=rest_xy, tray_rest_distance=tray_rest_distance(sit["system"]))
+    return sit, rotvec, belief
+
+
+def solve_plans(cfg: dict, candidates: list[str], values: list[dict], jobs: int | None = None,
+                progress: bool | None = None) -> Plans:
+    """The plans the planned ``candidates`` play in the samples of ``values``: solved now, each
+    distinct one once (:func:`traydesign.scoreboard.solve_plan`), for the task of ``cfg`` and each
+    sample's belief (:func:`situation`).  The nominal belief's plans are the same for every
+    sample; a calibrated candidate's depend on the rope length its calibration measured (one per
+    :data:`~traydesign.scoreboard.CALIBRATED_LENGTH_STEP`)."""
+    task = task_of(cfg, cfg["distance"])
+    requests = board_requests([Candidate.parse(c) for c in candidates],
+                              [(task, situation(cfg, v)[2]) for v in values])
+    return dict(zip(requests, pmap(solve_plan, requests, jobs=jobs, desc="robustness plans", progress=progress)))
+
+
+def plan_row(request: MoveRequest, plan: GridMove | NoPlan, runs: int) -> dict:
+    """What the summary says of one solved plan: its kind, the rope length it was planned on (m),
+    the duration (s) and the offset it is robust to (m; a robust plan), or why the planner did
+    not accept it, and how many runs played it."""
+    robust = isinstance(request, FastestRequest)
+    row = {"kind": "fastest" if robust else "mintime",
+           "length_m": request.system.length if robust else None, "runs": runs}
+    if isinstance(plan, NoPlan):
+        return row | {"accepted": False, "reason": plan.reason}
+    return row | {"accepted": True, "duration_s": plan.duration,
+                  "robust_offset_m": getattr(plan, "robust_offset_m", None) if robust else None}
 
 
 def run_candidate(cfg: dict, cand: str, sseed: int, values: dict, plans: Plans) -> dict:
     """One candidate in one sampled situation, playing its plan of ``plans`` (:func:`solve_plans`)
     if it is planned: the scoreboard's transport metrics plus ``passes`` (the pass rule),
-    ``slid`` (``s_min < 0`` or no successful contact solve) and ``unsettled``."""
-    model = unc.parse(cfg["uncertainty"])
-    sit = model.apply(values)
+    ``slid`` (``s_min < 0`` or no successful contact solve) and ``unsettled``.  A planned
+    candidate whose plan the planner did not accept has nothing to run: it fails the sample
+    (``no_plan``: the reason), neither slid nor unsettled."""
+    sit, rotvec, belief = situation(cfg, values)
     task = task_of(cfg, cfg["distance"])
     lim = task.limits
-    # the run starts at the sampled tray's hanging equilibrium (tilted by the sampled
-    # disturbance), whose tray offset a calibration at rest measured (as in the scoreboard)
-    rotvec, rest_xy = calibrated_start(sit["system"], sit["rotvec"])
-    candidate, belief = Candidate.parse(cand), ControllerModel(model.nominal(), tray_rest_xy=rest_xy)
+    candidate = Candidate.parse(cand)
+    plan = plan_from(plans, candidate, task, belief)
+    if isinstance(plan, NoPlan):
+        return {"task_time": None, "s_min": None, "final_pivot_error": None, "slid": False, "unsettled": False,
+                "passes": False, "no_plan": plan.reason}
     # the loop's estimator (and the MPC's near-rest schedule) are designed for the declared noise
     # band's top, the controllers do not know the sample's noise
     loop, est = Loop(cfg["loop"]), estimator_of(cfg)
     mpc_options = {"horizon": cfg["mpc_horizon"]} | loop_mpc_options(candidate, loop, est, cfg["noise_std"],
                                                                     task.control_period, belief)
-    ctrl, info = build(candidate, task, belief, mpc_options, plan=plan_from(plans, candidate, task, belief))
+    ctrl, info = build(candidate, task, belief, mpc_options, plan=plan)
     # the base's true acceleration limit clamps the loop; the controllers plan with the nominal one
     base_task = Task(cfg["distance"], MotionLimits(lim.v_max, sit["a_max"], lim.j_max), cfg["control_period"])
     outer, timed = wrap_loop(ctrl, loop, base_task, seed=sseed, noise_std=sit["noise_std"], estimator=est,
@@ -213,7 +249,7 @@ def rerun(cfg: dict, index: int, candidates: list[str] | None = None) -> dict:
         if c not in cfg["candidates"]:
             raise ValueError(f"candidate: {c!r} is not in this study (choose from {', '.join(cfg['candidates'])})")
     sseed, values = sample(cfg, index)
-    plans = solve_plans(cfg, cands)
+    plans = solve_plans(cfg, cands, [values])
     return {"index": index, "seed": sseed, "params": values,
             "results": {c: run_candidate(cfg, c, sseed, values, plans) for c in cands}}
 
@@ -288,15 +324,18 @@ def _summarize(outs: list[dict], cand: str, seeds: list[int], values: list[dict]
         "samples_with_more": int(np.sum(rest > top))}
     k_fail = sum(not m["passes"] for m in ms)
     res["p_fail"], res["p_fail_ci95"] = k_fail / n, list(wilson_interval(k_fail, n))
+    res["no_plan"] = sum("no_plan" in m for m in ms)  # failed: the planner accepted no plan for its belief
     tt = np.array([math.inf if m["task_time"] is None else m["task_time"] for m in ms])
-    err = np.array([m["final_pivot_error"] for m in ms], float)
+    err = np.array([math.inf if m["final_pivot_error"] is None else m["final_pivot_error"] for m in ms])
     res["task_time_s"] = percentiles(tt)
     res["final_error_m"] = percentiles(err)
-    smin = np.array([-math.inf if m["s_min"] is None else m["s_min"] for m in ms])
-    worst = sorted(range(n), key=lambda i: (smin[i], i))[:N_WORST]
+    # no margin without a contact solve (-inf: counted as a slide); none measured without a plan (NaN)
+    smin = np.array([math.nan if "no_plan" in m else -math.inf if m["s_min"] is None else m["s_min"] for m in ms])
+    ran = [i for i in range(n) if not math.isnan(smin[i])]
+    worst = sorted(ran, key=lambda i: (smin[i], i))[:N_WORST]
     res["worst_samples"] = [{"index": i, "seed": seeds[i], "params": values[i], "s_min": ms[i]["s_min"],
                              "task_time_s": ms[i]["task_time"]} for i in worst]
-    res["s_min_p05"] = float(np.quantile(smin, 0.05, method="inverted_cdf"))
+    res["s_min_p05"] = float(np.quantile(smin[ran], 0.05, method="inverted_cdf")) if ran else None
     feats = [_features(v) for v in values]
     sens = {p: spearman(np.array([f[p] for f in feats]), smin) for p in SENSITIVITY_PARAMS}
     fail = np.array([0.0 if m["passes"] else 1.0 for m in ms])
@@ -314,14 +353,18 @@ def _strongest(sens: dict[str, float | None]) -> str | None:
 
 def run(config: dict, jobs: int | None = None, progress: bool | None = None) -> StudyOutput:
     model = unc.parse(config["uncertainty"])
-    plans = solve_plans(config, config["candidates"])  # once, here; each sample gets them as an argument
     seeds, values = zip(*(sample(config, i) for i in range(config["samples"])))
+    # each distinct plan once, here; each sample gets them as an argument
+    plans = solve_plans(config, config["candidates"], list(values), jobs=jobs, progress=progress)
     tasks = [(config, i, s, v, plans) for i, (s, v) in enumerate(zip(seeds, values))]
 
     def describe(t):
         return f"sample {t[1]}, seed {t[2]}, params {format_params(t[3])}"
 
     outs = pmap(sample_task, tasks, jobs=jobs, desc="robustness", progress=progress, describe=describe)
+    task = task_of(config, config["distance"])
+    uses = Counter(plan_request(Candidate.parse(c), task, situation(config, v)[2]) for v in values
+                   for c in config["candidates"])
     results, sensitivity, sensitivity_fail = {}, {}, {}
     series: dict[str, np.ndarray] = {"params": np.array([[_features(v)[p] for p in SENSITIVITY_PARAMS]
                                                           for v in values]),
@@ -336,6 +379,7 @@ def run(config: dict, jobs: int | None = None, progress: bool | None = None) -> 
                "p_slide_at_rest": k_rest / len(outs), "p_slide_at_rest_ci95": list(wilson_interval(k_rest, len(outs))),
                "rest_margin_median_N": float(np.median(series["rest_margin"])),
                "uncertainty": model.as_dict(), "candidates": list(config["candidates"]), "results": results,
+               "plans": [plan_row(r, p, uses[r]) for r, p in plans.items()],
                "sensitivity": sensitivity, "sensitivity_fail": sensitivity_fail,
                "sensitivity_method": "spearman rank correlation of s_min (sensitivity) and of the failure "
                                      "indicator (sensitivity_fail) with each parameter",
@@ -363,9 +407,10 @@ def table(summary: dict) -> str:
     percentiles, the most influential parameter."""
     n = summary["samples"]
     model = unc.name_of(summary["uncertainty"]) or "of a file"
+    cw = max(14, max(len(c) for c in summary["candidates"]))  # the candidates' column
     lines = [f"{n} samples (seed {summary['seed']}, executor {summary['executor']}, uncertainty model {model}); "
              "intervals: Wilson 95 %",
-             f"{'candidate':14s} {'P(slide)':>20s} {'P(unsettled)':>20s} {'P(fail)':>20s} "
+             f"{'candidate':{cw}s} {'P(slide)':>20s} {'P(unsettled)':>20s} {'P(fail)':>20s} "
              f"{'task p50':>8s} {'p95':>6s} {'max':>6s}  most influential: on s_min; on failing (spearman rho)"]
     for c in summary["candidates"]:
         r = summary["results"][c]
@@ -375,7 +420,7 @@ def table(summary: dict) -> str:
             return f"{r[key]:.3f} [{lo:.3f}, {hi:.3f}]"
 
         t = r["task_time_s"]
-        lines.append(f"{c:14s} {pc('p_slide'):>20s} {pc('p_unsettled'):>20s} {pc('p_fail'):>20s} "
+        lines.append(f"{c:{cw}s} {pc('p_slide'):>20s} {pc('p_unsettled'):>20s} {pc('p_fail'):>20s} "
                      f"{_f(t['p50'], '8.2f')} {_f(t['p95'], '6.2f')} {_f(t['max'], '6.2f')}  "
                      f"{_influence(summary, c, 'most_influential', 'sensitivity')}; "
                      f"{_influence(summary, c, 'most_influential_fail', 'sensitivity_fail')}")

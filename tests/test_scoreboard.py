@@ -124,7 +124,7 @@ def test_candidate_names_are_the_published_ones_and_round_trip():
     name of its (move, stabilizer) pair and parsed back into the same pair."""
     assert board.NAMES == ("lqr", "lqr-noint", "mpc", "mpc-nl", "ruckig", "ruckig-zv", "ruckig-zvd", "ruckig-scurve",
                            "ruckig-zv+lqr", "ruckig-zvd+lqr", "ruckig-zv+mpc", "mintime", "mintime+lqr",
-                           "mintime+mpc", "fastest+mpc", "mintime-replan+mpc", "fastest-replan+mpc")
+                           "mintime+mpc", "fastest+mpc", "fastest-cal+mpc", "mintime-replan+mpc", "fastest-replan+mpc")
     assert CANDIDATES == board.NAMES and board.REPLAN_CANDIDATES == board.NAMES[-2:]
     for c in board.FIELD:
         assert Candidate.parse(c.name) is c and pickle.loads(pickle.dumps(c)) == c
@@ -132,11 +132,16 @@ def test_candidate_names_are_the_published_ones_and_round_trip():
     assert Candidate.parse("lqr") == Candidate(Move(MoveKind.PLAIN), Stabilizer(StabilizerKind.LQR))
     assert Candidate.parse("ruckig") == Candidate(Move(MoveKind.PLAIN))
     assert [c.name for c in board.FIELD if c.move.planned] == ["mintime", "mintime+lqr", "mintime+mpc", "fastest+mpc",
-                                                               "mintime-replan+mpc", "fastest-replan+mpc"]
+                                                               "fastest-cal+mpc", "mintime-replan+mpc",
+                                                               "fastest-replan+mpc"]
+    assert Candidate.parse("fastest-cal+mpc") == Candidate(Move(MoveKind.FASTEST, calibrated=True),
+                                                           Stabilizer(StabilizerKind.MPC))
     assert Candidate.parse("fastest-replan+mpc") == Candidate(Move(MoveKind.FASTEST, replan=True),
                                                               Stabilizer(StabilizerKind.MPC))
     with pytest.raises(ValueError, match="move: only a planned move re-plans, not 'zv'"):
         Move(MoveKind.ZV, replan=True)
+    with pytest.raises(ValueError, match="move: only a planned move is planned on the calibrated length, not 'zv'"):
+        Move(MoveKind.ZV, calibrated=True)
     for bad in ("pid", "ruckig+lqr", "ZV", "", None):
         with pytest.raises(ValueError, match="candidate: unknown candidate"):
             Candidate.parse(bad)

@@ -17,7 +17,8 @@ def register(sub) -> None:
                    help="controller to generate: lqr, lqr-noint, mpc (the controllers study's MPC, solved "
                         "by daqp, which is bundled and linked statically), a scoreboard candidate with a move "
                         "and a stabilizer, its move planned for --distance: fastest+mpc (the robust non-sliding plan "
-                        "of traydesign.planner, then the MPC), ruckig-zv+mpc, ruckig-zv+lqr, ruckig-zvd+lqr, "
+                        "of traydesign.planner, then the MPC), fastest-cal+mpc (the same on the configuration's rope "
+                        "length: give the length a calibration at rest measured), ruckig-zv+mpc, ruckig-zv+lqr, ruckig-zvd+lqr, "
                         "mintime+lqr, mintime+mpc (the re-planning ones as their first plan), or a module "
                         "traydesign.controllers.NAME with codegen_law (default lqr)")
     p.add_argument("--distance", type=positive_float("distance", maximum=1e4), default=None, metavar="M",

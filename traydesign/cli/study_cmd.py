@@ -35,7 +35,7 @@ def register(sub) -> None:
                    help=f"Monte Carlo samples (default 400, --quick 20; at most {limits.SAMPLES.text()})")
     g.add_argument("--seed", type=int, default=None, metavar="S", help="study seed (default 0)")
     g.add_argument("--candidates", default=None, metavar="A,B",
-                   help="comma-separated candidates (default fastest+mpc,ruckig-zv+mpc,mintime+mpc,lqr)")
+                   help="comma-separated candidates (default fastest-cal+mpc,fastest+mpc,ruckig-zv+mpc,mintime+mpc,lqr)")
     g.add_argument("--distance", type=float, default=None, metavar="M", help="transport distance, m (default 1)")
     g.add_argument("--duration", type=float, default=None, metavar="S",
                    help="simulated time per run, s (default 11 + distance: the scoreboard's; at most 120)")

@@ -223,6 +223,22 @@ def _more(n: int) -> str:
         n, f" (none of the {n} samples with more slid)")
 
 
+def plans_table(results: Sequence[CachedResult]) -> Table | None:
+    """The robust plans each run played (``plans`` of its summary): the rope length each was
+    planned on, its duration, the offset it is robust to and how many runs played it; ``None``
+    if no run recorded a robust plan."""
+    rows = [[model_name(r.summary), fmt(p["length_m"], 3, "m"),
+             fmt(p["duration_s"], 3, "s") if p["accepted"] else f"not accepted: {p['reason']}",
+             fmt(p.get("robust_offset_m"), 3, "m") if p["accepted"] else "–", str(p["runs"])]
+            for r in results for p in r.summary.get("plans") or [] if p["kind"] == "fastest"]
+    if not rows:
+        return None
+    return Table(["uncertainty", "rope length planned on", "duration", "robust to an offset of", "runs"], rows,
+                 caption="The robust non-sliding plans the Monte Carlo played, each solved once before the samples: "
+                         "the nominal rope length's, and one per centimetre of rope length a calibrated candidate "
+                         "measured on the sampled trays")
+
+
 def section(doc: Doc, results: Sequence[CachedResult]) -> None:
     """Figures and tables of the ``robustness`` study's ``results`` (one per uncertainty model,
     the default model's first) into ``doc``, side by side."""
@@ -266,6 +282,9 @@ def section(doc: Doc, results: Sequence[CachedResult]) -> None:
                    "task time p50", "task time p95", "final error p95", "drives s_min most; failing most"], rows,
                   caption="Monte Carlo robustness per candidate under each uncertainty model (a '–' percentile "
                           "falls on an unsettled sample)"))
+    plans = plans_table(results)
+    if plans is not None:
+        doc.add(plans)
     floor = [r for r in results if "p_slide_at_rest" in r.summary]
     if floor:
         doc.add(Para("Where no controller can help: the object slides at rest, before any move, on "

@@ -25,6 +25,14 @@ def sec_scoreboard(doc: Doc, r: CachedResult, runner_up: str | None = None) -> N
     scens = list(s.get("scenarios") or sorted({sc for c in res.values() for sc in c}))
     if s.get("winner") is not None:
         doc.add(Para(f"Winner: **{s['winner']}**. Rule: {s.get('rule', '(not stated)')}"))
+    calibrated = [c for c in cands if "-cal" in c]
+    if calibrated:
+        doc.add(Para(", ".join(f"`{c}`" for c in calibrated) + " plan" + ("s" if len(calibrated) == 1 else "")
+                     + " on the rope length a calibration at rest measured (the tray centre hangs the rope length "
+                     "plus half the tray's thickness from the pivot, whatever the tilt), to the nearest centimetre, "
+                     "instead of the length the candidates are told; in the two length scenarios, told a rope 20 % "
+                     "off, such a candidate plays the nominal scenario's plan and designs its MPC on the measured "
+                     "length. The calibration is exact here, as the rest offset every stabilizer takes is."))
     doc.figure(lambda: F.scoreboard(s, r.series), "scoreboard",
                "Controller scoreboard: task time relative to the minimum-time bound",
                "Each candidate solves the same transport task in every scenario on the full tray-object simulator; "

@@ -16,16 +16,17 @@ on equal terms, and the rules that judge them.
 Layer: above the planners (the plans step calls them), below the studies and the report.
 """
 
-from .candidates import (CANDIDATES, FASTEST_ROBUST_OFFSET, FIELD, NAMES, REPLAN_CANDIDATES,
+from .candidates import (CALIBRATED_LENGTH_STEP, CANDIDATES, FASTEST_ROBUST_OFFSET, FIELD, NAMES, REPLAN_CANDIDATES,
                          Candidate, ControllerModel, Move, MoveKind, Stabilizer, StabilizerKind, Task, build)
 from .loop import NOISE_STD, Loop, Timed, hardware_estimator, loop_mpc_options, near_rest_schedule, wrap_loop
 from .plans import (FastestRequest, MinTimeRequest, MoveRequest, NoPlan, board_requests, build_solving_plan, plan_from,
                     plan_request, solve_candidate_plan, solve_plan)
 from .rules import (RULE, SETTLE_HOLD, SETTLE_POSITION, SETTLE_SPEED, infeasible_scenarios, is_accurate, is_safe,
                     pick_winner, qualifies, settle_time)
-from .scenarios import KIND_NAMES, KINDS, Scenario, ScenarioKind, calibrated_start, scenario, scenario_kind, scenario_name
+from .scenarios import (KIND_NAMES, KINDS, Scenario, ScenarioKind, calibrated_start, scenario, scenario_kind, scenario_name,
+                        tray_rest_distance)
 
-__all__ = ["CANDIDATES", "FASTEST_ROBUST_OFFSET", "FIELD", "KINDS", "KIND_NAMES", "NAMES",
+__all__ = ["CALIBRATED_LENGTH_STEP", "CANDIDATES", "FASTEST_ROBUST_OFFSET", "FIELD", "KINDS", "KIND_NAMES", "NAMES",
            "REPLAN_CANDIDATES",
            "NOISE_STD", "RULE", "SETTLE_HOLD", "SETTLE_POSITION", "SETTLE_SPEED", "Candidate", "ControllerModel",
            "FastestRequest", "Loop", "MinTimeRequest", "Move", "MoveKind", "MoveRequest", "NoPlan", "Scenario",
@@ -33,4 +34,4 @@ __all__ = ["CANDIDATES", "FASTEST_ROBUST_OFFSET", "FIELD", "KINDS", "KIND_NAMES"
            "calibrated_start", "hardware_estimator", "infeasible_scenarios", "is_accurate", "is_safe", "loop_mpc_options",
            "near_rest_schedule", "pick_winner",
            "plan_from", "plan_request", "qualifies", "scenario", "scenario_kind", "scenario_name", "settle_time",
-           "solve_candidate_plan", "solve_plan", "wrap_loop"]
+           "solve_candidate_plan", "solve_plan", "tray_rest_distance", "wrap_loop"]

@@ -19,6 +19,10 @@ Moves (:class:`MoveKind`):
 * ``fastest``                     the fastest move that keeps the friction margin on the
   believed tray and on the object displaced by :data:`FASTEST_ROBUST_OFFSET` ahead and behind
   (contact forces in the OCP, on the control grid, same v/a/j limits), from the measured start;
+* ``fastest-cal``                 the ``fastest`` plan at the rope length a calibration at rest
+  measured (:meth:`ControllerModel.calibrated`: the tray centre's distance from the pivot, to the
+  nearest :data:`CALIBRATED_LENGTH_STEP`), its stabilizer designed on that length too: the
+  length the candidate is told is replaced by the one the loop measures;
 * ``mintime-replan``, ``fastest-replan``  the same plans, re-planned while they run: every few
   periods the rest of the move is solved again from the measured state
   (:class:`~traydesign.scoreboard.replan.Replanning`, the shrinking horizon of
@@ -61,6 +65,10 @@ from ..planner.model import REST, TrayStart
 
 #: CoM offset (m) the ``fastest`` plans are robust to (the object ahead and behind its place)
 FASTEST_ROBUST_OFFSET = 0.05
+#: m, the calibrated candidates plan at the measured rope length rounded to this step: a table of
+#: plans, one a centimetre (a Monte Carlo over a rope 0.8-1.2 times 0.3 m needs 13), the residual
+#: length error at most half a step (1.7 % of 0.3 m; the stabilizer damps what it leaves)
+CALIBRATED_LENGTH_STEP = 0.01
 #: the linear MPC's real-time shape (``traydesign bench --sections codegen-mpc`` measures it): the
 #: soft speed and friction rows only at the input blocks' ends (576 QP rows instead of 1,088,
 #: so a daqp iteration, which scans every row, costs about half; the scoreboard's results are
@@ -103,12 +111,15 @@ class ControllerModel:
     rest (:class:`~traydesign.controllers.measurement.RestOffset`; nonzero when the object sits
     off the centre); and ``start``, the tray's state at the task's start as the loop measured it
     (:class:`~traydesign.planner.model.TrayStart`, relative to that rest), from which the planned
-    moves are planned (the others ignore it)."""
+    moves are planned (the others ignore it); ``tray_rest_distance`` (m), the tray centre's
+    distance from the pivot that calibration measured (``None``: not measured), from which the
+    calibrated candidates take the rope length (:meth:`calibrated`)."""
 
     system: TraySystem
     length_scale: float = 1.0
     tray_rest_xy: tuple[float, float] = (0.0, 0.0)
     start: TrayStart = REST
+    tray_rest_distance: float | None = None
 
     def __post_init__(self):
         if not (math.isfinite(self.length_scale) and self.length_scale > 0):
@@ -116,6 +127,11 @@ class ControllerModel:
         if not isinstance(self.start, TrayStart):
             raise ValueError(f"start must be a TrayStart, got {self.start!r}")
         object.__setattr__(self, "tray_rest_xy", rest_offset("tray_rest_xy", self.tray_rest_xy))
+        d = self.tray_rest_distance
+        if d is not None:
+            if isinstance(d, bool) or not isinstance(d, (int, float)) or not math.isfinite(d) or d <= 0:
+                raise ValueError(f"tray_rest_distance must be a positive distance (m) or None, got {d!r}")
+            object.__setattr__(self, "tray_rest_distance", float(d))
 
     @property
     def period(self) -> float:
@@ -135,6 +151,29 @@ class ControllerModel:
         if self.length_scale == 1:
             return self.system
         return self.system.with_(length=self.system.length * self.length_scale)
+
+    @property
+    def measured_length(self) -> float | None:
+        """The rope length (m) the calibration at rest measured, ``None`` if it measured no
+        distance: the tray centre hangs :attr:`tray_rest_distance` from the pivot, the rope length
+        plus half the (known) tray thickness below the rope's end, whatever the tilt."""
+        if self.tray_rest_distance is None:
+            return None
+        return self.tray_rest_distance - self.system.tray.thickness / 2
+
+    def calibrated(self) -> "ControllerModel":
+        """The belief with the measured rope length (:attr:`measured_length`) rounded to
+        :data:`CALIBRATED_LENGTH_STEP` in place of the believed one (``length_scale`` 1: the
+        measurement replaces what the candidate was told); itself if nothing was measured.
+        ``ValueError`` if the measurement leaves no rope."""
+        measured = self.measured_length
+        if measured is None:
+            return self
+        length = round(round(measured / CALIBRATED_LENGTH_STEP) * CALIBRATED_LENGTH_STEP, 9)
+        if length <= 0:
+            raise ValueError(f"tray_rest_distance: {self.tray_rest_distance:g} m leaves no rope below the pivot")
+        system = self.system if length == self.system.length else self.system.with_(length=length)
+        return ControllerModel(system, 1.0, self.tray_rest_xy, self.start, self.tray_rest_distance)
 
 
 # --------------------------------------------------------------------------- parts
@@ -165,10 +204,13 @@ class Move:
 
     kind: MoveKind
     replan: bool = False
+    calibrated: bool = False
 
     def __post_init__(self):
         if self.replan and not self.planned:
             raise ValueError(f"move: only a planned move re-plans, not {self.kind.value!r}")
+        if self.calibrated and not self.planned:
+            raise ValueError(f"move: only a planned move is planned on the calibrated length, not {self.kind.value!r}")
 
     @property
     def planned(self) -> bool:
@@ -178,9 +220,9 @@ class Move:
     @property
     def name(self) -> str:
         """Its part of a candidate's name: ``ruckig``, ``ruckig-zv``, ..., ``mintime``, ``fastest``,
-        ``mintime-replan``, ``fastest-replan``."""
+        ``fastest-cal``, ``mintime-replan``, ``fastest-replan``."""
         if self.planned:
-            return self.kind.value + ("-replan" if self.replan else "")
+            return self.kind.value + ("-cal" if self.calibrated else "") + ("-replan" if self.replan else "")
         return "ruckig" if self.kind is MoveKind.PLAIN else f"ruckig-{self.kind.value}"
 
     def make(self, task: Task, model: ControllerModel, plan: GridMove | None = None):
@@ -263,6 +305,11 @@ class Candidate:
             return self.stabilizer.name
         return f"{self.move.name}+{self.stabilizer.name}"
 
+    def belief(self, model: ControllerModel) -> ControllerModel:
+        """What this candidate designs on under the belief ``model``: the calibrated belief
+        (:meth:`ControllerModel.calibrated`) for a calibrated move, else ``model``."""
+        return model.calibrated() if self.move.calibrated else model
+
     @staticmethod
     def parse(name: str) -> "Candidate":
         """The candidate called ``name`` (one of :data:`NAMES`); ``ValueError`` otherwise."""
@@ -284,7 +331,8 @@ FIELD: tuple[Candidate, ...] = _field(
     (_M.PLAIN, None), (_M.ZV, None), (_M.ZVD, None), (_M.SCURVE, None),
     (_M.ZV, _S.LQR), (_M.ZVD, _S.LQR), (_M.ZV, _S.MPC),
     (_M.MINTIME, None), (_M.MINTIME, _S.LQR), (_M.MINTIME, _S.MPC),
-    (_M.FASTEST, _S.MPC), (Move(_M.MINTIME, replan=True), _S.MPC), (Move(_M.FASTEST, replan=True), _S.MPC))
+    (_M.FASTEST, _S.MPC), (Move(_M.FASTEST, calibrated=True), _S.MPC),
+    (Move(_M.MINTIME, replan=True), _S.MPC), (Move(_M.FASTEST, replan=True), _S.MPC))
 _BY_NAME = {c.name: c for c in FIELD}
 NAMES = tuple(_BY_NAME)  #: every candidate's name
 #: the candidates a scoreboard or a Monte Carlo may run (the ``fastest`` family among them: each of
@@ -308,6 +356,7 @@ def build(candidate: Candidate, task: Task, model: ControllerModel, mpc_options:
     """
     if not isinstance(candidate, Candidate):
         raise TypeError(f"candidate: expected a Candidate (Candidate.parse(name)), got {candidate!r}")
+    model = candidate.belief(model)
     P = task.control_period
     move = candidate.move.make(task, model, plan)
     if candidate.move.replan:

@@ -61,12 +61,13 @@ def loop_mpc_options(candidate: Candidate, loop: Loop, estimator: Estimator | No
                      model: ControllerModel) -> dict:
     """The MPC options ``candidate``'s stabilizer takes from the ``loop`` it runs in: in the
     hardware loop the linear MPC's :func:`near_rest_schedule` for the loop's ``estimator`` and
-    ``noise_std``; nothing in the ideal loop (exact measurements), without an estimator or for
-    any other stabilizer."""
+    ``noise_std``, on the candidate's belief under ``model`` (:meth:`~.candidates.Candidate.belief`);
+    nothing in the ideal loop (exact measurements), without an estimator or for any other
+    stabilizer."""
     stab = candidate.stabilizer
     if loop is not Loop.HARDWARE or estimator is None or stab is None or stab.kind is not StabilizerKind.MPC:
         return {}
-    return near_rest_schedule(estimator, noise_std, period, model)
+    return near_rest_schedule(estimator, noise_std, period, candidate.belief(model))
 
 
 class Timed:

@@ -69,8 +69,9 @@ def plan_request(candidate: Candidate, task: Task, model: ControllerModel) -> Mo
     is not planned).  The minimum-time move is planned at the believed length, the robust one
     on the believed system (:attr:`~.candidates.ControllerModel.believed_system`), both from the
     measured start (:attr:`~.candidates.ControllerModel.start`; the minimum-time one from the
-    direction of the believed tray's centre of mass at that start, and its rate)."""
-    kind = candidate.move.kind
+    direction of the believed tray's centre of mass at that start, and its rate); a calibrated
+    candidate's on its calibrated belief (:meth:`~.candidates.Candidate.belief`)."""
+    kind, model = candidate.move.kind, candidate.belief(model)
     start = model.start
     if kind is MoveKind.MINTIME:
         if start.at_rest:

@@ -103,15 +103,25 @@ def calibrated_start(system: TraySystem, tilt_rotvec=None) -> tuple[np.ndarray |
     return (rotvec if np.any(np.abs(rotvec) > 1e-15) else None), clean
 
 
+def tray_rest_distance(system: TraySystem) -> float:
+    """The tray centre's distance (m) from the pivot with the true ``system`` hanging at rest, as
+    a calibration at rest measures it (the candidates' ``ControllerModel.tray_rest_distance``):
+    the rope length plus half the tray's thickness, whatever the tilt an object off the centre
+    gives the tray."""
+    return float(np.linalg.norm(hanging_rotation(system) @ np.asarray(system.tray_body.c, float)))
+
+
 def scenario(kind: ScenarioKind, task: Task, base: TraySystem, duration: float) -> Scenario:
     """``kind`` on the ``base`` system for ``task``, simulated for ``duration`` s: the run starts
     at the true tray's hanging rest tilted by the kind's disturbance; the candidates' model
-    carries the rest as a calibration measured it and the disturbance as the loop measures it at
-    the start (exactly: the scenarios' loops see the true state)."""
+    carries the rest as a calibration measured it (the tray centre's offset and distance from the
+    pivot) and the disturbance as the loop measures it at the start (exactly: the scenarios' loops
+    see the true state)."""
     true = base.with_(**dict(kind.changes))
     believed = true if kind.modelled else base
     tilt = math.radians(kind.tilt_deg)
     tilt_rotvec = None if tilt == 0 else np.array([0.0, tilt, 0.0])
     rotvec, rest_xy = calibrated_start(true, tilt_rotvec)
     start = REST if tilt_rotvec is None else TrayStart(tuple(tilt_rotvec))
-    return Scenario(kind, task, true, ControllerModel(believed, kind.length_scale, rest_xy, start), rotvec, duration)
+    model = ControllerModel(believed, kind.length_scale, rest_xy, start, tray_rest_distance(true))
+    return Scenario(kind, task, true, model, rotvec, duration)
