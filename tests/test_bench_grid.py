@@ -26,9 +26,9 @@ def test_the_grid_section_puts_both_searches_side_by_side(monkeypatch):
     for name, kw in bench.GRID_CASES:
         today, earlier = [c for c in calls if c["distance"] == kw["distance"]
                           and c.get("robust_offset") == kw["robust_offset"]][:2]
-        assert "n" not in today and "quick_infeasible" not in today and "rest_rows" not in today  # today's defaults
+        assert not {"n", "quick_infeasible", "rest_rows", "elastic_down"} & set(today)  # today's defaults
         assert earlier["quick_infeasible"] is False and earlier["n"] % 2 == 0
-        assert earlier["rest_rows"] == RestRows.PER_MODEL
+        assert earlier["rest_rows"] == RestRows.PER_MODEL and earlier["elastic_down"] is False
         assert earlier["n"] >= 30 and earlier["n"] > NODES_PER_S * 2  # the earlier 20-a-second estimate
         assert res[name]["ratio_cpu_earlier_over_today"] == 2.0
         assert res[name]["same_plan"] is (kw["distance"] != 3.0)

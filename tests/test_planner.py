@@ -108,7 +108,7 @@ def test_grid_attempts_are_infeasible_only_on_a_certificate(monkeypatch):
     infeasibility certificate is 'infeasible' (and not tried again)."""
     seen = []
 
-    def fake(what, mv, models, n, period, accel, T, max_iter, cap_s=None, relaxed_rest=False):
+    def fake(what, mv, models, n, period, accel, T, max_iter, cap_s=None, relaxed_rest=False, elastic=False):
         seen.append((what, n))
         status = {"grid 50": S.INFEASIBLE,
                   "grid 51": "Maximum_Iterations_Exceeded"}.get(what, "Solve_Succeeded")
@@ -118,11 +118,12 @@ def test_grid_attempts_are_infeasible_only_on_a_certificate(monkeypatch):
     monkeypatch.setattr(S, "_solve", fake)
     request = PlanRequest(PAPER, 1.0, TrayKind.HANGING, a_max=1.0, j_max=5.0, v_max=1.0, period=0.04, max_iter=100)
     out = S.solve(request, [PAPER, PAPER], np.array([1.0, 0.0]), 40)
-    assert [w for w, _ in seen] == ["nominal", "robust, rest relaxed", "grid 50", "grid 51", "grid 52", "grid 51"]
+    assert [w for w, _ in seen] == ["nominal", "robust, rest relaxed", "grid 50", "grid 51", "grid 52",
+                                    "grid 51, largest margin", "grid 51"]
     assert out.ok and len(out.accel) == 52 and out.interval == 0.04
     assert out.notes == ["50 intervals: infeasible (IPOPT's certificate)",
                          "51 intervals: not established (Maximum_Iterations_Exceeded)"]
-    assert out.iterations == 30
+    assert out.iterations == 35
 
 
 def test_a_size_not_established_on_the_way_up_is_found_from_the_size_above(monkeypatch):
@@ -130,7 +131,7 @@ def test_a_size_not_established_on_the_way_up_is_found_from_the_size_above(monke
     plan is on 51, the note of 51 is gone, 50's certificate ends the walk without a retry."""
     seen = []
 
-    def fake(what, mv, models, n, period, accel, T, max_iter, cap_s=None, relaxed_rest=False):
+    def fake(what, mv, models, n, period, accel, T, max_iter, cap_s=None, relaxed_rest=False, elastic=False):
         seen.append(what)
         retry = seen.count("grid 51") > 1
         status = {"grid 50": S.INFEASIBLE,
@@ -141,27 +142,81 @@ def test_a_size_not_established_on_the_way_up_is_found_from_the_size_above(monke
     monkeypatch.setattr(S, "_solve", fake)
     request = PlanRequest(PAPER, 1.0, TrayKind.HANGING, a_max=1.0, j_max=5.0, v_max=1.0, period=0.04, max_iter=100)
     out = S.solve(request, [PAPER, PAPER], np.array([1.0, 0.0]), 40)
-    assert seen == ["nominal", "robust, rest relaxed", "grid 50", "grid 51", "grid 52", "grid 51"]
+    assert seen == ["nominal", "robust, rest relaxed", "grid 50", "grid 51", "grid 52", "grid 51, largest margin",
+                    "grid 51"]
     assert out.ok and len(out.accel) == 51
     assert out.notes == ["50 intervals: infeasible (IPOPT's certificate)"]
 
 
 def test_a_first_grid_size_that_works_is_followed_down(monkeypatch):
-    """Feasible at the first size: shorter grids are tried from the found input until one fails."""
+    """Feasible at the first size: shorter grids are tried from the found input until one fails;
+    on the way down each size's elastic form comes first, and the size's own problem is solved only
+    where that reaches the required margin (the last size's largest margin certifies it too
+    short)."""
     seen = []
 
-    def fake(what, mv, models, n, period, accel, T, max_iter, cap_s=None, relaxed_rest=False):
+    def fake(what, mv, models, n, period, accel, T, max_iter, cap_s=None, relaxed_rest=False, elastic=False):
         seen.append(what)
         ok = period is None or n >= 48
         T_sol = 2.0 if period is None else n * period
+        if elastic:
+            return ({"T": T_sol, "accel": np.zeros(n), "states": [], "s_req": mv.margin if ok else 0.004},
+                    S.Attempt(what, n, T_sol, "Solve_Succeeded" if ok else S.MARGIN_BELOW, 5, 0.0, 0.0,
+                              mv.margin if ok else 0.004))
         return ({"T": T_sol, "accel": np.zeros(n), "states": []},
                 S.Attempt(what, n, T_sol, "Solve_Succeeded" if ok else S.INFEASIBLE, 5, 0.0, 0.0))
 
     monkeypatch.setattr(S, "_solve", fake)
     request = PlanRequest(PAPER, 1.0, TrayKind.HANGING, a_max=1.0, j_max=5.0, v_max=1.0, period=0.04, max_iter=100)
     out = S.solve(request, [PAPER], np.array([1.0, 0.0]), 40)
-    assert seen == ["nominal", "grid 50", "grid 49", "grid 48", "grid 47"]
+    assert seen == ["nominal", "grid 50", "grid 49, largest margin", "grid 49", "grid 48, largest margin", "grid 48",
+                    "grid 47, largest margin"]
+    assert out.ok and len(out.accel) == 48
+    assert out.notes == ["47 intervals: infeasible (its largest margin is 0.004 N, an elastic solve)"]
+    assert out.attempts[-1].certified_infeasible and out.attempts[-1].margin == 0.004
+
+
+def test_an_elastic_solve_not_established_on_the_way_down_is_a_miss(monkeypatch):
+    """Sizes whose elastic form ends on an iteration cap are not established: their own problem
+    is not solved, and two such sizes in a row end the walk down (GRID_DOWN_MISSES)."""
+    seen = []
+
+    def fake(what, mv, models, n, period, accel, T, max_iter, cap_s=None, relaxed_rest=False, elastic=False):
+        seen.append(what)
+        status = "Maximum_Iterations_Exceeded" if elastic else "Solve_Succeeded"
+        T_sol = 2.0 if period is None else n * period
+        return ({"T": T_sol, "accel": np.zeros(n), "states": [], "s_req": 0.0},
+                S.Attempt(what, n, T_sol, status, 5, 0.0, 0.0, 0.0 if elastic else None))
+
+    monkeypatch.setattr(S, "_solve", fake)
+    request = PlanRequest(PAPER, 1.0, TrayKind.HANGING, a_max=1.0, j_max=5.0, v_max=1.0, period=0.04, max_iter=100)
+    out = S.solve(request, [PAPER], np.array([1.0, 0.0]), 40)
+    assert seen == ["nominal", "grid 50", "grid 49, largest margin", "grid 48, largest margin"]
+    assert out.ok and len(out.accel) == 50
+    assert out.notes == ["49 intervals: not established (Maximum_Iterations_Exceeded)",
+                         "48 intervals: not established (Maximum_Iterations_Exceeded)"]
+
+
+def test_the_earlier_walk_down_solves_each_size_alone(monkeypatch):
+    """With ``elastic_down=False`` no elastic form is solved: the sizes' own problems, each
+    certified (or not) by IPOPT."""
+    seen = []
+
+    def fake(what, mv, models, n, period, accel, T, max_iter, cap_s=None, relaxed_rest=False, elastic=False):
+        seen.append((what, elastic))
+        ok = period is None or n >= 48
+        T_sol = 2.0 if period is None else n * period
+        return ({"T": T_sol, "accel": np.zeros(n), "states": []},
+                S.Attempt(what, n, T_sol, "Solve_Succeeded" if ok else S.INFEASIBLE, 5, 0.0, 0.0))
+
+    monkeypatch.setattr(S, "_solve", fake)
+    request = PlanRequest(PAPER, 1.0, TrayKind.HANGING, a_max=1.0, j_max=5.0, v_max=1.0, period=0.04, max_iter=100,
+                          elastic_down=False)
+    out = S.solve(request, [PAPER], np.array([1.0, 0.0]), 40)
+    assert seen == [("nominal", False), ("grid 50", False), ("grid 49", False), ("grid 48", False), ("grid 47", False)]
     assert out.ok and len(out.accel) == 48 and out.notes == ["47 intervals: infeasible (IPOPT's certificate)"]
+    with pytest.raises(ValueError, match="elastic_down must be True or False"):
+        PlanRequest(PAPER, 1.0, elastic_down=0).validate()
 
 
 def test_seed_move_is_a_rest_to_rest_move_over_the_distance():

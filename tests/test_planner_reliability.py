@@ -14,7 +14,7 @@ from traydesign.params import preset
 from traydesign.planner import PlanRequest, TrayKind, plan
 from traydesign.planner import problem as PR
 from traydesign.planner import solve as S
-from traydesign.planner.model import displaced, offset_models
+from traydesign.planner.model import DEFAULT_MARGIN, REST, displaced, offset_models
 
 PAPER = preset("paper")
 X = np.array([1.0, 0.0])
@@ -22,7 +22,7 @@ X = np.array([1.0, 0.0])
 
 def _fake(statuses: dict, seen: list, T_free: float = 2.0):
     """A stand-in for one IPOPT solve: the status by the attempt's name (default success)."""
-    def fake(what, mv, models, n, period, accel, T, max_iter, cap_s=None, relaxed_rest=False):
+    def fake(what, mv, models, n, period, accel, T, max_iter, cap_s=None, relaxed_rest=False, elastic=False):
         seen.append({"what": what, "models": len(models), "cap_s": cap_s, "relaxed": relaxed_rest, "T": T})
         T_sol = T_free if period is None else n * period
         return ({"T": T_sol, "accel": np.zeros(n), "states": []},
@@ -52,7 +52,7 @@ def test_the_walk_down_stops_when_the_budget_is_spent(monkeypatch):
     monkeypatch.setattr(S, "_solve", _fake({"grid 49": S.OUT_OF_BUDGET}, seen))
     request = PlanRequest(PAPER, 1.0, TrayKind.HANGING, a_max=1.0, j_max=5.0, v_max=1.0, period=0.04)
     out = S.solve(request, [PAPER], X, 40)
-    assert [s["what"] for s in seen] == ["nominal", "grid 50", "grid 49"]
+    assert [s["what"] for s in seen] == ["nominal", "grid 50", "grid 49, largest margin", "grid 49"]
     assert out.ok and len(out.accel) == 50 and out.notes == [f"49 intervals: not established ({S.OUT_OF_BUDGET})"]
 
 
@@ -164,24 +164,40 @@ def test_the_relaxed_free_time_is_a_lower_estimate_and_the_grid_plan_replays():
     assert out.accepted and all(c.s_min >= 0 for c in out.checks) and len(out.checks) == 3
     relaxed = next(a for a in out.attempts if a.what == "robust, rest relaxed")
     assert relaxed.T <= out.T + 1e-9
-    below = [a for a in out.attempts if a.what == f"grid {len(out.accel) - 1}"]
+    below = [a for a in out.attempts if a.what.startswith(f"grid {len(out.accel) - 1}")]
     assert below and not below[-1].ok
     assert any(n.startswith(f"{len(out.accel) - 1} intervals: ") for n in out.notes)
 
 
-def test_the_infeasibility_heuristic_finds_the_same_plan_and_certificate_sooner():
+def test_two_certificates_agree_and_the_elastic_solve_finds_a_grids_largest_margin():
+    """The grid one interval shorter than the plan: the walk down's elastic solve is certified
+    infeasible by IPOPT (the move itself does not fit, whatever the margin), and so is the size's
+    own problem, with and without the heuristic of GRID_QUICK (sooner with it); the plan is the same
+    either way.  On the plan's grid, asked for more margin than the object has even at rest, the
+    elastic solve says so with the largest margin: at least the plan's own, at most the rest's."""
     from traydesign import threads
+    from traydesign.planner.model import rest_margin
 
     plans = {q: plan(PlanRequest(PAPER, 0.5, a_max=1.0, j_max=5.0, period=0.04, accept=False, quick_infeasible=q))
              for q in (True, False)}
     quick, plain = plans[True], plans[False]
     assert quick.status == plain.status == "optimal" and len(quick.accel) == len(plain.accel)
     assert np.max(np.abs(quick.accel - plain.accel)) < 1e-9
-    n = len(quick.accel)
-    for p in plans.values():  # both prove the grid one interval shorter infeasible
+    n, h = len(quick.accel), 0.04
+    for p in plans.values():
         assert p.notes == [f"{n - 1} intervals: infeasible (IPOPT's certificate)"]
-    cert = {q: next(a for a in p.attempts if a.certified_infeasible) for q, p in plans.items()}
-    assert cert[True].iterations < cert[False].iterations
+        assert p.attempts[-1].what == f"grid {n - 1}, largest margin" and p.attempts[-1].certified_infeasible
+    mv = {q: S.Move(TrayKind.HANGING, 0.5, X, 1.0, 5.0, None, DEFAULT_MARGIN, S.Budget(None), REST, q)
+          for q in (True, False)}
+    own = {q: S._grid(mv[q], [PAPER], n - 1, h, quick.accel, n * h, 300)[1][-1] for q in (True, False)}
+    assert all(a.status == S.INFEASIBLE for a in own.values())
+    assert own[True].iterations < own[False].iterations
+    sol, same = S._largest_margin(mv[True], [PAPER], n, h, quick.accel, n * h, 300)
+    assert same.ok and same.margin >= DEFAULT_MARGIN - S.ELASTIC_GAP and sol["s_req"] == same.margin
+    greedy = S.Move(TrayKind.HANGING, 0.5, X, 1.0, 5.0, None, 0.5, S.Budget(None), REST)
+    _, most = S._largest_margin(greedy, [PAPER], n, h, quick.accel, n * h, 300)
+    assert most.status == S.MARGIN_BELOW and most.certified_infeasible
+    assert np.min(quick.s_planned) - 1e-6 <= most.margin <= rest_margin(PAPER) + 1e-9
     assert threads.casadi_blas_threads() in (None, 1)  # every solve on one BLAS thread: the same iterates anywhere
     if threads.casadi_blas_threads() is not None:  # and it is the library MUMPS runs on, not a second copy
         import ctypes
@@ -241,7 +257,7 @@ def test_a_certified_free_time_solve_is_not_a_certified_grid_size(monkeypatch):
     the grid search still tries a 40-interval grid on its way down."""
     seen = []
 
-    def fake(what, mv, models, n, period, accel, T, max_iter, cap_s=None, relaxed_rest=False):
+    def fake(what, mv, models, n, period, accel, T, max_iter, cap_s=None, relaxed_rest=False, elastic=False):
         seen.append(what)
         if period is None:
             status = S.INFEASIBLE if what == "robust, rest relaxed" else "Solve_Succeeded"

@@ -708,8 +708,8 @@ def bench_grid(cfg: BenchConfig) -> dict[str, Any]:
     (:attr:`~traydesign.planner.PlanRequest.quick_infeasible`); the earlier one estimates on
     :data:`~traydesign.planner.transport.NODES_PER_S` intervals a second
     (:func:`~traydesign.planner.transport.free_intervals`) and solves every attempt with the plain
-    options and each model's own rest rows (``RestRows.PER_MODEL``; both with today's iteration
-    cap and walk down).  Wall and CPU s, iterations, the
+    options, each model's own rest rows (``RestRows.PER_MODEL``) and IPOPT's certificates alone on
+    the way down (``elastic_down=False``; both with today's iteration cap and walk down).  Wall and CPU s, iterations, the
     attempts, medians, the worst plan, the CPU ratio earlier / today and whether both found the
     same plan."""
     from .params import preset
@@ -725,7 +725,8 @@ def bench_grid(cfg: BenchConfig) -> dict[str, Any]:
             kw["start"] = TrayStart(kw["start"])
         n_old = free_intervals(PlanRequest(system, tray=TrayKind.HANGING, **kw), estimate_only=False)
         today = _timed_plan(system, kw, Solver.BLOCKS, budget_s=None, accept=True)
-        earlier = _timed_plan(system, {**kw, "quick_infeasible": False, "n": n_old, "rest_rows": RestRows.PER_MODEL},
+        earlier = _timed_plan(system, {**kw, "quick_infeasible": False, "n": n_old, "rest_rows": RestRows.PER_MODEL,
+                                       "elastic_down": False},
                               Solver.BLOCKS, budget_s=None, accept=True)
         rows["today"].append({**today, "case": name})
         rows["earlier"].append({**earlier, "case": name})

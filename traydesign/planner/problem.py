@@ -33,7 +33,12 @@ rows give 1.8318 s; 4 m robust to 4.4 cm: 4.5937 s in 36 CPU s, divided 4.5612 s
 not at all (3.15 m robust to 5 cm in 8 directions: no answer in 60 CPU s, divided 10 s).
 
 Objective: ``T`` (free time) or the squared input increments (grid), plus ``FORCE_WEIGHT`` times
-the squared weights (one force distribution out of the flat set).
+the squared weights (one force distribution out of the flat set).  The **elastic** grid problem
+(``elastic=True``) frees ``s_req`` up to the required margin and maximizes it instead of smoothing
+the input: its optimum is the largest margin every row keeps on that grid, capped at the
+required one, so an optimum below the required margin says the grid is too short with a number
+(where IPOPT's infeasibility detection says it after a restoration phase, two to three times
+the iterations on the scoreboard's 3 m plans).
 """
 
 from __future__ import annotations
@@ -67,6 +72,11 @@ REST_TOL = np.array([1e-4, 1e-3])
 #: 3.26 m: 39 s).  With the band both are checked at the nominal optimum and met (2-3 s); where
 #: the exact rows converge too (1.4-2 mm offsets, 2 and 8 directions) the duration agrees to 6e-6 s
 NEAR_OFFSET = 2e-3
+#: objective weight (1/N) of the margin in the elastic problem: it dominates the generator weights'
+#: regularization (FORCE_WEIGHT), which picks one force distribution out of the flat set
+ELASTIC_WEIGHT = 100.0
+#: N, the elastic problem's lowest margin (far below any tray's: a bound for IPOPT, never active)
+ELASTIC_FLOOR = -1.0
 
 
 @dataclass(frozen=True)
@@ -316,14 +326,17 @@ class TransportNLP:
     (its own hanging rest by default) with the pivot at rest.  ``relaxed_rest``: the band
     :data:`REST_TOL` on arrival for every model (a relaxation of the problem: its optimum is a
     lower estimate of the exact one's, e.g. where a grid search starts).  ``rest_rows``: how the
-    exact rest rows are written (:class:`~traydesign.planner.model.RestRows`)."""
+    exact rest rows are written (:class:`~traydesign.planner.model.RestRows`).  ``elastic``: the
+    elastic grid problem (the largest margin up to the required one, see the module doc)."""
 
     def __init__(self, models: list[TraySystem], tray: TrayKind, distance: float, direction: np.ndarray, n: int,
                  a_max: float, j_max: float | None, v_max: float | None, period: float | None,
                  ipopt: dict | None = None, relaxed_rest: bool = False, start: TrayStart = REST,
-                 rest_rows: RestRows = RestRows.DIVIDED):
+                 rest_rows: RestRows = RestRows.DIVIDED, elastic: bool = False):
         tray = TrayKind(tray)
-        self.models, self.tray, self.n, self.period = models, tray, n, period
+        if elastic and period is None:
+            raise ValueError("elastic: only a grid problem (a period) has an elastic form")
+        self.models, self.tray, self.n, self.period, self.elastic = models, tray, n, period, elastic
         self.distance, self.direction = float(distance), np.asarray(direction, float)
         d3 = np.array([direction[0], direction[1], 0.0])
         angle = math.atan2(direction[1], direction[0])
@@ -382,6 +395,8 @@ class TransportNLP:
         # objective
         if period is None:
             nlp.c[L.T] = 1.0
+        elif elastic:
+            nlp.c[L.s_req] = -ELASTIC_WEIGHT
         else:
             ext = np.concatenate([[L.zero], A, [L.zero]])
             # sum of (a_{k+1} - a_k)^2: every a twice on the diagonal (the zero pads are fixed), -2 a_k a_{k+1}
@@ -415,7 +430,8 @@ class TransportNLP:
 
     def bounds(self, margin: float, T_range: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
         lbx, ubx = self.lbx.copy(), self.ubx.copy()
-        lbx[self.layout.s_req] = ubx[self.layout.s_req] = margin
+        lbx[self.layout.s_req] = ELASTIC_FLOOR if self.elastic else margin
+        ubx[self.layout.s_req] = margin
         lbx[self.layout.T], ubx[self.layout.T] = T_range
         return lbx, ubx
 
@@ -448,9 +464,10 @@ class TransportNLP:
         return x
 
     def unpack(self, x: np.ndarray) -> dict:
-        """The solution's pieces: ``T``, ``accel`` (n,), ``states`` per model ((n + 1, 12) or None)."""
+        """The solution's pieces: ``T``, ``accel`` (n,), ``states`` per model ((n + 1, 12) or None)
+        and the margin ``s_req`` (N) its rows keep."""
         L = self.layout
-        return {"T": float(x[L.T]), "accel": x[L.A].copy(),
+        return {"T": float(x[L.T]), "accel": x[L.A].copy(), "s_req": float(x[L.s_req]),
                 "states": [None if Z is None else x[Z] for Z in L.Z]}
 
 

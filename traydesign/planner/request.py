@@ -78,6 +78,10 @@ class PlanRequest:
     rest_rows : RestRows
         How the block NLP writes the exact rest rows of the models displaced along the move:
         divided differences (default) or each model's own (the earlier path).
+    elastic_down : bool
+        On the grid search's way down, each size's elastic form first (its largest margin: a
+        margin below the required one certifies the size too short; default), or only the size's
+        own problem, certified by IPOPT's infeasibility detection (``False``, the earlier path).
     start : TrayStart
         The tray's state when the move starts, relative to its hanging rest (a measured swing;
         default the rest), the pivot at rest.  Its swing must lie in the plane of the move
@@ -105,14 +109,16 @@ class PlanRequest:
     start: TrayStart = REST
     quick_infeasible: bool = True
     rest_rows: RestRows = RestRows.DIVIDED
+    elastic_down: bool = True
 
     def validate(self) -> None:
         """``ValueError`` with one line naming the field if the request is malformed or asks for
         more than the limits allow (before any solve)."""
         if not isinstance(self.tray, TrayKind):
             raise ValueError(f"tray must be a TrayKind ({', '.join(k.value for k in TrayKind)}), got {self.tray!r}")
-        if not isinstance(self.quick_infeasible, bool):
-            raise ValueError(f"quick_infeasible must be True or False, got {self.quick_infeasible!r}")
+        for name in ("quick_infeasible", "elastic_down"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name} must be True or False, got {getattr(self, name)!r}")
         if not isinstance(self.rest_rows, RestRows):
             raise ValueError(f"rest_rows must be a RestRows ({', '.join(k.value for k in RestRows)}), "
                              f"got {self.rest_rows!r}")

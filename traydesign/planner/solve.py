@@ -19,7 +19,16 @@
    found input (a size not established from the stretched estimate again, now from a feasible
    neighbour) until one is certified infeasible, :data:`GRID_DOWN_MISSES` in a row are not
    established, or :data:`GRID_DOWN` sizes were tried.  Grid attempts carry
-   :data:`GRID_QUICK` (``PlanRequest.quick_infeasible``).
+   :data:`GRID_QUICK` (``PlanRequest.quick_infeasible``).  On the way down each size is first
+   solved in its elastic form on the first working set (:func:`_largest_margin`: the largest
+   margin that grid keeps, a relaxation of the size's problem): a largest margin below the
+   required one certifies the size infeasible (:data:`MARGIN_BELOW`, or IPOPT's certificate of
+   the elastic problem: the move does not fit that grid whatever the margin), the size's own
+   problem is solved only if it reaches it (from the elastic optimum), and an elastic solve that
+   is not established leaves the size not established.  On the scoreboard's ten plans (both
+   ways side by side, one process and one thread each): 242 -> 222 CPU s, every plan the same;
+   the three certificates on the way down took 50, 26 and 39 iterations instead of 79, 84 and
+   124 (the others are found on the way up).
 
 Every solve gets what is left of the request's CPU budget (``PlanRequest.budget_s``) as IPOPT's
 ``max_cpu_time``; one cut off by it is not established (status :data:`OUT_OF_BUDGET` if the
@@ -69,6 +78,10 @@ ROBUST_FIRST_CPU_S = 60.0
 #: of 1.4 mm, one stalled for 506 iterations where the unperturbed seed took 13)
 ROBUST_FIRST_ITER = 200
 INFEASIBLE = "Infeasible_Problem_Detected"
+#: not IPOPT's: the elastic solve converged to a largest margin below the required one (by more
+#: than :data:`ELASTIC_GAP`): the grid is certified too short, with the margin it does keep
+MARGIN_BELOW = "Margin_Below_Required"
+ELASTIC_GAP = 1e-6  #: N: how far below the required margin an elastic optimum must stay to certify
 OUT_OF_BUDGET = "Budget_Exhausted"  #: not IPOPT's: the request's CPU budget was spent before the solve
 OK_STATUSES = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 CHECK_TOL = 1e-8  #: N, m, rad/s: how far a model left out of a working set may miss a row (IPOPT's constr_viol_tol)
@@ -76,7 +89,8 @@ CHECK_TOL = 1e-8  #: N, m, rad/s: how far a model left out of a working set may 
 
 @dataclass(frozen=True)
 class Attempt:
-    """One IPOPT solve: what it was, its outcome and its cost (wall and CPU s)."""
+    """One IPOPT solve: what it was, its outcome and its cost (wall and CPU s); an elastic solve's
+    ``margin``, the largest margin (N) it found (``None`` for the others)."""
 
     what: str
     n: int
@@ -85,6 +99,7 @@ class Attempt:
     iterations: int
     wall_s: float
     cpu_s: float
+    margin: float | None = None
 
     @property
     def ok(self) -> bool:
@@ -92,7 +107,7 @@ class Attempt:
 
     @property
     def certified_infeasible(self) -> bool:
-        return self.status == INFEASIBLE
+        return self.status in (INFEASIBLE, MARGIN_BELOW)
 
 
 @dataclass
@@ -148,6 +163,7 @@ class Move:
     start: TrayStart
     quick_infeasible: bool = True
     rest_rows: RestRows = RestRows.DIVIDED
+    elastic_down: bool = True
 
 
 def seed_move(system: TraySystem, tray: TrayKind, distance: float, a_max: float, v_max: float | None, n: int,
@@ -183,18 +199,21 @@ def resample(accel: np.ndarray, T: float, n: int) -> np.ndarray:
 
 
 def _solve(what: str, mv: Move, models: list[TraySystem], n: int, period: float | None, accel: np.ndarray,
-           T: float, max_iter: int, cap_s: float | None = None, relaxed_rest: bool = False):
+           T: float, max_iter: int, cap_s: float | None = None, relaxed_rest: bool = False, elastic: bool = False):
     """Build the NLP, seed it with ``accel`` of duration ``T`` (states simulated on every model,
     forces from the contact SOCP) and solve it within the budget (at most ``cap_s`` CPU s; with
     :data:`GRID_QUICK` on a grid, ``period`` given, if the request asks for it); returns the
-    solution dict and the attempt."""
+    solution dict and the attempt.  ``elastic``: the grid problem's elastic form (the largest
+    margin, see :mod:`~traydesign.planner.problem`), whose attempt says :data:`MARGIN_BELOW` if
+    that margin stays below the required one."""
     if mv.budget.left(cap_s) <= 0:
         return {"T": T, "accel": np.asarray(accel, float), "states": []}, Attempt(what, n, T, OUT_OF_BUDGET, 0, 0.0, 0.0)
     t0, c0 = time.perf_counter(), time.process_time()
+    quick = period is not None and mv.quick_infeasible and not elastic
     prob = TransportNLP(models, mv.tray, mv.distance, mv.d, n, mv.a_max, mv.j_max, mv.v_max, period,
-                        {**IPOPT, **(GRID_QUICK if period is not None and mv.quick_infeasible else {}),
+                        {**IPOPT, **(GRID_QUICK if quick else {}),
                          "ipopt.max_iter": max_iter, **mv.budget.options(cap_s)}, relaxed_rest=relaxed_rest,
-                        start=mv.start, rest_rows=mv.rest_rows)
+                        start=mv.start, rest_rows=mv.rest_rows, elastic=elastic)
     h = T / n
     d3 = np.array([mv.d[0], mv.d[1], 0.0])
     v = np.concatenate([[0.0], np.cumsum(accel) * h])
@@ -205,8 +224,11 @@ def _solve(what: str, mv: Move, models: list[TraySystem], n: int, period: float 
     T_range = (0.25 * T, 4.0 * T) if period is None else (n * period, n * period)
     out, stats = prob.solve(x0, mv.margin, T_range)
     sol = prob.unpack(out["x"])
-    att = Attempt(what, n, sol["T"], str(stats.get("return_status", "")), int(stats.get("iter_count", -1)),
-                  time.perf_counter() - t0, time.process_time() - c0)
+    status = str(stats.get("return_status", ""))
+    if elastic and status in OK_STATUSES and sol["s_req"] < mv.margin - ELASTIC_GAP:
+        status = MARGIN_BELOW
+    att = Attempt(what, n, sol["T"], status, int(stats.get("iter_count", -1)), time.perf_counter() - t0,
+                  time.process_time() - c0, sol["s_req"] if elastic else None)
     return sol, att
 
 
@@ -278,7 +300,7 @@ def solve(request: PlanRequest, models: list[TraySystem], d: np.ndarray, n_free:
     ``request.seed_scale`` multiplies the seed input (1; a perturbation for reliability checks)."""
     r = request
     mv = Move(r.tray, r.distance, d, r.a_max, r.j_max, r.v_max, r.margin, Budget(r.budget_s), r.start,
-              r.quick_infeasible, r.rest_rows)
+              r.quick_infeasible, r.rest_rows, r.elastic_down)
     period, max_iter = r.period, r.max_iter
     accel0, T0 = seed_move(models[0], r.tray, r.distance, r.a_max, r.v_max, n_free, d, r.margin)
     accel0 = accel0 * r.seed_scale
@@ -334,10 +356,17 @@ def _down(mv: Move, models, found, period, max_iter, attempts, notes, certified=
     start, misses = len(found["accel"]), 0
     N = start - 1
     while N >= 1 and N not in certified and start - N <= GRID_DOWN and misses < GRID_DOWN_MISSES:
-        down, atts = _grid(mv, models, N, period, found["accel"], len(found["accel"]) * period, max_iter)
-        attempts += atts
-        att = atts[-1]
         notes[:] = [note for note in notes if not note.startswith(_grid_label(N))]
+        if mv.elastic_down:
+            seed, att = _largest_margin(mv, models, N, period, found["accel"], len(found["accel"]) * period, max_iter)
+            attempts.append(att)
+            accel, T = seed["accel"], N * period
+        else:  # the earlier path: the size's own problem only
+            att, accel, T = None, found["accel"], len(found["accel"]) * period
+        if att is None or att.ok:  # the grid keeps the required margin: the size's own problem
+            down, atts = _grid(mv, models, N, period, accel, T, max_iter)
+            attempts += atts
+            att = atts[-1]
         if att.ok:
             found, misses = down, 0
         else:
@@ -357,11 +386,23 @@ def _grid(mv: Move, models, N, period, accel, T, max_iter):
     return sol, attempts
 
 
+def _largest_margin(mv: Move, models, N, period, accel, T, max_iter):
+    """The elastic form of grid size ``N`` on the first working set (:func:`along`; fewer models
+    than the size's problem, so a relaxation of it: a largest margin below the required one
+    certifies the whole problem), seeded like :func:`_grid`; returns its solution and attempt."""
+    work = along(models, mv.d)
+    ag = resample(accel, T, N) * (T / (N * period)) ** 2
+    return _solve(f"grid {N}, largest margin", mv, [models[i] for i in work], N, period, ag, N * period,
+                  min(max_iter, GRID_ATTEMPT_ITER), elastic=True)
+
+
 def _grid_label(N: int) -> str:
     """How a grid size's note starts (one note per size: its last verdict)."""
     return f"{N} intervals: "
 
 
 def _grid_note(N: int, att: Attempt) -> str:
+    if att.status == MARGIN_BELOW:
+        return _grid_label(N) + f"infeasible (its largest margin is {att.margin:.6g} N, an elastic solve)"
     return _grid_label(N) + ("infeasible (IPOPT's certificate)" if att.certified_infeasible
                              else f"not established ({att.status})")
