@@ -14,9 +14,13 @@ v = 1 m/s, a = 1 m/s^2, j = 5 m/s^3 on the velocity-controlled 25 Hz base with t
 estimator the scoreboard's rule chooses for the largest tray noise the model declares, and the
 linear MPC's near-rest schedule for that noise) and judged
 by its pass rule (:func:`traydesign.scoreboard.qualifies`: settled, ``s_min >= 0``, final error
-< 1 cm).  A planned candidate's move is solved once, for the nominal belief at rest, and handed to
-every sample.  The controllers are designed for the nominal preset: none of the sampled values is
-known to them (the declared model's noise band is: the estimator is designed for its top).
+< 1 cm).  A planned candidate's move is solved before the samples run, from rest, each distinct
+plan once (:func:`solve_plans`), and handed to the samples that play it: the nominal belief's plan
+to every sample, a calibrated candidate's (``fastest-cal+mpc``) one per centimetre of the rope
+length its calibration measured on the sampled tray.  The controllers are designed for the
+nominal preset: none of the sampled values is known to them (the declared model's noise band is:
+the estimator is designed for its top), but where the tray hangs at rest, which a calibration
+measures.
 
 Per sample, the object's margin at rest on the sampled tray: ``p_slide_at_rest`` is the fraction
 of samples where it is negative (the object slides before any move: no controller keeps it),
@@ -46,6 +50,7 @@ from __future__ import annotations
 
 import math
 from collections import Counter
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -54,8 +59,8 @@ import numpy as np
 from traydesign import uncertainty as unc
 from traydesign.controllers.shaping import GridMove, MotionLimits
 from traydesign.parallel import current_executor, pmap
-from traydesign.scoreboard import (CANDIDATES, Candidate, ControllerModel, FastestRequest, Loop, MoveRequest, NoPlan,
-                                   Task, board_requests, build, calibrated_start, loop_mpc_options, plan_from,
+from traydesign.scoreboard import (CANDIDATES, Candidate, ControllerModel, FastestRequest, Loop, MoveKind, MoveRequest,
+                                   NoPlan, Task, board_requests, build, calibrated_start, loop_mpc_options, plan_from,
                                    plan_request, qualifies, solve_plan, tray_rest_distance, wrap_loop)
 from traydesign.sim import simulate
 from traydesign.study import StudyOutput
@@ -138,30 +143,39 @@ def config(quick: bool = False, samples: int | None = None, seed: int | None = N
 Plans = dict[MoveRequest, GridMove]
 
 
-def situation(cfg: dict, values: dict) -> tuple[dict, np.ndarray | None, ControllerModel]:
-    """The sampled ``values`` of ``cfg`` as a run sees them: the true situation
-    (:meth:`traydesign.uncertainty.Model.apply`), the initial tray rotation vector (rad, world
-    frame; ``None``: level) -- the sampled tray's hanging equilibrium tilted by the sampled
-    disturbance -- and the candidates' belief: the nominal system, with the rest a calibration
-    at rest measured on the sampled tray (its centre's offset and distance from the pivot, as in
-    the scoreboard)."""
+@dataclass(frozen=True)
+class Situation:
+    """One sample as a run sees it: the true situation ``truth`` (what
+    :meth:`traydesign.uncertainty.Model.apply` returns: the system, noise, latency, ...), the
+    initial tray rotation vector ``rotvec`` (rad, world frame; ``None``: level) -- the sampled
+    tray's hanging equilibrium tilted by the sampled disturbance -- and the candidates' ``belief``:
+    the nominal system, with the rest a calibration at rest measured on the sampled tray (its
+    centre's offset and distance from the pivot, as in the scoreboard)."""
+
+    truth: dict
+    rotvec: np.ndarray | None
+    belief: ControllerModel
+
+
+def situation(cfg: dict, values: dict) -> Situation:
+    """The sampled ``values`` of ``cfg`` as a run sees them (:class:`Situation`)."""
     model = unc.parse(cfg["uncertainty"])
     sit = model.apply(values)
     rotvec, rest_xy = calibrated_start(sit["system"], sit["rotvec"])
-    belief = ControllerModel(model.nominal(), tray_rest_xy=rest_xy, tray_rest_distance=tray_rest_distance(sit["system"]))
-    return sit, rotvec, belief
+    belief = ControllerModel(model.nominal(), tray_rest_xy=rest_xy,
+                             tray_rest_distance=tray_rest_distance(sit["system"]))
+    return Situation(sit, rotvec, belief)
 
 
-def solve_plans(cfg: dict, candidates: list[str], values: list[dict], jobs: int | None = None,
+def solve_plans(cfg: dict, candidates: list[str], beliefs: list[ControllerModel], jobs: int | None = None,
                 progress: bool | None = None) -> Plans:
-    """The plans the planned ``candidates`` play in the samples of ``values``: solved now, each
-    distinct one once (:func:`traydesign.scoreboard.solve_plan`), for the task of ``cfg`` and each
-    sample's belief (:func:`situation`).  The nominal belief's plans are the same for every
-    sample; a calibrated candidate's depend on the rope length its calibration measured (one per
-    :data:`~traydesign.scoreboard.CALIBRATED_LENGTH_STEP`)."""
+    """The plans the planned ``candidates`` play under the samples' ``beliefs``
+    (:attr:`Situation.belief`): solved now, each distinct one once
+    (:func:`traydesign.scoreboard.solve_plan`), for the task of ``cfg``.  The nominal belief's
+    plans are the same for every sample; a calibrated candidate's depend on the rope length its
+    calibration measured (one per :data:`~traydesign.scoreboard.CALIBRATED_LENGTH_STEP`)."""
     task = task_of(cfg, cfg["distance"])
-    requests = board_requests([Candidate.parse(c) for c in candidates],
-                              [(task, situation(cfg, v)[2]) for v in values])
+    requests = board_requests([Candidate.parse(c) for c in candidates], [(task, b) for b in beliefs])
     return dict(zip(requests, pmap(solve_plan, requests, jobs=jobs, desc="robustness plans", progress=progress)))
 
 
@@ -170,7 +184,7 @@ def plan_row(request: MoveRequest, plan: GridMove | NoPlan, runs: int) -> dict:
     the duration (s) and the offset it is robust to (m; a robust plan), or why the planner did
     not accept it, and how many runs played it."""
     robust = isinstance(request, FastestRequest)
-    row = {"kind": "fastest" if robust else "mintime",
+    row = {"kind": (MoveKind.FASTEST if robust else MoveKind.MINTIME).value,
            "length_m": request.system.length if robust else None, "runs": runs}
     if isinstance(plan, NoPlan):
         return row | {"accepted": False, "reason": plan.reason}
@@ -184,7 +198,8 @@ def run_candidate(cfg: dict, cand: str, sseed: int, values: dict, plans: Plans) 
     ``slid`` (``s_min < 0`` or no successful contact solve) and ``unsettled``.  A planned
     candidate whose plan the planner did not accept has nothing to run: it fails the sample
     (``no_plan``: the reason), neither slid nor unsettled."""
-    sit, rotvec, belief = situation(cfg, values)
+    here = situation(cfg, values)
+    sit, rotvec, belief = here.truth, here.rotvec, here.belief
     task = task_of(cfg, cfg["distance"])
     lim = task.limits
     candidate = Candidate.parse(cand)
@@ -249,7 +264,7 @@ def rerun(cfg: dict, index: int, candidates: list[str] | None = None) -> dict:
         if c not in cfg["candidates"]:
             raise ValueError(f"candidate: {c!r} is not in this study (choose from {', '.join(cfg['candidates'])})")
     sseed, values = sample(cfg, index)
-    plans = solve_plans(cfg, cands, [values])
+    plans = solve_plans(cfg, cands, [situation(cfg, values).belief])
     return {"index": index, "seed": sseed, "params": values,
             "results": {c: run_candidate(cfg, c, sseed, values, plans) for c in cands}}
 
@@ -354,8 +369,9 @@ def _strongest(sens: dict[str, float | None]) -> str | None:
 def run(config: dict, jobs: int | None = None, progress: bool | None = None) -> StudyOutput:
     model = unc.parse(config["uncertainty"])
     seeds, values = zip(*(sample(config, i) for i in range(config["samples"])))
+    beliefs = [situation(config, v).belief for v in values]
     # each distinct plan once, here; each sample gets them as an argument
-    plans = solve_plans(config, config["candidates"], list(values), jobs=jobs, progress=progress)
+    plans = solve_plans(config, config["candidates"], beliefs, jobs=jobs, progress=progress)
     tasks = [(config, i, s, v, plans) for i, (s, v) in enumerate(zip(seeds, values))]
 
     def describe(t):
@@ -363,8 +379,7 @@ def run(config: dict, jobs: int | None = None, progress: bool | None = None) -> 
 
     outs = pmap(sample_task, tasks, jobs=jobs, desc="robustness", progress=progress, describe=describe)
     task = task_of(config, config["distance"])
-    uses = Counter(plan_request(Candidate.parse(c), task, situation(config, v)[2]) for v in values
-                   for c in config["candidates"])
+    uses = Counter(plan_request(Candidate.parse(c), task, b) for b in beliefs for c in config["candidates"])
     results, sensitivity, sensitivity_fail = {}, {}, {}
     series: dict[str, np.ndarray] = {"params": np.array([[_features(v)[p] for p in SENSITIVITY_PARAMS]
                                                           for v in values]),
@@ -429,4 +444,7 @@ def table(summary: dict) -> str:
     if "p_slide_at_rest" in summary:
         k = round(summary["p_slide_at_rest"] * n)
         lines.append(f"the object slides at rest (before any move, whatever the controller) in {k} of {n} samples")
+    unplanned = [f"{c} {r['no_plan']}" for c, r in summary["results"].items() if r.get("no_plan")]
+    if unplanned:
+        lines.append("samples without an accepted plan (failed, neither slid nor unsettled): " + ", ".join(unplanned))
     return "\n".join(lines)

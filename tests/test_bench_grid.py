@@ -15,18 +15,22 @@ def test_the_grid_section_puts_both_searches_side_by_side(monkeypatch):
     def fake(system, kw, solver, max_iter=3000, budget_s=None, accept=False, seed_scale=1.0):
         calls.append(dict(kw))
         earlier = kw.get("quick_infeasible") is False
+        ipopt_down = kw.get("elastic_down") is False and not earlier
         n = 66 if earlier and kw["distance"] == 3.0 else 65
-        return {"wall_s": 4.0 if earlier else 2.0, "cpu_s": 3.0 if earlier else 1.5, "outcome": "accepted",
+        cpu = 3.0 if earlier else 1.8 if ipopt_down else 1.5
+        return {"wall_s": 4.0 if earlier else 2.0, "cpu_s": cpu, "outcome": "accepted",
                 "status": "optimal", "T_s": n * 0.04, "iterations": 100, "message": "", "intervals": n,
                 "attempts": [], "s_min_simulated": 0.001}
 
     monkeypatch.setattr(bench, "_timed_plan", fake)
     res = bench.bench_grid(bench.BenchConfig())
-    assert len(calls) == 2 * len(bench.GRID_CASES)
+    assert len(calls) == 3 * len(bench.GRID_CASES)
     for name, kw in bench.GRID_CASES:
-        today, earlier = [c for c in calls if c["distance"] == kw["distance"]
-                          and c.get("robust_offset") == kw["robust_offset"]][:2]
+        today, ipopt_down, earlier = [c for c in calls if c["distance"] == kw["distance"]
+                                      and c.get("robust_offset") == kw["robust_offset"]][:3]
         assert not {"n", "quick_infeasible", "rest_rows", "elastic_down"} & set(today)  # today's defaults
+        assert {k: v for k, v in ipopt_down.items() if k not in today} == {"elastic_down": False}
+        assert res[name]["ratio_cpu_ipopt_down_over_today"] == 1.2 and res[name]["same_plan_ipopt_down"]
         assert earlier["quick_infeasible"] is False and earlier["n"] % 2 == 0
         assert earlier["rest_rows"] == RestRows.PER_MODEL and earlier["elastic_down"] is False
         assert earlier["n"] >= 30 and earlier["n"] > NODES_PER_S * 2  # the earlier 20-a-second estimate
@@ -35,7 +39,9 @@ def test_the_grid_section_puts_both_searches_side_by_side(monkeypatch):
     assert res["grid_ratio_median_cpu"] == 2.0 and res["grid_today_summary"]["worst_wall_s"] == 2.0
     text = bench.format_text({**res, "sections": ["grid"], "bench_wall_s": 1.0})
     assert "robust grid plans, today's search vs the earlier one" in text and "other sections" not in text
-    assert text.count("same plan: NO") == 1 and "median CPU ratio earlier / today: 2.00x" in text
+    assert text.count("same plan: NO") == 1
+    assert "median CPU ratio earlier / today: 2.00x; ipopt_down / today: 1.20x" in text
+    assert text.count("today with IPOPT's certificates on the way down") == len(bench.GRID_CASES)
 
 
 def test_the_earlier_estimate_is_the_planners_default_on_twenty_intervals_a_second():

@@ -80,7 +80,7 @@ def test_the_monte_carlo_asks_one_calibrated_plan_per_measured_length_step():
     cfg = R.config(samples=40, candidates=["fastest-cal+mpc", "fastest+mpc"])
     values = [R.sample(cfg, i)[1] for i in range(cfg["samples"])]
     task = R.task_of(cfg, cfg["distance"])
-    beliefs = [R.situation(cfg, v)[2] for v in values]
+    beliefs = [R.situation(cfg, v).belief for v in values]
     requests = board_requests([CAL, FAST], [(task, b) for b in beliefs])
     lengths = {round(b.measured_length, 2) for b in beliefs}
     assert len(requests) == len(lengths | {0.3}) and len(lengths) >= 8  # 0.30 m: the nominal plan itself
@@ -95,10 +95,82 @@ def test_a_sample_without_an_accepted_plan_fails_and_is_counted():
     cfg = R.config(samples=3, candidates=["fastest-cal+mpc"])
     seeds, values = zip(*(R.sample(cfg, i) for i in range(3)))
     task = R.task_of(cfg, cfg["distance"])
-    plans = {plan_request(CAL, task, R.situation(cfg, v)[2]): NoPlan("no accepted plan (stand-in)") for v in values}
+    plans = {plan_request(CAL, task, R.situation(cfg, v).belief): NoPlan("no accepted plan (stand-in)") for v in values}
     runs = [R.run_candidate(cfg, "fastest-cal+mpc", s, v, plans) for s, v in zip(seeds, values)]
     assert all(r["no_plan"] == "no accepted plan (stand-in)" and not r["passes"] and not r["slid"] for r in runs)
     outs = [{"rest_margin": 0.01, "runs": {"fastest-cal+mpc": r}} for r in runs]
     res, extra = R._summarize(outs, "fastest-cal+mpc", list(seeds), list(values))
     assert res["no_plan"] == 3 and res["p_fail"] == 1.0 and res["p_slide"] == 0.0 and res["p_unsettled"] == 0.0
     assert res["worst_samples"] == [] and res["s_min_p05"] is None and res["task_time_s"]["p50"] is None
+
+
+def test_a_sample_without_a_plan_runs_again_alone_and_says_so(tmp_path, monkeypatch, capsys):
+    """``simulate --from-sample`` prints a sample whose plan the planner did not accept (one line,
+    no traceback), in a column wide enough for the calibrated candidate's name."""
+    import json
+
+    from traydesign.cli import main
+
+    cfg = R.config(samples=3, candidates=["fastest-cal+mpc", "lqr"])
+    path = tmp_path / "config.json"
+    path.write_text(json.dumps(cfg))
+    ran = {"index": 1, "seed": 7, "params": R.sample(cfg, 1)[1],
+           "results": {"fastest-cal+mpc": {"task_time": None, "s_min": None, "final_pivot_error": None,
+                                           "slid": False, "unsettled": False, "passes": False,
+                                           "no_plan": "distance: no accepted non-sliding plan"},
+                       "lqr": {"task_time": 2.5, "s_min": 0.01, "final_pivot_error": 1e-3, "passes": True}}}
+    monkeypatch.setattr(R, "rerun", lambda cfg, index, candidates=None: ran)
+    assert main(["simulate", "--from-sample", str(path), "--sample", "1"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[1] == "  fastest-cal+mpc no plan (distance: no accepted non-sliding plan), fails"
+    assert out[2].startswith("  lqr             s_min +0.010000 N, task time 2.50 s, final error 1.00 mm, passes")
+
+
+def test_the_report_says_what_the_calibrated_candidate_measures():
+    """The scoreboard section's paragraph on a calibrated candidate: its rounding step and the
+    length scenarios it was run in, from the scoreboard's own data (none without one)."""
+    from pathlib import Path
+
+    from traydesign.report.cache import CachedResult
+    from traydesign.report.document import Doc
+    from traydesign.report.sections_controllers import sec_scoreboard
+
+    def paragraphs(cands, scens):
+        s = {"candidates": cands, "scenarios": scens, "winner": None, "results": {c: {} for c in cands}}
+        doc = Doc()
+        doc.figure = lambda *a, **k: None  # the paragraphs only
+        sec_scoreboard(doc, CachedResult("controllers", s, {}, {}, {}, Path(".")))
+        return [b.text for b in doc.blocks if type(b).__name__ == "Para" and "calibration" in b.text]
+
+    text = paragraphs(["fastest+mpc", "fastest-cal+mpc"], ["nominal-1m", "length-20pct-1m", "length+20pct-3m"])
+    assert len(text) == 1 and text[0].startswith("`fastest-cal+mpc` plans on the rope length a calibration")
+    assert "rounded to 0.01 m" in text[0]
+    assert "in the `length-20pct`, `length+20pct` scenarios, told a rope 20% short or 20% long" in text[0]
+    assert not paragraphs(["fastest+mpc", "lqr"], ["nominal-1m"])
+
+
+def test_the_summary_says_where_the_monte_carlo_separates_the_runner_up():
+    """The deploy paragraph's runner-up sentence adds the Monte Carlo's P(slide) and P(fail) of both
+    under each model where they differ, each a fact pointing into the robustness data."""
+    from traydesign.report.summary import build_summary, lookup
+    from traydesign.studies import controllers as board_module
+
+    ok = {"task_time": 2.5, "s_min": 0.01, "final_pivot_error": 1e-4, "ratio_to_bound": 1.2}
+    board = {"winner": "fastest-cal+mpc", "scenarios": ["nominal-1m"], "rule": "the rule",
+             "results": {"fastest-cal+mpc": {"nominal-1m": ok},
+                         "fastest+mpc": {"nominal-1m": {**ok, "task_time": 2.6, "ratio_to_bound": 1.3}}}}
+
+    def mc(model, slide):
+        return {"uncertainty": R.unc.builtin(model).as_dict(), "samples": 400,
+                "results": {c: {"p_slide": p, "p_slide_ci95": [0, 0.1], "p_fail": p, "p_fail_ci95": [0, 0.1]}
+                            for c, p in zip(("fastest-cal+mpc", "fastest+mpc"), slide)}}
+
+    data = {"controllers": board, "robustness": mc("hardware", (0.0, 0.0)),
+            "robustness.design-point": mc("design-point", (0.19, 0.14))}
+    summ = build_summary(data, {}, [], board_module)
+    line = next(t for t in summ.deploy if t.startswith("Runner-up: `fastest+mpc`"))
+    assert line.endswith("In the Monte Carlo it has under `design-point` P(slide) 0.14 against the winner's 0.19 "
+                         "and P(fail) 0.14 against the winner's 0.19.")
+    facts = {f.key: f for f in summ.facts if f.key.startswith("runner_up_")}
+    assert set(facts) == {"runner_up_p_slide[design-point]", "runner_up_p_fail[design-point]"}
+    assert all(lookup(data[f.source], f.path) == f.value == 0.14 for f in facts.values())

@@ -709,32 +709,43 @@ def bench_grid(cfg: BenchConfig) -> dict[str, Any]:
     :data:`~traydesign.planner.transport.NODES_PER_S` intervals a second
     (:func:`~traydesign.planner.transport.free_intervals`) and solves every attempt with the plain
     options, each model's own rest rows (``RestRows.PER_MODEL``) and IPOPT's certificates alone on
-    the way down (``elastic_down=False``; both with today's iteration cap and walk down).  Wall and CPU s, iterations, the
-    attempts, medians, the worst plan, the CPU ratio earlier / today and whether both found the
-    same plan."""
+    the way down (``elastic_down=False``; both with today's iteration cap and walk down).  Between
+    them, today's search with IPOPT's certificates alone on the way down (``ipopt_down``: what the
+    elastic solves of the walk down change, on their own).  Wall and CPU s, iterations, the
+    attempts, medians, the worst plan, the CPU ratios earlier / today and ipopt_down / today and
+    whether each found today's plan."""
     from .params import preset
     from .planner import PlanRequest, RestRows, Solver, TrayKind, TrayStart
     from .planner.transport import free_intervals
 
     system = preset(cfg.preset)
     out: dict[str, Any] = {}
-    rows: dict[str, list] = {"today": [], "earlier": []}
+    rows: dict[str, list] = {"today": [], "ipopt_down": [], "earlier": []}
+
+    def same(a, b):
+        return a.get("intervals") == b.get("intervals") and a["status"] == b["status"]
+
     for name, kw in GRID_CASES:
         kw = dict(kw)
         if "start" in kw:
             kw["start"] = TrayStart(kw["start"])
         n_old = free_intervals(PlanRequest(system, tray=TrayKind.HANGING, **kw), estimate_only=False)
         today = _timed_plan(system, kw, Solver.BLOCKS, budget_s=None, accept=True)
+        ipopt_down = _timed_plan(system, {**kw, "elastic_down": False}, Solver.BLOCKS, budget_s=None, accept=True)
         earlier = _timed_plan(system, {**kw, "quick_infeasible": False, "n": n_old, "rest_rows": RestRows.PER_MODEL,
                                        "elastic_down": False},
                               Solver.BLOCKS, budget_s=None, accept=True)
-        rows["today"].append({**today, "case": name})
-        rows["earlier"].append({**earlier, "case": name})
-        out[name] = {"today": today, "earlier": earlier, "ratio_cpu_earlier_over_today": earlier["cpu_s"] / today["cpu_s"],
-                     "same_plan": today.get("intervals") == earlier.get("intervals") and today["status"] == earlier["status"]}
+        for key, r in (("today", today), ("ipopt_down", ipopt_down), ("earlier", earlier)):
+            rows[key].append({**r, "case": name})
+        out[name] = {"today": today, "ipopt_down": ipopt_down, "earlier": earlier,
+                     "ratio_cpu_earlier_over_today": earlier["cpu_s"] / today["cpu_s"],
+                     "ratio_cpu_ipopt_down_over_today": ipopt_down["cpu_s"] / today["cpu_s"],
+                     "same_plan": same(today, earlier), "same_plan_ipopt_down": same(today, ipopt_down)}
     for key, rr in rows.items():
         out[f"grid_{key}_summary"] = _path_summary(rr)
     out["grid_ratio_median_cpu"] = out["grid_earlier_summary"]["cpu_s_median"] / out["grid_today_summary"]["cpu_s_median"]
+    out["grid_ratio_median_cpu_ipopt_down"] = (out["grid_ipopt_down_summary"]["cpu_s_median"]
+                                               / out["grid_today_summary"]["cpu_s_median"])
     out["grid_goal_wall_s"] = GRID_GOAL_S
     return out
 
@@ -1113,12 +1124,22 @@ def format_text(res: dict[str, Any]) -> str:
                          f"{t['outcome']} on {t.get('intervals', 0)}; earlier {e['wall_s']:6.1f} / {e['cpu_s']:5.1f} s, "
                          f"{e['iterations']:4d} it, {e['outcome']} on {e.get('intervals', 0)}; CPU "
                          f"{c['ratio_cpu_earlier_over_today']:.2f}x; same plan: {'yes' if c['same_plan'] else 'NO'}")
-        for key in ("today", "earlier"):
+            if "ipopt_down" in c:
+                d = c["ipopt_down"]
+                lines.append(f"  {'':18s} today with IPOPT's certificates on the way down {d['wall_s']:6.1f} / "
+                             f"{d['cpu_s']:5.1f} s, {d['iterations']:4d} it, {d['outcome']} on {d.get('intervals', 0)}; "
+                             f"CPU {c['ratio_cpu_ipopt_down_over_today']:.2f}x; same plan: "
+                             f"{'yes' if c['same_plan_ipopt_down'] else 'NO'}")
+        for key in ("today", "ipopt_down", "earlier"):
+            if f"grid_{key}_summary" not in res:
+                continue
             sm = res[f"grid_{key}_summary"]
             lines.append(f"  {key}: median {sm['wall_s_median']:.1f} s wall / {sm['cpu_s_median']:.1f} s CPU, "
                          f"worst {sm['worst_case']} {sm['worst_wall_s']:.1f} / {sm['worst_cpu_s']:.1f} s "
                          f"(goal one plan <= {res['grid_goal_wall_s']:g} s)")
-        lines.append(f"  median CPU ratio earlier / today: {res['grid_ratio_median_cpu']:.2f}x")
+        lines.append(f"  median CPU ratio earlier / today: {res['grid_ratio_median_cpu']:.2f}x"
+                     + (f"; ipopt_down / today: {res['grid_ratio_median_cpu_ipopt_down']:.2f}x"
+                        if "grid_ratio_median_cpu_ipopt_down" in res else ""))
     if "fastest_sweep" in res:
         lines.append("non-sliding minimum-time plans, block path vs facet path (wall / CPU s, iterations; "
                      f"each request within {FASTEST_BUDGET_S:g} CPU s):")

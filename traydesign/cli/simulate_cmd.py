@@ -290,10 +290,14 @@ def _from_sample(args) -> int:
         print_json(out)
         return 0
     print(f"robustness sample {out['index']} (seed {out['seed']}): {robustness.format_params(out['params'])}")
+    width = max([14, *map(len, out["results"])])
     for c, m in out["results"].items():
+        if "no_plan" in m:
+            print(f"  {c:{width}s} no plan ({m['no_plan']}), fails")
+            continue
         tt = "never settled" if m["task_time"] is None else f"task time {m['task_time']:.2f} s"
         smin = "no contact solve" if m["s_min"] is None else f"s_min {m['s_min']:+.6f} N"
-        print(f"  {c:14s} {smin}, {tt}, final error {1e3 * m['final_pivot_error']:.2f} mm, "
+        print(f"  {c:{width}s} {smin}, {tt}, final error {1e3 * m['final_pivot_error']:.2f} mm, "
               f"{'passes' if m['passes'] else 'fails'}")
 
 

@@ -36,9 +36,10 @@ Objective: ``T`` (free time) or the squared input increments (grid), plus ``FORC
 the squared weights (one force distribution out of the flat set).  The **elastic** grid problem
 (``elastic=True``) frees ``s_req`` up to the required margin and maximizes it instead of smoothing
 the input: its optimum is the largest margin every row keeps on that grid, capped at the
-required one, so an optimum below the required margin says the grid is too short with a number
-(where IPOPT's infeasibility detection says it after a restoration phase, two to three times
-the iterations on the scoreboard's 3 m plans).
+required one, so an optimum below the required margin says the grid is too short, with a number.
+Like IPOPT's infeasibility detection (which gets there through a restoration phase; on the
+scoreboard's plans 1.6 to 3.2 times the iterations), it is a local verdict: the NLP is not
+convex, and a local maximum of the margin is not a global one.
 """
 
 from __future__ import annotations
@@ -72,10 +73,12 @@ REST_TOL = np.array([1e-4, 1e-3])
 #: 3.26 m: 39 s).  With the band both are checked at the nominal optimum and met (2-3 s); where
 #: the exact rows converge too (1.4-2 mm offsets, 2 and 8 directions) the duration agrees to 6e-6 s
 NEAR_OFFSET = 2e-3
-#: objective weight (1/N) of the margin in the elastic problem: it dominates the generator weights'
-#: regularization (FORCE_WEIGHT), which picks one force distribution out of the flat set
+#: objective weight ((m/s^2)^2/N, the grid objective's unit per newton) of the margin in the
+#: elastic problem: it dominates the generator weights' regularization (FORCE_WEIGHT), which picks
+#: one force distribution out of the flat set
 ELASTIC_WEIGHT = 100.0
-#: N, the elastic problem's lowest margin (far below any tray's: a bound for IPOPT, never active)
+#: N, the elastic problem's lowest margin: a bound that keeps IPOPT's iterates finite (an optimum
+#: on it says only that the largest margin is at most this)
 ELASTIC_FLOOR = -1.0
 
 

@@ -19,16 +19,20 @@
    found input (a size not established from the stretched estimate again, now from a feasible
    neighbour) until one is certified infeasible, :data:`GRID_DOWN_MISSES` in a row are not
    established, or :data:`GRID_DOWN` sizes were tried.  Grid attempts carry
-   :data:`GRID_QUICK` (``PlanRequest.quick_infeasible``).  On the way down each size is first
+   :data:`GRID_QUICK` (``PlanRequest.quick_infeasible``; not the elastic solves, which are
+   feasible problems).  On the way down (``PlanRequest.elastic_down``) each size is first
    solved in its elastic form on the first working set (:func:`_largest_margin`: the largest
-   margin that grid keeps, a relaxation of the size's problem): a largest margin below the
-   required one certifies the size infeasible (:data:`MARGIN_BELOW`, or IPOPT's certificate of
-   the elastic problem: the move does not fit that grid whatever the margin), the size's own
-   problem is solved only if it reaches it (from the elastic optimum), and an elastic solve that
-   is not established leaves the size not established.  On the scoreboard's ten plans (both
-   ways side by side, one process and one thread each): 242 -> 222 CPU s, every plan the same;
-   the three certificates on the way down took 50, 26 and 39 iterations instead of 79, 84 and
-   124 (the others are found on the way up).
+   margin that grid keeps, a relaxation of the size's problem): a converged largest margin below
+   the required one certifies the size infeasible (:data:`MARGIN_BELOW`; IPOPT's certificate of
+   the elastic problem says the move does not fit that grid whatever the margin; both local
+   verdicts, as every certificate here), the size's own problem is solved only if it reaches the
+   margin (from the elastic optimum; also from an optimum IPOPT accepted only at its acceptable
+   level), and an elastic solve that is not established leaves the size not established.  On the
+   scoreboard's ten plans (both ways side by side, one process and one thread each): 242 -> 222
+   CPU s, every plan the same; the three certificates on the way down took 50, 26 and 39
+   iterations instead of 79, 84 and 124 (the other plans end on a certificate on the way up;
+   one size, capped at 150 iterations from the stretched estimate on the way up, capped again on
+   the way down either way).
 
 Every solve gets what is left of the request's CPU budget (``PlanRequest.budget_s``) as IPOPT's
 ``max_cpu_time``; one cut off by it is not established (status :data:`OUT_OF_BUDGET` if the
@@ -45,7 +49,7 @@ import numpy as np
 
 from ..params import TraySystem
 from .model import RestRows, TrayKind, TrayStart, force_guess, simulate_model, static_friction_limit
-from .problem import REST_TOL, TransportNLP, banded, pyramid_margins, rest_residual, simulate_states
+from .problem import ELASTIC_FLOOR, REST_TOL, TransportNLP, banded, pyramid_margins, rest_residual, simulate_states
 from .request import MAX_NODES, PlanRequest
 
 #: IPOPT options of the block NLP: adaptive barrier (the robust 4-direction problem: 60
@@ -225,8 +229,8 @@ def _solve(what: str, mv: Move, models: list[TraySystem], n: int, period: float 
     out, stats = prob.solve(x0, mv.margin, T_range)
     sol = prob.unpack(out["x"])
     status = str(stats.get("return_status", ""))
-    if elastic and status in OK_STATUSES and sol["s_req"] < mv.margin - ELASTIC_GAP:
-        status = MARGIN_BELOW
+    if elastic and status == "Solve_Succeeded" and sol["s_req"] < mv.margin - ELASTIC_GAP:
+        status = MARGIN_BELOW  # converged: an acceptable-level point may still violate rows by 1e-2
     att = Attempt(what, n, sol["T"], status, int(stats.get("iter_count", -1)), time.perf_counter() - t0,
                   time.process_time() - c0, sol["s_req"] if elastic else None)
     return sol, att
@@ -403,6 +407,7 @@ def _grid_label(N: int) -> str:
 
 def _grid_note(N: int, att: Attempt) -> str:
     if att.status == MARGIN_BELOW:
-        return _grid_label(N) + f"infeasible (its largest margin is {att.margin:.6g} N, an elastic solve)"
+        most = "at most" if att.margin <= ELASTIC_FLOOR + ELASTIC_GAP else "is"
+        return _grid_label(N) + f"infeasible (its largest margin {most} {att.margin:.6g} N, an elastic solve)"
     return _grid_label(N) + ("infeasible (IPOPT's certificate)" if att.certified_infeasible
                              else f"not established ({att.status})")

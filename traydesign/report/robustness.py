@@ -285,6 +285,11 @@ def section(doc: Doc, results: Sequence[CachedResult]) -> None:
     plans = plans_table(results)
     if plans is not None:
         doc.add(plans)
+    unplanned = [f"`{c}` {res['no_plan']} of {r.summary['samples']} under {model_name(r.summary)}"
+                 for r in results for c, res in r.summary["results"].items() if res.get("no_plan")]
+    if unplanned:
+        doc.add(Para("Samples without an accepted plan (nothing to run: counted as failures, neither slides nor "
+                     "unsettled): " + "; ".join(unplanned) + "."))
     floor = [r for r in results if "p_slide_at_rest" in r.summary]
     if floor:
         doc.add(Para("Where no controller can help: the object slides at rest, before any move, on "

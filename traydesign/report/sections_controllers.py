@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from typing import Any, Mapping
 
+from .. import scoreboard as board
 from ..scoreboard import is_accurate, is_safe
 from . import claims as CL
 from . import figures as F
@@ -25,14 +26,18 @@ def sec_scoreboard(doc: Doc, r: CachedResult, runner_up: str | None = None) -> N
     scens = list(s.get("scenarios") or sorted({sc for c in res.values() for sc in c}))
     if s.get("winner") is not None:
         doc.add(Para(f"Winner: **{s['winner']}**. Rule: {s.get('rule', '(not stated)')}"))
-    calibrated = [c for c in cands if "-cal" in c]
+    calibrated = [c for c in cands if c in board.NAMES and board.Candidate.parse(c).move.calibrated]
     if calibrated:
-        doc.add(Para(", ".join(f"`{c}`" for c in calibrated) + " plan" + ("s" if len(calibrated) == 1 else "")
+        told = [k for k in board.KINDS if k.length_scale != 1 and any(sc.startswith(k.name + "-") for sc in scens)]
+        length = ("; in the " + ", ".join(f"`{k.name}`" for k in told) + " scenarios, told a rope "
+                  + " or ".join(f"{abs(k.length_scale - 1):.0%} {'short' if k.length_scale < 1 else 'long'}"
+                                for k in told)
+                  + ", it plays the nominal scenario's plan and designs its MPC on the measured length") if told else ""
+        doc.add(Para(", ".join(f"`{c}`" for c in calibrated) + (" plans" if len(calibrated) == 1 else " plan")
                      + " on the rope length a calibration at rest measured (the tray centre hangs the rope length "
-                     "plus half the tray's thickness from the pivot, whatever the tilt), to the nearest centimetre, "
-                     "instead of the length the candidates are told; in the two length scenarios, told a rope 20 % "
-                     "off, such a candidate plays the nominal scenario's plan and designs its MPC on the measured "
-                     "length. The calibration is exact here, as the rest offset every stabilizer takes is."))
+                     "plus half the tray's thickness from the pivot, whatever the tilt), rounded to "
+                     f"{fmt(board.CALIBRATED_LENGTH_STEP, 3, 'm')}, instead of the length the candidates are told"
+                     + length + ". The calibration is exact here, as the rest offset every stabilizer takes is."))
     doc.figure(lambda: F.scoreboard(s, r.series), "scoreboard",
                "Controller scoreboard: task time relative to the minimum-time bound",
                "Each candidate solves the same transport task in every scenario on the full tray-object simulator; "

@@ -112,6 +112,28 @@ def _robustness(facts: list[Fact], data: Mapping[str, Mapping[str, Any]], runs: 
             + ". Fail: slid, never settled, or ended 1 cm or more from the target.")
 
 
+def _runner_up_robustness(facts: list[Fact], data: Mapping[str, Mapping[str, Any]], runs: Sequence[str], win: str,
+                          second: str) -> str:
+    """Where the Monte Carlo separates the runner-up from the winner: their P(slide) and P(fail)
+    under each uncertainty model that ran both and where either differs ("" if none)."""
+    parts = []
+    for n in runs:
+        res = data[n].get("results") or {}
+        if win not in res or second not in res:
+            continue
+        a, b = res[win], res[second]
+        keys = [k for k in ("p_slide", "p_fail") if a.get(k) != b.get(k)]
+        if not keys:
+            continue
+        model = name_of(dict(data[n].get("uncertainty") or {})) or n
+        for k in keys:
+            _fact(facts, f"runner_up_{k}[{model}]", data[n], n, "results", second, k)
+        parts.append(f"under `{model}` " + " and ".join(
+            f"{'P(slide)' if k == 'p_slide' else 'P(fail)'} {fmt(b[k], 3)} against the winner's {fmt(a[k], 3)}"
+            for k in keys))
+    return (" In the Monte Carlo it has " + "; ".join(parts) + ".") if parts else ""
+
+
 @dataclass(frozen=True)
 class Summary:
     """The summary's paragraphs (Markdown subset of :mod:`.render`) and its facts."""
@@ -168,7 +190,8 @@ def build_summary(data: Mapping[str, Mapping[str, Any]], build: Mapping[str, Any
             deploy.append(f"The Monte Carlo robustness study does not include `{win}`.")
         second, why = runner_up(board_module, board)
         if second is not None:
-            deploy.append(f"Runner-up: `{second}`" + (f"; {why}." if why else "."))
+            deploy.append(f"Runner-up: `{second}`" + (f"; {why}." if why else ".")
+                          + _runner_up_robustness(facts, data, rob, win, second))
         deploy.append("Rule: " + str(_fact(facts, "rule", board, "controllers", "rule")))
         cg = data.get("codegen")
         if cg is not None:

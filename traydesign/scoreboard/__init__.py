@@ -23,8 +23,8 @@ from .plans import (FastestRequest, MinTimeRequest, MoveRequest, NoPlan, board_r
                     plan_request, solve_candidate_plan, solve_plan)
 from .rules import (RULE, SETTLE_HOLD, SETTLE_POSITION, SETTLE_SPEED, infeasible_scenarios, is_accurate, is_safe,
                     pick_winner, qualifies, settle_time)
-from .scenarios import (KIND_NAMES, KINDS, Scenario, ScenarioKind, calibrated_start, scenario, scenario_kind, scenario_name,
-                        tray_rest_distance)
+from .scenarios import (KIND_NAMES, KINDS, Scenario, ScenarioKind, calibrated_start, scenario, scenario_kind,
+                        scenario_name, tray_rest_distance)
 
 __all__ = ["CALIBRATED_LENGTH_STEP", "CANDIDATES", "FASTEST_ROBUST_OFFSET", "FIELD", "KINDS", "KIND_NAMES", "NAMES",
            "REPLAN_CANDIDATES",
