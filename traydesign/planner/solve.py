@@ -32,7 +32,8 @@
    CPU s, every plan the same; the three certificates on the way down took 50, 26 and 39
    iterations instead of 79, 84 and 124 (the other plans end on a certificate on the way up;
    one size, capped at 150 iterations from the stretched estimate on the way up, capped again on
-   the way down either way).
+   the way down either way).  ``traydesign bench --sections grid`` (one run): 1.28x faster on the
+   3 m plan, 0.88x and 0.96x on the two 1 m plans (as many iterations, one more NLP built).
 
 Every solve gets what is left of the request's CPU budget (``PlanRequest.budget_s``) as IPOPT's
 ``max_cpu_time``; one cut off by it is not established (status :data:`OUT_OF_BUDGET` if the
