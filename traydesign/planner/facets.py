@@ -32,7 +32,7 @@ from ..threads import casadi_single_threaded
 from .model import TrayKind, force_guess, geometry, simulate_model, static_friction_limit, step_fn
 from .problem import FACETS, FORCE_WEIGHT
 from .request import MAX_NODES, PlanRequest
-from .solve import OUT_OF_BUDGET, Attempt, Budget, Outcome, resample, seed_move
+from .solve import OUT_OF_BUDGET, Attempt, Budget, Outcome, resample, seed_move, stretched
 
 GRID_STEP = 3  #: intervals added per retry of a robust grid plan
 GRID_MAX_ITER = 120  #: IPOPT iterations per grid attempt (feasible ones took 17-83; proving infeasibility up to 400)
@@ -300,7 +300,7 @@ def solve(request: PlanRequest, models: list[TraySystem], d: np.ndarray, n_free:
     for extra in range(0, 5 * GRID_STEP, GRID_STEP if len(models) > 1 else 1):
         if N + extra > MAX_NODES:
             break
-        ag = resample(accel, T, N + extra) * (T / ((N + extra) * period)) ** 2
+        ag = stretched(accel, T, N + extra, period)
         res = _run(f"grid {N + extra}", models, tray, distance, d, N + extra, a_max, j_max, v_max, margin, period, ag,
                    (N + extra) * period, min(max_iter, GRID_MAX_ITER), *bud)
         attempts.append(res.attempt)

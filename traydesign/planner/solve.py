@@ -203,6 +203,12 @@ def resample(accel: np.ndarray, T: float, n: int) -> np.ndarray:
     return np.diff(new) / (T / n)
 
 
+def stretched(accel: np.ndarray, T: float, n: int, period: float) -> np.ndarray:
+    """The input of duration ``T`` stretched onto ``n`` intervals of ``period`` s: resampled
+    (:func:`resample`) and scaled by ``(T / (n period))^2``, so it still covers the distance."""
+    return resample(accel, T, n) * (T / (n * period)) ** 2
+
+
 def _solve(what: str, mv: Move, models: list[TraySystem], n: int, period: float | None, accel: np.ndarray,
            T: float, max_iter: int, cap_s: float | None = None, relaxed_rest: bool = False, elastic: bool = False):
     """Build the NLP, seed it with ``accel`` of duration ``T`` (states simulated on every model,
@@ -386,8 +392,8 @@ def _down(mv: Move, models, found, period, max_iter, attempts, notes, certified=
 def _grid(mv: Move, models, N, period, accel, T, max_iter):
     """One grid size: ``N`` intervals of ``period``, seeded with ``accel`` of duration ``T``
     stretched onto it, by working sets; returns the solution and the attempts."""
-    ag = resample(accel, T, N) * (T / (N * period)) ** 2
-    sol, attempts, _ = _working(f"grid {N}", mv, models, N, period, ag, N * period, min(max_iter, GRID_ATTEMPT_ITER))
+    sol, attempts, _ = _working(f"grid {N}", mv, models, N, period, stretched(accel, T, N, period), N * period,
+                                min(max_iter, GRID_ATTEMPT_ITER))
     return sol, attempts
 
 
@@ -395,9 +401,8 @@ def _largest_margin(mv: Move, models, N, period, accel, T, max_iter):
     """The elastic form of grid size ``N`` on the first working set (:func:`along`; fewer models
     than the size's problem, so a relaxation of it: a largest margin below the required one
     certifies the whole problem), seeded like :func:`_grid`; returns its solution and attempt."""
-    work = along(models, mv.d)
-    ag = resample(accel, T, N) * (T / (N * period)) ** 2
-    return _solve(f"grid {N}, largest margin", mv, [models[i] for i in work], N, period, ag, N * period,
+    work = [models[i] for i in along(models, mv.d)]
+    return _solve(f"grid {N}, largest margin", mv, work, N, period, stretched(accel, T, N, period), N * period,
                   min(max_iter, GRID_ATTEMPT_ITER), elastic=True)
 
 
