@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from traydesign.params import preset
-from traydesign.planner import DEFAULT_MARGIN, PlanRequest, Solver, TrayKind, pivot_end, plan
+from traydesign.planner import DEFAULT_MARGIN, Ordering, PlanRequest, Solver, Strategy, TrayKind, pivot_end, plan
 from traydesign.planner import problem as PR
 from traydesign.planner import solve as S
 from traydesign.planner.blocks import BlockNLP
@@ -108,7 +108,8 @@ def test_grid_attempts_are_infeasible_only_on_a_certificate(monkeypatch):
     infeasibility certificate is 'infeasible' (and not tried again)."""
     seen = []
 
-    def fake(what, mv, models, n, period, accel, T, max_iter, cap_s=None, relaxed_rest=False, elastic=False):
+    def fake(what, mv, models, n, period, accel, T, max_iter, cap_s=None, relaxed_rest=False, elastic=False,
+             pushed=False):
         seen.append((what, n))
         status = {"grid 50": S.INFEASIBLE,
                   "grid 51": "Maximum_Iterations_Exceeded"}.get(what, "Solve_Succeeded")
@@ -131,7 +132,8 @@ def test_a_size_not_established_on_the_way_up_is_found_from_the_size_above(monke
     plan is on 51, the note of 51 is gone, 50's certificate ends the walk without a retry."""
     seen = []
 
-    def fake(what, mv, models, n, period, accel, T, max_iter, cap_s=None, relaxed_rest=False, elastic=False):
+    def fake(what, mv, models, n, period, accel, T, max_iter, cap_s=None, relaxed_rest=False, elastic=False,
+             pushed=False):
         seen.append(what)
         retry = seen.count("grid 51") > 1
         status = {"grid 50": S.INFEASIBLE,
@@ -155,7 +157,8 @@ def test_a_first_grid_size_that_works_is_followed_down(monkeypatch):
     short)."""
     seen = []
 
-    def fake(what, mv, models, n, period, accel, T, max_iter, cap_s=None, relaxed_rest=False, elastic=False):
+    def fake(what, mv, models, n, period, accel, T, max_iter, cap_s=None, relaxed_rest=False, elastic=False,
+             pushed=False):
         seen.append(what)
         ok = period is None or n >= 48
         T_sol = 2.0 if period is None else n * period
@@ -181,7 +184,8 @@ def test_an_elastic_solve_not_established_on_the_way_down_is_a_miss(monkeypatch)
     is not solved, and two such sizes in a row end the walk down (GRID_DOWN_MISSES)."""
     seen = []
 
-    def fake(what, mv, models, n, period, accel, T, max_iter, cap_s=None, relaxed_rest=False, elastic=False):
+    def fake(what, mv, models, n, period, accel, T, max_iter, cap_s=None, relaxed_rest=False, elastic=False,
+             pushed=False):
         seen.append(what)
         status = "Maximum_Iterations_Exceeded" if elastic else "Solve_Succeeded"
         T_sol = 2.0 if period is None else n * period
@@ -202,7 +206,8 @@ def test_the_earlier_walk_down_solves_each_size_alone(monkeypatch):
     certified (or not) by IPOPT."""
     seen = []
 
-    def fake(what, mv, models, n, period, accel, T, max_iter, cap_s=None, relaxed_rest=False, elastic=False):
+    def fake(what, mv, models, n, period, accel, T, max_iter, cap_s=None, relaxed_rest=False, elastic=False,
+             pushed=False):
         seen.append((what, elastic))
         ok = period is None or n >= 48
         T_sol = 2.0 if period is None else n * period
@@ -211,12 +216,57 @@ def test_the_earlier_walk_down_solves_each_size_alone(monkeypatch):
 
     monkeypatch.setattr(S, "_solve", fake)
     request = PlanRequest(PAPER, 1.0, TrayKind.HANGING, a_max=1.0, j_max=5.0, v_max=1.0, period=0.04, max_iter=100,
-                          elastic_down=False)
+                          strategy=Strategy(elastic_down=False))
     out = S.solve(request, [PAPER], np.array([1.0, 0.0]), 40)
     assert seen == [("nominal", False), ("grid 50", False), ("grid 49", False), ("grid 48", False), ("grid 47", False)]
     assert out.ok and len(out.accel) == 48 and out.notes == ["47 intervals: infeasible (IPOPT's certificate)"]
-    with pytest.raises(ValueError, match="elastic_down must be True or False"):
-        PlanRequest(PAPER, 1.0, elastic_down=0).validate()
+    with pytest.raises(ValueError, match="strategy.elastic_down must be True or False"):
+        PlanRequest(PAPER, 1.0, strategy=Strategy(elastic_down=0)).validate()
+
+
+def _ipopt_option(monkeypatch, key: str) -> list:
+    """The IPOPT option ``key`` of every transport NLP built from now on, in order."""
+    seen = []
+    real = PR.TransportNLP.__init__
+
+    def spy(self, *args, **kw):
+        seen.append(args[9][key])
+        real(self, *args, **kw)
+
+    monkeypatch.setattr(PR.TransportNLP, "__init__", spy)
+    return seen
+
+
+def test_both_orderings_find_the_same_grid_plan(monkeypatch):
+    """MUMPS's minimum degree ordering (default) and its own choice factorize the same KKT
+    systems: a small grid plan ends on the same size with the same input (to IPOPT's tolerance),
+    and each ordering reaches IPOPT as its pivot order."""
+    orders = _ipopt_option(monkeypatch, "ipopt.mumps_pivot_order")
+    kw = dict(system=PAPER, distance=0.3, tray=TrayKind.HANGING, a_max=1.0, j_max=5.0, period=0.04)
+    amd = plan(PlanRequest(**kw))
+    n_amd = len(orders)
+    auto = plan(PlanRequest(**kw, strategy=Strategy(ordering=Ordering.AUTO)))
+    assert set(orders[:n_amd]) == {0} and set(orders[n_amd:]) == {7}
+    assert amd.accepted and auto.accepted and len(amd.accel) == len(auto.accel)
+    np.testing.assert_allclose(amd.accel, auto.accel, atol=1e-5)
+    with pytest.raises(ValueError, match="strategy.ordering must be an Ordering"):
+        PlanRequest(PAPER, 1.0, strategy=Strategy(ordering="amd")).validate()
+    with pytest.raises(ValueError, match="strategy must be a Strategy"):
+        PlanRequest(PAPER, 1.0, strategy={"ordering": Ordering.AUTO}).validate()
+
+
+def test_the_robust_solve_starts_pushed_inside_its_bounds_to_the_same_optimum(monkeypatch):
+    """Only the robust solve from the nominal optimum gets PUSHED (and only when the strategy asks
+    for it); started near its bounds instead, it reaches the same minimum time."""
+    pushes = _ipopt_option(monkeypatch, "ipopt.bound_push")
+    kw = dict(system=PAPER, distance=0.5, a_max=1.0, n=16, robust_offset=0.02, directions=2, accept=False)
+    pushed = plan(PlanRequest(**kw))
+    near = plan(PlanRequest(**kw, strategy=Strategy(pushed_start=False)))
+    assert [a.what for a in pushed.attempts] == [a.what for a in near.attempts] == ["nominal", "robust"]
+    assert pushes == [S.IPOPT["ipopt.bound_push"], S.PUSHED["ipopt.bound_push"], S.IPOPT["ipopt.bound_push"],
+                      S.IPOPT["ipopt.bound_push"]]
+    assert S.PUSHED["ipopt.bound_push"] > S.IPOPT["ipopt.bound_push"]
+    assert pushed.status == near.status == "optimal" and abs(pushed.T - near.T) < 1e-6
 
 
 def test_seed_move_is_a_rest_to_rest_move_over_the_distance():

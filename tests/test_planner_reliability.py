@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from traydesign.params import preset
-from traydesign.planner import PlanRequest, TrayKind, plan
+from traydesign.planner import PlanRequest, Strategy, TrayKind, plan
 from traydesign.planner import problem as PR
 from traydesign.planner import solve as S
 from traydesign.planner.model import DEFAULT_MARGIN, REST, displaced, offset_models
@@ -22,7 +22,8 @@ X = np.array([1.0, 0.0])
 
 def _fake(statuses: dict, seen: list, T_free: float = 2.0):
     """A stand-in for one IPOPT solve: the status by the attempt's name (default success)."""
-    def fake(what, mv, models, n, period, accel, T, max_iter, cap_s=None, relaxed_rest=False, elastic=False):
+    def fake(what, mv, models, n, period, accel, T, max_iter, cap_s=None, relaxed_rest=False, elastic=False,
+             pushed=False):
         seen.append({"what": what, "models": len(models), "cap_s": cap_s, "relaxed": relaxed_rest, "T": T})
         T_sol = T_free if period is None else n * period
         return ({"T": T_sol, "accel": np.zeros(n), "states": []},
@@ -178,7 +179,8 @@ def test_two_certificates_agree_and_the_elastic_solve_finds_a_grids_largest_marg
     from traydesign import threads
     from traydesign.planner.model import rest_margin
 
-    plans = {q: plan(PlanRequest(PAPER, 0.5, a_max=1.0, j_max=5.0, period=0.04, accept=False, quick_infeasible=q))
+    plans = {q: plan(PlanRequest(PAPER, 0.5, a_max=1.0, j_max=5.0, period=0.04, accept=False,
+                                 strategy=Strategy(quick_infeasible=q)))
              for q in (True, False)}
     quick, plain = plans[True], plans[False]
     assert quick.status == plain.status == "optimal" and len(quick.accel) == len(plain.accel)
@@ -187,7 +189,7 @@ def test_two_certificates_agree_and_the_elastic_solve_finds_a_grids_largest_marg
     for p in plans.values():
         assert p.notes == [f"{n - 1} intervals: infeasible (IPOPT's certificate)"]
         assert p.attempts[-1].what == f"grid {n - 1}, largest margin" and p.attempts[-1].certified_infeasible
-    mv = {q: S.Move(TrayKind.HANGING, 0.5, X, 1.0, 5.0, None, DEFAULT_MARGIN, S.Budget(None), REST, q)
+    mv = {q: S.Move(TrayKind.HANGING, 0.5, X, 1.0, 5.0, None, DEFAULT_MARGIN, S.Budget(None), REST, Strategy(quick_infeasible=q))
           for q in (True, False)}
     own = {q: S._grid(mv[q], [PAPER], n - 1, h, quick.accel, n * h, 300)[1][-1] for q in (True, False)}
     assert all(a.status == S.INFEASIBLE for a in own.values())
@@ -209,7 +211,7 @@ def test_two_certificates_agree_and_the_elastic_solve_finds_a_grids_largest_marg
 
 def test_the_request_refuses_a_non_boolean_heuristic_switch():
     with pytest.raises(ValueError, match="quick_infeasible"):
-        PlanRequest(PAPER, 1.0, quick_infeasible=1).validate()
+        PlanRequest(PAPER, 1.0, strategy=Strategy(quick_infeasible=1)).validate()
 
 
 def test_a_robust_grid_plan_estimates_its_size_on_a_coarser_free_time_problem():
@@ -257,7 +259,8 @@ def test_a_certified_free_time_solve_is_not_a_certified_grid_size(monkeypatch):
     the grid search still tries a 40-interval grid on its way down."""
     seen = []
 
-    def fake(what, mv, models, n, period, accel, T, max_iter, cap_s=None, relaxed_rest=False, elastic=False):
+    def fake(what, mv, models, n, period, accel, T, max_iter, cap_s=None, relaxed_rest=False, elastic=False,
+             pushed=False):
         seen.append(what)
         if period is None:
             status = S.INFEASIBLE if what == "robust, rest relaxed" else "Solve_Succeeded"
@@ -356,11 +359,11 @@ def test_divided_rest_rows_give_the_plan_of_the_models_own_rows_and_of_the_facet
 
     kw = dict(a_max=1.0, robust_offset=0.02, directions=2, n=12, accept=False)
     divided = plan(PlanRequest(PAPER, 0.3, **kw))
-    per_model = plan(PlanRequest(PAPER, 0.3, rest_rows=PR.RestRows.PER_MODEL, **kw))
+    per_model = plan(PlanRequest(PAPER, 0.3, strategy=Strategy(rest_rows=PR.RestRows.PER_MODEL), **kw))
     facets = plan(PlanRequest(PAPER, 0.3, solver=Solver.FACETS, **kw))
     assert divided.status == per_model.status == facets.status == "optimal"
     assert divided.T == pytest.approx(per_model.T, abs=1e-6) and divided.T == pytest.approx(facets.T, abs=1e-6)
 
 def test_the_request_refuses_a_rest_rows_that_is_not_the_enum():
-    with pytest.raises(ValueError, match="rest_rows must be a RestRows"):
-        PlanRequest(PAPER, 0.5, rest_rows="divided").validate()
+    with pytest.raises(ValueError, match="strategy.rest_rows must be a RestRows"):
+        PlanRequest(PAPER, 0.5, strategy=Strategy(rest_rows="divided")).validate()

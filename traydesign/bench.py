@@ -59,7 +59,7 @@ import math
 import os
 import platform
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, Callable
 
 import numpy as np
@@ -697,30 +697,34 @@ GRID_CASES = (
     ("grid_3m", dict(distance=3.0, a_max=1.0, j_max=5.0, v_max=1.0, robust_offset=0.05, directions=2, period=0.04)),
 )
 GRID_GOAL_S = 10.0  #: wall s, the goal for one scoreboard grid plan
+#: the grid section's paths between today's search and the earlier one (today's with one choice of
+#: its :class:`~traydesign.planner.Strategy` undone), and how the text names each one's change
+GRID_CHANGES = {"ipopt_down": "with IPOPT's certificates on the way down", "auto_order": "with MUMPS's own ordering",
+                "near_start": "with the robust solve started near its bounds"}
+GRID_PATHS = ("today", *GRID_CHANGES, "earlier")  #: the paths, run one after the other for each case
 
 
 @section("grid")
 def bench_grid(cfg: BenchConfig) -> dict[str, Any]:
     """The scoreboard's robust grid plans (:data:`GRID_CASES`, replayed and accepted) by today's
     search beside the earlier one, alternating in one run: today's estimates the grid size on a
-    coarse free-time problem (:data:`traydesign.planner.transport.ESTIMATE_NODES_PER_S`) and gives
-    IPOPT its infeasibility heuristic on the grid attempts
-    (:attr:`~traydesign.planner.PlanRequest.quick_infeasible`); the earlier one estimates on
+    coarse free-time problem (:data:`traydesign.planner.transport.ESTIMATE_NODES_PER_S`) and solves
+    with today's :class:`~traydesign.planner.Strategy`; the earlier one estimates on
     :data:`~traydesign.planner.transport.NODES_PER_S` intervals a second
-    (:func:`~traydesign.planner.transport.free_intervals`) and solves every attempt with the plain
-    options, each model's own rest rows (``RestRows.PER_MODEL``) and IPOPT's certificates alone on
-    the way down (``elastic_down=False``; both with today's iteration cap and walk down).  Between
-    them, today's search with IPOPT's certificates alone on the way down (``ipopt_down``: what the
-    elastic solves of the walk down change, on their own).  Wall and CPU s, iterations, the
-    attempts, medians, the worst plan, the CPU ratios earlier / today and ipopt_down / today and
-    whether each found today's plan."""
+    (:func:`~traydesign.planner.transport.free_intervals`) and solves with
+    :meth:`Strategy.earlier() <traydesign.planner.Strategy.earlier>` (both with today's iteration
+    cap and walk down).  Between them, today's search with one choice undone (:data:`GRID_CHANGES`):
+    IPOPT's certificates alone on the way down (``ipopt_down``), MUMPS's own ordering
+    (``auto_order``), the robust free-time solve started as near its bounds as the others
+    (``near_start``).  Wall and CPU s, iterations, the attempts, medians, the worst plan, the CPU
+    ratios of each path over today's and whether each found today's plan."""
     from .params import preset
-    from .planner import PlanRequest, RestRows, Solver, TrayKind, TrayStart
+    from .planner import Ordering, PlanRequest, Solver, Strategy, TrayKind, TrayStart
     from .planner.transport import free_intervals
 
     system = preset(cfg.preset)
     out: dict[str, Any] = {}
-    rows: dict[str, list] = {"today": [], "ipopt_down": [], "earlier": []}
+    rows: dict[str, list] = {key: [] for key in GRID_PATHS}
 
     def same(a, b):
         return a.get("intervals") == b.get("intervals") and a["status"] == b["status"]
@@ -730,21 +734,26 @@ def bench_grid(cfg: BenchConfig) -> dict[str, Any]:
         if "start" in kw:
             kw["start"] = TrayStart(kw["start"])
         n_old = free_intervals(PlanRequest(system, tray=TrayKind.HANGING, **kw), estimate_only=False)
-        today = _timed_plan(system, kw, Solver.BLOCKS, budget_s=None, accept=True)
-        ipopt_down = _timed_plan(system, {**kw, "elastic_down": False}, Solver.BLOCKS, budget_s=None, accept=True)
-        earlier = _timed_plan(system, {**kw, "quick_infeasible": False, "n": n_old, "rest_rows": RestRows.PER_MODEL,
-                                       "elastic_down": False},
-                              Solver.BLOCKS, budget_s=None, accept=True)
-        for key, r in (("today", today), ("ipopt_down", ipopt_down), ("earlier", earlier)):
+        how = Strategy()
+        changes = {"today": {}, "ipopt_down": {"strategy": replace(how, elastic_down=False)},
+                   "auto_order": {"strategy": replace(how, ordering=Ordering.AUTO)},
+                   "near_start": {"strategy": replace(how, pushed_start=False)},
+                   "earlier": {"n": n_old, "strategy": Strategy.earlier()}}
+        runs = {key: _timed_plan(system, {**kw, **changes[key]}, Solver.BLOCKS, budget_s=None, accept=True)
+                for key in GRID_PATHS}
+        today = runs["today"]
+        for key, r in runs.items():
             rows[key].append({**r, "case": name})
-        out[name] = {"today": today, "ipopt_down": ipopt_down, "earlier": earlier,
-                     "ratio_cpu_earlier_over_today": earlier["cpu_s"] / today["cpu_s"],
-                     "ratio_cpu_ipopt_down_over_today": ipopt_down["cpu_s"] / today["cpu_s"],
-                     "same_plan": same(today, earlier), "same_plan_ipopt_down": same(today, ipopt_down)}
+        out[name] = {**runs, "ratio_cpu_earlier_over_today": runs["earlier"]["cpu_s"] / today["cpu_s"],
+                     "same_plan": same(today, runs["earlier"])}
+        for key in GRID_CHANGES:
+            out[name][f"ratio_cpu_{key}_over_today"] = runs[key]["cpu_s"] / today["cpu_s"]
+            out[name][f"same_plan_{key}"] = same(today, runs[key])
     for key, rr in rows.items():
         out[f"grid_{key}_summary"] = _path_summary(rr)
     out["grid_ratio_median_cpu"] = out["grid_earlier_summary"]["cpu_s_median"] / out["grid_today_summary"]["cpu_s_median"]
-    out["grid_ratio_median_cpu_ipopt_down"] = (out["grid_ipopt_down_summary"]["cpu_s_median"]
+    for key in GRID_CHANGES:
+        out[f"grid_ratio_median_cpu_{key}"] = (out[f"grid_{key}_summary"]["cpu_s_median"]
                                                / out["grid_today_summary"]["cpu_s_median"])
     out["grid_goal_wall_s"] = GRID_GOAL_S
     return out
@@ -765,7 +774,7 @@ def bench_fastest(cfg: BenchConfig) -> dict[str, Any]:
     iteration counts of the first :data:`FASTEST_PERTURBED` accepted ones from seeds scaled by
     1 +- 1e-6."""
     from .params import preset
-    from .planner import RestRows, Solver
+    from .planner import RestRows, Solver, Strategy
 
     system = preset(cfg.preset)
     out: dict[str, Any] = {}
@@ -786,7 +795,7 @@ def bench_fastest(cfg: BenchConfig) -> dict[str, Any]:
     out["fastest_ratio_median_wall"] = (out["fastest_facets_summary"]["wall_s_median"]
                                         / out["fastest_blocks_summary"]["wall_s_median"])
     for key, rows in (("fastest_sweep", RestRows.DIVIDED), ("fastest_sweep_per_model", RestRows.PER_MODEL)):
-        sweep = [{"request": kw, **_timed_plan(system, {**kw, "rest_rows": rows}, Solver.BLOCKS,
+        sweep = [{"request": kw, **_timed_plan(system, {**kw, "strategy": Strategy(rest_rows=rows)}, Solver.BLOCKS,
                                                budget_s=FASTEST_SWEEP_BUDGET_S, accept=True)}
                  for kw in sweep_requests(FASTEST_SWEEP)]
         out.update(_sweep_summary(key, sweep))
@@ -1124,13 +1133,15 @@ def format_text(res: dict[str, Any]) -> str:
                          f"{t['outcome']} on {t.get('intervals', 0)}; earlier {e['wall_s']:6.1f} / {e['cpu_s']:5.1f} s, "
                          f"{e['iterations']:4d} it, {e['outcome']} on {e.get('intervals', 0)}; CPU "
                          f"{c['ratio_cpu_earlier_over_today']:.2f}x; same plan: {'yes' if c['same_plan'] else 'NO'}")
-            if "ipopt_down" in c:
-                d = c["ipopt_down"]
-                lines.append(f"  {'':18s} today with IPOPT's certificates on the way down {d['wall_s']:6.1f} / "
+            for key, change in GRID_CHANGES.items():
+                if key not in c:
+                    continue
+                d = c[key]
+                lines.append(f"  {'':18s} today {change} {d['wall_s']:6.1f} / "
                              f"{d['cpu_s']:5.1f} s, {d['iterations']:4d} it, {d['outcome']} on {d.get('intervals', 0)}; "
-                             f"CPU {c['ratio_cpu_ipopt_down_over_today']:.2f}x; same plan: "
-                             f"{'yes' if c['same_plan_ipopt_down'] else 'NO'}")
-        for key in ("today", "ipopt_down", "earlier"):
+                             f"CPU {c[f'ratio_cpu_{key}_over_today']:.2f}x; same plan: "
+                             f"{'yes' if c[f'same_plan_{key}'] else 'NO'}")
+        for key in GRID_PATHS:
             if f"grid_{key}_summary" not in res:
                 continue
             sm = res[f"grid_{key}_summary"]
@@ -1138,8 +1149,8 @@ def format_text(res: dict[str, Any]) -> str:
                          f"worst {sm['worst_case']} {sm['worst_wall_s']:.1f} / {sm['worst_cpu_s']:.1f} s "
                          f"(goal one plan <= {res['grid_goal_wall_s']:g} s)")
         lines.append(f"  median CPU ratio earlier / today: {res['grid_ratio_median_cpu']:.2f}x"
-                     + (f"; ipopt_down / today: {res['grid_ratio_median_cpu_ipopt_down']:.2f}x"
-                        if "grid_ratio_median_cpu_ipopt_down" in res else ""))
+                     + "".join(f"; {key} / today: {res[f'grid_ratio_median_cpu_{key}']:.2f}x" for key in GRID_CHANGES
+                               if f"grid_ratio_median_cpu_{key}" in res))
     if "fastest_sweep" in res:
         lines.append("non-sliding minimum-time plans, block path vs facet path (wall / CPU s, iterations; "
                      f"each request within {FASTEST_BUDGET_S:g} CPU s):")

@@ -42,6 +42,25 @@ class RestRows(StrEnum):
     PER_MODEL = "per-model"
 
 
+class Ordering(StrEnum):
+    """The fill-reducing ordering MUMPS factorizes IPOPT's KKT systems of the block NLP with
+    (IPOPT's ``mumps_pivot_order``): ``amd`` (approximate minimum degree, the default) or ``auto``
+    (MUMPS's own choice, IPOPT's default; the earlier path, kept for side-by-side benchmarks).  The
+    same problem either way; the factorizations differ in cost, and in round-off, so IPOPT's
+    iterates may part after many iterations."""
+
+    AMD = "amd"
+    AUTO = "auto"
+
+
+#: IPOPT's ``mumps_pivot_order`` for each :class:`Ordering`.  Measured side by side (one process
+#: each, one thread): at the same iterations IPOPT's linear algebra took 1.3-1.5x less time with
+#: AMD on the 3 m plans (its timing statistics); on the scoreboard's ten plans 150 CPU s instead of
+#: 206, every plan on the same grid.  IPOPT's path differs in round-off, and with it the iterations
+#: of a certificate: 31 instead of 97 on one 3 m size, 123 instead of 37 on one 1 m size
+MUMPS_PIVOT_ORDER = {Ordering.AMD: 0, Ordering.AUTO: 7}
+
+
 class TrayKind(StrEnum):
     """How the tray is held: hanging on its ropes (a 3D pendulum) or rigidly (the holder supplies
     any wrench).  A ``StrEnum``: ``TrayKind("hanging")`` reads a name (the CLI, plan files) and

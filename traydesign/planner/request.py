@@ -12,7 +12,7 @@ import math
 from dataclasses import dataclass
 
 from ..params import GRAVITY, TraySystem
-from .model import DEFAULT_MARGIN, REST, RestRows, Solver, TrayKind, TrayStart, rest_margin, start_margin, unit
+from .model import DEFAULT_MARGIN, REST, Ordering, RestRows, Solver, TrayKind, TrayStart, rest_margin, start_margin, unit
 
 MAX_DISTANCE = 20.0  #: m, longest accepted move (the problem grows with it)
 MAX_NODES = 400  #: largest number of intervals
@@ -27,6 +27,60 @@ MAX_ACROSS_SPEED = 0.005
 #: the longest shooting interval of a hanging-tray plan, as a fraction of the swing period
 #: (RK4 on half of it, a swing phase of 0.63 rad a step, and friction checked at both ends)
 INTERVAL_PER_SWING = 0.2
+
+
+@dataclass(frozen=True)
+class Strategy:
+    """How the block path solves a request (:mod:`traydesign.planner.solve`): today's choices by
+    default; each field's other value is the earlier path, kept so that ``traydesign bench`` can
+    run the two side by side.  Every choice solves the same problem.
+
+    Attributes
+    ----------
+    quick_infeasible : bool
+        Grid attempts with IPOPT's heuristic for problems expected to be infeasible
+        (``expect_infeasible_problem``, :data:`traydesign.planner.solve.GRID_QUICK`): it enters
+        the restoration phase as soon as the constraint violation stalls, so a grid size that is
+        infeasible gets its certificate in fewer iterations (default; ``False``: IPOPT's plain
+        options on every attempt).
+    rest_rows : RestRows
+        How the block NLP writes the exact rest rows of the models displaced along the move:
+        divided differences (default) or each model's own.
+    elastic_down : bool
+        On the grid search's way down, each size's elastic form first (its largest margin: a
+        margin below the required one certifies the size too short; default), or only the size's
+        own problem, certified by IPOPT's infeasibility detection (``False``).
+    ordering : Ordering
+        The ordering MUMPS factorizes IPOPT's KKT systems with: approximate minimum degree
+        (default) or MUMPS's own choice.
+    pushed_start : bool
+        The robust free-time solve from the nominal optimum starts from a point pushed
+        :data:`~traydesign.planner.solve.PUSHED` from its bounds (default), or as close to them
+        as every other solve (``False``).
+    """
+
+    quick_infeasible: bool = True
+    rest_rows: RestRows = RestRows.DIVIDED
+    elastic_down: bool = True
+    ordering: Ordering = Ordering.AMD
+    pushed_start: bool = True
+
+    @classmethod
+    def earlier(cls) -> Strategy:
+        """Every choice the earlier path made."""
+        return cls(quick_infeasible=False, rest_rows=RestRows.PER_MODEL, elastic_down=False, ordering=Ordering.AUTO,
+                   pushed_start=False)
+
+    def validate(self) -> None:
+        """``ValueError`` with one line naming the field if a choice is not of its type."""
+        for name in ("quick_infeasible", "elastic_down", "pushed_start"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"strategy.{name} must be True or False, got {getattr(self, name)!r}")
+        for name, kind in (("rest_rows", RestRows), ("ordering", Ordering)):
+            if not isinstance(getattr(self, name), kind):
+                article = "an" if kind.__name__[0] in "AEIOU" else "a"
+                raise ValueError(f"strategy.{name} must be {article} {kind.__name__} "
+                                 f"({', '.join(k.value for k in kind)}), got {getattr(self, name)!r}")
 
 
 @dataclass(frozen=True)
@@ -69,19 +123,8 @@ class PlanRequest:
         CPU seconds (this process) all the request's solves may take together; a solve cut off
         by it leaves the plan not established (``solver_failed``), never infeasible.  ``None``:
         unbounded.
-    quick_infeasible : bool
-        Grid attempts of the block path with IPOPT's heuristic for problems expected to be infeasible
-        (``expect_infeasible_problem``, :data:`traydesign.planner.solve.GRID_QUICK`): it enters
-        the restoration phase as soon as the constraint violation stalls, so a grid size that is
-        infeasible gets its certificate in fewer iterations (default; ``False``: IPOPT's plain
-        options on every attempt, the earlier path).
-    rest_rows : RestRows
-        How the block NLP writes the exact rest rows of the models displaced along the move:
-        divided differences (default) or each model's own (the earlier path).
-    elastic_down : bool
-        On the grid search's way down, each size's elastic form first (its largest margin: a
-        margin below the required one certifies the size too short; default), or only the size's
-        own problem, certified by IPOPT's infeasibility detection (``False``, the earlier path).
+    strategy : Strategy
+        How the block path solves it (today's choices by default).
     start : TrayStart
         The tray's state when the move starts, relative to its hanging rest (a measured swing;
         default the rest), the pivot at rest.  Its swing must lie in the plane of the move
@@ -107,21 +150,16 @@ class PlanRequest:
     seed_scale: float = 1.0
     budget_s: float | None = None
     start: TrayStart = REST
-    quick_infeasible: bool = True
-    rest_rows: RestRows = RestRows.DIVIDED
-    elastic_down: bool = True
+    strategy: Strategy = Strategy()
 
     def validate(self) -> None:
         """``ValueError`` with one line naming the field if the request is malformed or asks for
         more than the limits allow (before any solve)."""
         if not isinstance(self.tray, TrayKind):
             raise ValueError(f"tray must be a TrayKind ({', '.join(k.value for k in TrayKind)}), got {self.tray!r}")
-        for name in ("quick_infeasible", "elastic_down"):
-            if not isinstance(getattr(self, name), bool):
-                raise ValueError(f"{name} must be True or False, got {getattr(self, name)!r}")
-        if not isinstance(self.rest_rows, RestRows):
-            raise ValueError(f"rest_rows must be a RestRows ({', '.join(k.value for k in RestRows)}), "
-                             f"got {self.rest_rows!r}")
+        if not isinstance(self.strategy, Strategy):
+            raise ValueError(f"strategy must be a Strategy, got {self.strategy!r}")
+        self.strategy.validate()
         if not isinstance(self.solver, Solver):
             raise ValueError(f"solver must be a Solver ({', '.join(s.value for s in Solver)}), got {self.solver!r}")
         for name, val, hi in (("distance", self.distance, MAX_DISTANCE), ("a_max", self.a_max, MAX_ACCEL)):

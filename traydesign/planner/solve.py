@@ -3,7 +3,8 @@
 1. Seed: a ZV-shaped trapezoid at the acceleration the static friction limit suggests (no
    solve; the facet path, Solver.FACETS, solves a spherical-pendulum minimum-time problem for it, 2-6 s).
 2. The nominal free-time problem (with the jerk and speed bounds).
-3. Robust: the free-time problem for every model, from the nominal optimum, by working sets:
+3. Robust: the free-time problem for every model, from the nominal optimum (pushed inside its
+   bounds, :data:`PUSHED`), by working sets:
    the models displaced along the move first, every other model checked at that optimum and
    added only if it misses a row (:func:`_working`; 8 directions at 3 m: 3 of 9 models solved,
    18 s instead of 540 s).  Each such solve at most :data:`ROBUST_FIRST_CPU_S` of CPU (from the
@@ -19,8 +20,8 @@
    found input (a size not established from the stretched estimate again, now from a feasible
    neighbour) until one is certified infeasible, :data:`GRID_DOWN_MISSES` in a row are not
    established, or :data:`GRID_DOWN` sizes were tried.  Grid attempts carry
-   :data:`GRID_QUICK` (``PlanRequest.quick_infeasible``; not the elastic solves, which are
-   feasible problems).  On the way down (``PlanRequest.elastic_down``) each size is first
+   :data:`GRID_QUICK` (``Strategy.quick_infeasible``; not the elastic solves, which are
+   feasible problems).  On the way down (``Strategy.elastic_down``) each size is first
    solved in its elastic form on the first working set (:func:`_largest_margin`: the largest
    margin that grid keeps, a relaxation of the size's problem): a converged largest margin below
    the required one certifies the size infeasible (:data:`MARGIN_BELOW`; IPOPT's certificate of
@@ -49,9 +50,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..params import TraySystem
-from .model import RestRows, TrayKind, TrayStart, force_guess, simulate_model, static_friction_limit
+from .model import MUMPS_PIVOT_ORDER, TrayKind, TrayStart, force_guess, simulate_model, static_friction_limit
 from .problem import ELASTIC_FLOOR, REST_TOL, TransportNLP, banded, pyramid_margins, rest_residual, simulate_states
-from .request import MAX_NODES, PlanRequest
+from .request import MAX_NODES, PlanRequest, Strategy
 
 #: IPOPT options of the block NLP: adaptive barrier (the robust 4-direction problem: 60
 #: iterations, 107 with the monotone default), tight tolerances, the initial point kept close to
@@ -59,7 +60,7 @@ from .request import MAX_NODES, PlanRequest
 IPOPT = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-8,
          "ipopt.constr_viol_tol": 1e-8, "ipopt.mu_init": 1e-3, "ipopt.mu_strategy": "adaptive",
          "ipopt.bound_push": 1e-6, "ipopt.bound_frac": 1e-6, "ipopt.acceptable_iter": 3}
-#: IPOPT options added on the grid attempts (:attr:`PlanRequest.quick_infeasible`): most of them
+#: IPOPT options added on the grid attempts (:attr:`Strategy.quick_infeasible`): most of them
 #: are infeasible (the search starts below the answer and proves the size below it) and IPOPT's
 #: heuristic reaches the certificate sooner.  Measured on the ten scoreboard plans (one thread,
 #: the same session, with a 400-iteration cap and no retry from a neighbour): CPU 455 s -> 389 s;
@@ -67,6 +68,16 @@ IPOPT = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.
 #: every plan the same duration but one (a 105-interval attempt that converged in 262 iterations
 #: without it stopped at the cap with it; the retry of :func:`_down` now finds that size)
 GRID_QUICK = {"ipopt.expect_infeasible_problem": "yes"}
+#: IPOPT options of the robust free-time solve from the nominal optimum
+#: (:attr:`Strategy.pushed_start`): its initial point pushed 1e-2 from its bounds instead of 1e-6.
+#: From the point near its bounds IPOPT crawled for tens of iterations, its steps cut to 1e-4-1e-2 by
+#: the fraction to the boundary.  Measured side by side (one process each, one thread): on the
+#: scoreboard's ten plans these solves took 431 iterations instead of 712 and the plans 137 CPU s
+#: instead of 150, every plan on the same grid; on the bench's 20-request sweep 20 / 20 accepted
+#: either way, 152 CPU s instead of 163, T the same to 2.4e-6 s; 30 iterations instead of 59 (5 cm,
+#: 4 directions), 39 instead of 107 (8 directions, 3 m).  The other solves keep 1e-6: pushed too,
+#: the grid certificates took longer (the ten plans 169 CPU s)
+PUSHED = {"ipopt.bound_push": 1e-2, "ipopt.bound_frac": 1e-2}
 GRID_TRIES = 6  #: grid sizes tried from the first estimate up
 GRID_DOWN = 12  #: at most this many intervals below a first grid size that worked are tried
 GRID_DOWN_MISSES = 2  #: consecutive sizes not established that end the walk down
@@ -166,9 +177,7 @@ class Move:
     margin: float
     budget: Budget
     start: TrayStart
-    quick_infeasible: bool = True
-    rest_rows: RestRows = RestRows.DIVIDED
-    elastic_down: bool = True
+    strategy: Strategy = Strategy()
 
 
 def seed_move(system: TraySystem, tray: TrayKind, distance: float, a_max: float, v_max: float | None, n: int,
@@ -210,21 +219,25 @@ def stretched(accel: np.ndarray, T: float, n: int, period: float) -> np.ndarray:
 
 
 def _solve(what: str, mv: Move, models: list[TraySystem], n: int, period: float | None, accel: np.ndarray,
-           T: float, max_iter: int, cap_s: float | None = None, relaxed_rest: bool = False, elastic: bool = False):
+           T: float, max_iter: int, cap_s: float | None = None, relaxed_rest: bool = False, elastic: bool = False,
+           pushed: bool = False):
     """Build the NLP, seed it with ``accel`` of duration ``T`` (states simulated on every model,
     forces from the contact SOCP) and solve it within the budget (at most ``cap_s`` CPU s; with
     :data:`GRID_QUICK` on a grid, ``period`` given, if the request asks for it); returns the
     solution dict and the attempt.  ``elastic``: the grid problem's elastic form (the largest
     margin, see :mod:`~traydesign.planner.problem`), whose attempt says :data:`MARGIN_BELOW` if
-    that margin stays below the required one."""
+    that margin stays below the required one.  ``pushed``: the initial point pushed
+    :data:`PUSHED` from its bounds."""
     if mv.budget.left(cap_s) <= 0:
         return {"T": T, "accel": np.asarray(accel, float), "states": []}, Attempt(what, n, T, OUT_OF_BUDGET, 0, 0.0, 0.0)
     t0, c0 = time.perf_counter(), time.process_time()
-    quick = period is not None and mv.quick_infeasible and not elastic
-    prob = TransportNLP(models, mv.tray, mv.distance, mv.d, n, mv.a_max, mv.j_max, mv.v_max, period,
-                        {**IPOPT, **(GRID_QUICK if quick else {}),
-                         "ipopt.max_iter": max_iter, **mv.budget.options(cap_s)}, relaxed_rest=relaxed_rest,
-                        start=mv.start, rest_rows=mv.rest_rows, elastic=elastic)
+    how = mv.strategy
+    quick = period is not None and how.quick_infeasible and not elastic
+    opts = {**IPOPT, **(GRID_QUICK if quick else {}), **(PUSHED if pushed and how.pushed_start else {}),
+            "ipopt.mumps_pivot_order": MUMPS_PIVOT_ORDER[how.ordering], "ipopt.max_iter": max_iter,
+            **mv.budget.options(cap_s)}
+    prob = TransportNLP(models, mv.tray, mv.distance, mv.d, n, mv.a_max, mv.j_max, mv.v_max, period, opts,
+                        relaxed_rest=relaxed_rest, start=mv.start, rest_rows=how.rest_rows, elastic=elastic)
     h = T / n
     d3 = np.array([mv.d[0], mv.d[1], 0.0])
     v = np.concatenate([[0.0], np.cumsum(accel) * h])
@@ -265,7 +278,8 @@ def satisfied(m: TraySystem, nominal: TraySystem, mv: Move, accel: np.ndarray, h
     return bool(np.all(rest_residual(m, zs[-1], mv.d) <= tol))
 
 
-def _working(what: str, mv: Move, models, n, period, accel, T, max_iter, cap_s=None, relaxed_rest=False):
+def _working(what: str, mv: Move, models, n, period, accel, T, max_iter, cap_s=None, relaxed_rest=False,
+             pushed=False):
     """One problem on ``models`` solved by working sets: the nominal model and those displaced
     along the move first (:func:`along`); every other model is checked at that optimum
     (:func:`satisfied`), those that fail are added and the problem is solved again from there.
@@ -276,7 +290,8 @@ def _working(what: str, mv: Move, models, n, period, accel, T, max_iter, cap_s=N
     attempts, work = [], along(models, mv.d)
     while True:
         label = what if len(work) == len(models) else f"{what} on {len(work)} of {len(models)} models"
-        sol, att = _solve(label, mv, [models[i] for i in work], n, period, accel, T, max_iter, cap_s, relaxed_rest)
+        sol, att = _solve(label, mv, [models[i] for i in work], n, period, accel, T, max_iter, cap_s, relaxed_rest,
+                          pushed=pushed)
         attempts.append(att)
         rest = [i for i in range(len(models)) if i not in work]
         if not att.ok or not rest:
@@ -296,7 +311,7 @@ def _robust(mv: Move, models, n, nominal, seed, max_iter, relaxed_rest):
     tag = ", rest relaxed" if relaxed_rest else ""
     cap = min(ROBUST_FIRST_CPU_S, 0.5 * mv.budget.left())
     sol, attempts, checked = _working("robust" + tag, mv, models, n, None, *nominal, min(max_iter, ROBUST_FIRST_ITER),
-                                      cap, relaxed_rest)
+                                      cap, relaxed_rest, pushed=True)
     if not attempts[-1].ok:
         sol, more, checked = _working(f"robust from the seed{tag}", mv, models, n, None, *seed, max_iter, None,
                                       relaxed_rest)
@@ -311,7 +326,7 @@ def solve(request: PlanRequest, models: list[TraySystem], d: np.ndarray, n_free:
     ``request.seed_scale`` multiplies the seed input (1; a perturbation for reliability checks)."""
     r = request
     mv = Move(r.tray, r.distance, d, r.a_max, r.j_max, r.v_max, r.margin, Budget(r.budget_s), r.start,
-              r.quick_infeasible, r.rest_rows, r.elastic_down)
+              r.strategy)
     period, max_iter = r.period, r.max_iter
     accel0, T0 = seed_move(models[0], r.tray, r.distance, r.a_max, r.v_max, n_free, d, r.margin)
     accel0 = accel0 * r.seed_scale
@@ -368,16 +383,12 @@ def _down(mv: Move, models, found, period, max_iter, attempts, notes, certified=
     N = start - 1
     while N >= 1 and N not in certified and start - N <= GRID_DOWN and misses < GRID_DOWN_MISSES:
         notes[:] = [note for note in notes if not note.startswith(_grid_label(N))]
-        if mv.elastic_down:
-            seed, att = _largest_margin(mv, models, N, period, found["accel"], len(found["accel"]) * period, max_iter)
-            attempts.append(att)
-            accel, T = seed["accel"], N * period
+        if mv.strategy.elastic_down:
+            down, atts = _size(mv, models, N, period, found["accel"], len(found["accel"]) * period, max_iter)
         else:  # the earlier path: the size's own problem only
-            att, accel, T = None, found["accel"], len(found["accel"]) * period
-        if att is None or att.ok:  # the grid keeps the required margin: the size's own problem
-            down, atts = _grid(mv, models, N, period, accel, T, max_iter)
-            attempts += atts
-            att = atts[-1]
+            down, atts = _grid(mv, models, N, period, found["accel"], len(found["accel"]) * period, max_iter)
+        attempts += atts
+        att = atts[-1]
         if att.ok:
             found, misses = down, 0
         else:
@@ -395,6 +406,17 @@ def _grid(mv: Move, models, N, period, accel, T, max_iter):
     sol, attempts, _ = _working(f"grid {N}", mv, models, N, period, stretched(accel, T, N, period), N * period,
                                 min(max_iter, GRID_ATTEMPT_ITER))
     return sol, attempts
+
+
+def _size(mv: Move, models, N, period, accel, T, max_iter):
+    """Grid size ``N`` by its elastic form first (:func:`_largest_margin`), then, if that keeps
+    the required margin, its own problem from the elastic optimum (:func:`_grid`); returns the
+    last solution and the attempts."""
+    seed, att = _largest_margin(mv, models, N, period, accel, T, max_iter)
+    if not att.ok:
+        return seed, [att]
+    sol, atts = _grid(mv, models, N, period, seed["accel"], N * period, max_iter)
+    return sol, [att, *atts]
 
 
 def _largest_margin(mv: Move, models, N, period, accel, T, max_iter):
