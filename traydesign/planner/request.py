@@ -12,7 +12,8 @@ import math
 from dataclasses import dataclass
 
 from ..params import GRAVITY, TraySystem
-from .model import DEFAULT_MARGIN, REST, Ordering, RestRows, Solver, TrayKind, TrayStart, rest_margin, start_margin, unit
+from .model import (DEFAULT_MARGIN, REST, Ordering, RestRows, Solver, TrayKind, TrayStart, rest_margin, start_margin,
+                    unit)
 
 MAX_DISTANCE = 20.0  #: m, longest accepted move (the problem grows with it)
 MAX_NODES = 400  #: largest number of intervals
