@@ -306,8 +306,9 @@ def _working(what: str, mv: Move, models, n, period, accel, T, max_iter, cap_s=N
 def _robust(mv: Move, models, n, nominal, seed, max_iter, relaxed_rest):
     """The robust free-time problem on ``models`` from the ``nominal`` optimum ``(accel, T)`` by
     working sets (:func:`_working`, each solve at most :data:`ROBUST_FIRST_ITER` iterations and
-    :data:`ROBUST_FIRST_CPU_S` or half the budget left), else from the ``seed``, by working sets
-    too.  Returns the last solution, the attempts and notes."""
+    :data:`ROBUST_FIRST_CPU_S` or half the budget left, and started :data:`PUSHED` inside its
+    bounds if the strategy says so), else from the ``seed``, by working sets too.  Returns the last
+    solution, the attempts and notes."""
     tag = ", rest relaxed" if relaxed_rest else ""
     cap = min(ROBUST_FIRST_CPU_S, 0.5 * mv.budget.left())
     sol, attempts, checked = _working("robust" + tag, mv, models, n, None, *nominal, min(max_iter, ROBUST_FIRST_ITER),
