@@ -384,10 +384,8 @@ def _down(mv: Move, models, found, period, max_iter, attempts, notes, certified=
     N = start - 1
     while N >= 1 and N not in certified and start - N <= GRID_DOWN and misses < GRID_DOWN_MISSES:
         notes[:] = [note for note in notes if not note.startswith(_grid_label(N))]
-        if mv.strategy.elastic_down:
-            down, atts = _size(mv, models, N, period, found["accel"], len(found["accel"]) * period, max_iter)
-        else:  # the earlier path: the size's own problem only
-            down, atts = _grid(mv, models, N, period, found["accel"], len(found["accel"]) * period, max_iter)
+        size = _size if mv.strategy.elastic_down else _grid  # the earlier path: the size's own problem only
+        down, atts = size(mv, models, N, period, found["accel"], len(found["accel"]) * period, max_iter)
         attempts += atts
         att = atts[-1]
         if att.ok:
