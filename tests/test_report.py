@@ -340,9 +340,26 @@ def test_failing_study_leaves_previous_report_intact(built, monkeypatch):
     assert not [p for p in out.parent.iterdir() if p.name.startswith(f".{out.name}.")]
 
 
+def _figures_unrendered(monkeypatch) -> None:
+    """Every figure still drawn, but saved as a one-pixel PNG and an empty SVG: for the tests of
+    where a build fails, which read no figure (the rendering is most of a cached rebuild's time)."""
+    import matplotlib.pyplot as plt
+
+    def placeholder(fig, stem, title, caption):
+        plt.close(fig)
+        return F.RenderedFigure(stem, title, caption, PIXEL_PNG, b"<svg xmlns='http://www.w3.org/2000/svg'/>")
+
+    monkeypatch.setattr(F, "render", placeholder)
+
+
+#: a valid 1 x 1 PNG
+PIXEL_PNG = base64.b64decode("iVBORw0KGgoAAAANSUhEUgAAAAEAAAABCAYAAAAfFcSJAAAADUlEQVR4nGNgYGD4DwABBAEAwS2OUAAAAABJRU5ErkJggg==")
+
+
 def test_failure_while_writing_leaves_previous_report_intact(built, monkeypatch):
     out, _ = built
     before = _snapshot(out)
+    _figures_unrendered(monkeypatch)
 
     def boom(blocks):
         raise RuntimeError("disk full")
@@ -368,6 +385,7 @@ def test_the_cache_survives_the_swap_and_a_swap_that_fails(built, monkeypatch):
     cached = _cached_files(out / ".cache")  # a normal swap carries it over: test_second_build_runs_no_simulation
     assert cached
     before = _snapshot(out)
+    _figures_unrendered(monkeypatch)
 
     def refuse(new, target):
         assert _cached_files(new / ".cache") == cached  # carried over before the swap

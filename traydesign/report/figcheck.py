@@ -109,7 +109,7 @@ def _covers(leg: Legend, axes: Iterable, renderer) -> list[str]:
 
 def legend_overlaps(fig) -> list[str]:
     """One message per legend that covers plotted data (after drawing ``fig``)."""
-    fig.canvas.draw()
+    fig.draw_without_rendering()
     renderer = fig.canvas.get_renderer()
     return [f"legend over the data of {', '.join(repr(a) for a in axes)}"
             for leg, ax_list in _legends(fig) for axes in [_covers(leg, ax_list, renderer)] if axes]
@@ -118,7 +118,7 @@ def legend_overlaps(fig) -> list[str]:
 def place_legends(fig) -> None:
     """Move every axes legend that covers data to the first position in its axes where it covers
     none, else just outside the axes on the right (figure legends are laid out by their figure)."""
-    fig.canvas.draw()
+    fig.draw_without_rendering()
     renderer = fig.canvas.get_renderer()
     for ax in fig.axes:
         leg = ax.get_legend()
@@ -126,13 +126,13 @@ def place_legends(fig) -> None:
             continue
         for loc in _LOCS:
             leg.set_loc(loc)
-            fig.canvas.draw()
+            fig.draw_without_rendering()
             if not _covers(leg, [ax], renderer):
                 break
         else:
             leg.set_bbox_to_anchor((1.01, 1.0), transform=ax.transAxes)
             leg.set_loc("upper left")
-            fig.canvas.draw()
+            fig.draw_without_rendering()
 
 
 def png_width(png: bytes) -> int:
