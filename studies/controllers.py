@@ -34,9 +34,10 @@ from traydesign.params import preset
 from traydesign.parallel import pmap
 from traydesign.planner.bounds import equivalent_length, min_time_transport
 from traydesign.scoreboard import (CANDIDATES, KIND_NAMES, REPLAN_CANDIDATES, RULE, SETTLE_SPEED, Candidate,
-                                   NoPlan, Scenario, Task, board_requests, build, hardware_estimator,
+                                   NoPlan, PlanStore, Scenario, Task, board_requests, build, hardware_estimator,
                                    infeasible_scenarios, is_accurate, is_safe, loop_mpc_options, pick_winner,
-                                   plan_from, scenario, scenario_kind, settle_time, solve_plan, wrap_loop)
+                                   plan_from, scenario, scenario_kind, settle_time, solve_plan, stored_and_missing,
+                                   wrap_loop)
 from traydesign.models import so3_exp, tray_tilt_rad
 from traydesign.sim import simulate
 from traydesign.study import StudyOutput
@@ -184,7 +185,10 @@ def transport_metrics(res, task: Task, timed, info: dict) -> dict:
             "t_arrival": info["t_arrival"]}
 
 
-def run(config: dict, jobs: int | None = None, progress: bool | None = None) -> StudyOutput:
+def run(config: dict, jobs: int | None = None, progress: bool | None = None,
+        plans: PlanStore | None = None) -> StudyOutput:
+    """The scoreboard of ``config``; ``plans``: where solved plans are kept and found (a plan
+    another study or run already solved is not solved again; the numbers are the same either way)."""
     lim = config["limits"]
     cands = [Candidate.parse(c) for c in config["candidates"]]
     scenarios = [_scenario(config, k, d) for d in config["distances"] for k in config["kinds"]]
@@ -194,14 +198,18 @@ def run(config: dict, jobs: int | None = None, progress: bool | None = None) -> 
     btasks = [(k, tuple(sc.system.combined_body.c), lim, config["ocp_n"]) for k, sc in keys.items()]
     # plans solved once per (distance, belief) and handed to the runs that need them; bounds and
     # plans in one map, the slowest kind first, so that neither waits for the other's stragglers
-    requests = board_requests(cands, [(sc.task, sc.model) for sc in scenarios])
-    prep = [("plan", r) for r in requests] + [("bound", a) for a in btasks]
+    # (those the store holds are not solved again)
+    stored, missing = stored_and_missing(board_requests(cands, [(sc.task, sc.model) for sc in scenarios]), plans)
+    prep = [("plan", r) for r in missing] + [("bound", a) for a in btasks]
     done = iter(pmap(_prep_task, prep, jobs=jobs, desc="plans and bounds", progress=progress))
-    plans = {r: next(done) for r in requests}
+    fresh = {r: next(done) for r in missing}
+    if plans is not None:
+        plans.put_all(fresh)
+    solved = {**stored, **fresh}
     bres = {k: next(done) for k in keys}
     bounds = {sc.name: bres[_bound_key(sc)]["T"] for sc in scenarios}
 
-    runs = [(c, sc, config, plan_from(plans, c, sc.task, sc.model)) for c in cands for sc in scenarios]
+    runs = [(c, sc, config, plan_from(solved, c, sc.task, sc.model)) for c in cands for sc in scenarios]
     outs = pmap(_run_task, runs, jobs=jobs, desc="controllers", progress=progress)
     results: dict[str, dict[str, dict]] = {c.name: {} for c in cands}
     series: dict[str, np.ndarray] = {}

@@ -15,7 +15,7 @@ estimator the scoreboard's rule chooses for the largest tray noise the model dec
 linear MPC's near-rest schedule for that noise) and judged
 by its pass rule (:func:`traydesign.scoreboard.qualifies`: settled, ``s_min >= 0``, final error
 < 1 cm).  A planned candidate's move is solved before the samples run, from rest, each distinct
-plan once (:func:`solve_plans`), and handed to the samples that play it: the nominal belief's plan
+plan once (:func:`sample_plans`), and handed to the samples that play it: the nominal belief's plan
 to every sample, a calibrated candidate's (``fastest-cal+mpc``) one per centimetre of the rope
 length its calibration measured on the sampled tray.  The controllers are designed for the
 nominal preset: none of the sampled values is known to them (the declared model's noise band is:
@@ -60,8 +60,9 @@ from traydesign import uncertainty as unc
 from traydesign.controllers.shaping import GridMove, MotionLimits
 from traydesign.parallel import current_executor, pmap
 from traydesign.scoreboard import (CANDIDATES, Candidate, ControllerModel, FastestRequest, Loop, MoveKind, MoveRequest,
-                                   NoPlan, Task, board_requests, build, calibrated_start, loop_mpc_options, plan_from,
-                                   plan_request, qualifies, solve_plan, tray_rest_distance, wrap_loop)
+                                   NoPlan, PlanStore, Task, board_requests, build, calibrated_start, loop_mpc_options,
+                                   plan_from, plan_request, qualifies, solve_plan, solve_plans, tray_rest_distance,
+                                   wrap_loop)
 from traydesign.sim import simulate
 from traydesign.study import StudyOutput
 
@@ -167,16 +168,18 @@ def situation(cfg: dict, values: dict) -> Situation:
     return Situation(sit, rotvec, belief)
 
 
-def solve_plans(cfg: dict, candidates: list[str], beliefs: list[ControllerModel], jobs: int | None = None,
-                progress: bool | None = None) -> Plans:
+def sample_plans(cfg: dict, candidates: list[str], beliefs: list[ControllerModel], jobs: int | None = None,
+                 progress: bool | None = None, store: PlanStore | None = None) -> Plans:
     """The plans the planned ``candidates`` play under the samples' ``beliefs``
-    (:attr:`Situation.belief`): solved now, each distinct one once
-    (:func:`traydesign.scoreboard.solve_plan`), for the task of ``cfg``.  The nominal belief's
-    plans are the same for every sample; a calibrated candidate's depend on the rope length its
-    calibration measured (one per :data:`~traydesign.scoreboard.CALIBRATED_LENGTH_STEP`)."""
+    (:attr:`Situation.belief`), for the task of ``cfg``: each distinct one once, from ``store``
+    if it holds it, else solved now (:func:`traydesign.scoreboard.solve_plan`, on the pool) and
+    kept there.  The nominal belief's plans are the same for every sample; a calibrated
+    candidate's depend on the rope length its calibration measured (one per
+    :data:`~traydesign.scoreboard.CALIBRATED_LENGTH_STEP`)."""
     task = task_of(cfg, cfg["distance"])
     requests = board_requests([Candidate.parse(c) for c in candidates], [(task, b) for b in beliefs])
-    return dict(zip(requests, pmap(solve_plan, requests, jobs=jobs, desc="robustness plans", progress=progress)))
+    return solve_plans(requests, lambda missing: pmap(solve_plan, missing, jobs=jobs, desc="robustness plans",
+                                                      progress=progress), store)
 
 
 def plan_row(request: MoveRequest, plan: GridMove | NoPlan, runs: int) -> dict:
@@ -193,7 +196,7 @@ def plan_row(request: MoveRequest, plan: GridMove | NoPlan, runs: int) -> dict:
 
 
 def run_candidate(cfg: dict, cand: str, sseed: int, values: dict, plans: Plans) -> dict:
-    """One candidate in one sampled situation, playing its plan of ``plans`` (:func:`solve_plans`)
+    """One candidate in one sampled situation, playing its plan of ``plans`` (:func:`sample_plans`)
     if it is planned: the scoreboard's transport metrics plus ``passes`` (the pass rule),
     ``slid`` (``s_min < 0`` or no successful contact solve) and ``unsettled``.  A planned
     candidate whose plan the planner did not accept has nothing to run: it fails the sample
@@ -264,7 +267,7 @@ def rerun(cfg: dict, index: int, candidates: list[str] | None = None) -> dict:
         if c not in cfg["candidates"]:
             raise ValueError(f"candidate: {c!r} is not in this study (choose from {', '.join(cfg['candidates'])})")
     sseed, values = sample(cfg, index)
-    plans = solve_plans(cfg, cands, [situation(cfg, values).belief])
+    plans = sample_plans(cfg, cands, [situation(cfg, values).belief])
     return {"index": index, "seed": sseed, "params": values,
             "results": {c: run_candidate(cfg, c, sseed, values, plans) for c in cands}}
 
@@ -366,13 +369,16 @@ def _strongest(sens: dict[str, float | None]) -> str | None:
     return max(ranked, key=lambda p: (abs(sens[p]), p)) if ranked else None
 
 
-def run(config: dict, jobs: int | None = None, progress: bool | None = None) -> StudyOutput:
+def run(config: dict, jobs: int | None = None, progress: bool | None = None,
+        plans: PlanStore | None = None) -> StudyOutput:
+    """The study of ``config``; ``plans``: where solved plans are kept and found (a plan another
+    study or run already solved is not solved again; the numbers are the same either way)."""
     model = unc.parse(config["uncertainty"])
     seeds, values = zip(*(sample(config, i) for i in range(config["samples"])))
     beliefs = [situation(config, v).belief for v in values]
     # each distinct plan once, here; each sample gets them as an argument
-    plans = solve_plans(config, config["candidates"], beliefs, jobs=jobs, progress=progress)
-    tasks = [(config, i, s, v, plans) for i, (s, v) in enumerate(zip(seeds, values))]
+    solved = sample_plans(config, config["candidates"], beliefs, jobs=jobs, progress=progress, store=plans)
+    tasks = [(config, i, s, v, solved) for i, (s, v) in enumerate(zip(seeds, values))]
 
     def describe(t):
         return f"sample {t[1]}, seed {t[2]}, params {format_params(t[3])}"
@@ -394,7 +400,7 @@ def run(config: dict, jobs: int | None = None, progress: bool | None = None) -> 
                "p_slide_at_rest": k_rest / len(outs), "p_slide_at_rest_ci95": list(wilson_interval(k_rest, len(outs))),
                "rest_margin_median_N": float(np.median(series["rest_margin"])),
                "uncertainty": model.as_dict(), "candidates": list(config["candidates"]), "results": results,
-               "plans": [plan_row(r, p, uses[r]) for r, p in plans.items()],
+               "plans": [plan_row(r, p, uses[r]) for r, p in solved.items()],
                "sensitivity": sensitivity, "sensitivity_fail": sensitivity_fail,
                "sensitivity_method": "spearman rank correlation of s_min (sensitivity) and of the failure "
                                      "indicator (sensitivity_fail) with each parameter",

@@ -126,6 +126,21 @@ def test_quick_build_writes_every_file(built):
     assert res.warnings == []
 
 
+def test_the_studies_share_their_plans_through_the_cache(built, monkeypatch):
+    """The scoreboard keeps its plans in the report's cache; a Monte Carlo run of a planned
+    candidate finds its plan there (the same request) and solves none."""
+    from traydesign.studies import robustness as R
+
+    out, _ = built
+    store = StudyCache(out / ".cache").plans
+    assert store.here.is_dir() and len(list(store.here.glob("*.json"))) == 2  # the quick board's two plans
+    cfg = R.config(quick=True, samples=1, candidates=["mintime+mpc"])
+    monkeypatch.setattr(R, "solve_plan", lambda request: pytest.fail(f"solved {request} again"))
+    plans = R.sample_plans(cfg, cfg["candidates"], [R.situation(cfg, R.sample(cfg, 0)[1]).belief], jobs=1,
+                           progress=False, store=store)
+    assert len(plans) == 1 and all(np.isfinite(p.accel).all() for p in plans.values())
+
+
 def test_html_is_self_contained_with_figures_and_claims(built):
     out, res = built
     p = Collect()

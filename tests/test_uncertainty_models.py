@@ -225,19 +225,31 @@ def test_summary_gives_the_winners_numbers_under_each_model(both):
 # --------------------------------------------------------------------------- the bench
 def test_bench_times_the_study_under_each_model(monkeypatch):
     """The studies section times the robustness study once per built-in model, with that model and
-    the stated sample count, and prints one line per model (the studies themselves stubbed out)."""
+    the stated sample count, the studies sharing one plan store as the report's do, then the last
+    model again on a store of its own, and prints one line per run (the studies themselves stubbed
+    out: each "solves" its plans by writing files into the store)."""
     from traydesign import bench
 
-    seen = []
+    seen, solves = [], iter([4, 10, 0, 14])
 
-    def fake_time(name, config=None):
-        seen.append((name, config))
+    def fake_time(name, config=None, plans=None):
+        seen.append((name, config, plans))
+        for i in range(next(solves)):
+            plans.here.mkdir(parents=True, exist_ok=True)
+            (plans.here / f"{len(seen)}-{i}.json").write_text("{}")
         return 10.0 + len(seen), 20.0
 
     monkeypatch.setattr(bench, "_time_study", fake_time)
     res = dict(bench.bench_studies_section(bench.BenchConfig()))
-    assert [n for n, _ in seen] == ["controllers"] + ["robustness"] * len(unc.MODELS)
-    for (_, cfg), model, wall in zip(seen[1:], unc.MODELS, (12.0, 13.0)):
+    assert [n for n, _, _ in seen] == ["controllers"] + ["robustness"] * (len(unc.MODELS) + 1)
+    stores = [p for _, _, p in seen]
+    assert stores[0] is stores[1] is stores[2] and stores[3] is not stores[0] and stores[3].code == stores[0].code
+    assert not stores[0].folder.exists() and not stores[3].folder.exists()  # temporary
+    assert res["controllers_plans_solved"] == 4 and res["robustness_own_plans_solved"] == 14
+    assert [res[f"robustness_{m.replace('-', '_')}_plans_solved"] for m in unc.MODELS] == [10, 0]
+    assert seen[3][1] == seen[2][1] and res["robustness_own_plans_model"] == list(unc.MODELS)[-1]
+    assert res["robustness_own_plans_ratio_wall_over_shared"] == pytest.approx(14.0 / 13.0)
+    for (_, cfg, _), model, wall in zip(seen[1:], unc.MODELS, (12.0, 13.0)):
         assert cfg["uncertainty"] == unc.builtin(model).as_dict()
         assert cfg["samples"] == bench.ROBUSTNESS_BENCH_SAMPLES and cfg["candidates"] == list(R.DEFAULT_CANDIDATES)
         pre = f"robustness_{model.replace('-', '_')}_"

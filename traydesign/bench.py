@@ -373,46 +373,73 @@ def bench_mpc_section(cfg: BenchConfig, passes: int = 3) -> dict[str, Any]:
 ROBUSTNESS_BENCH_SAMPLES = 100
 
 
-def _time_study(name: str, config: dict | None = None) -> tuple[float, float]:
-    """Wall and CPU time (s, this process and its workers) of one study run into a fresh folder."""
+def _time_study(name: str, config: dict | None = None, plans=None) -> tuple[float, float]:
+    """Wall and CPU time (s, this process and its workers) of one study run into a fresh folder
+    (``plans``: the :class:`~traydesign.scoreboard.PlanStore` it keeps and finds plans in)."""
     import tempfile
 
     from . import study
 
     cpu0 = os.times()
     with tempfile.TemporaryDirectory(prefix="traydesign-bench-study-") as tmp:
-        _, wall = study.run_study(name, tmp, progress=False, config=config)
+        _, wall = study.run_study(name, tmp, progress=False, config=config, plans=plans)
     cpu1 = os.times()
     return wall, sum(getattr(cpu1, k) - getattr(cpu0, k) for k in ("user", "system", "children_user",
                                                                    "children_system"))
 
 
+def _stored(store) -> int:
+    """How many plans ``store`` holds for its code."""
+    return len(list(store.here.glob("*.json"))) if store.here.is_dir() else 0
+
+
 @section("studies")
 def bench_studies_section(cfg: BenchConfig) -> dict[str, Any]:
-    """``traydesign study controllers`` (the full scoreboard, all cores, a fresh output folder):
-    its wall and CPU time (s) and the closed-loop simulation steps it ran; and the robustness
-    study under each built-in uncertainty model (:data:`traydesign.uncertainty.MODELS`) with
-    :data:`ROBUSTNESS_BENCH_SAMPLES` samples of its default candidates: wall and CPU time and the
-    wall time per 100 samples per candidate (``robustness_<model>_*``, ``-`` as ``_``).  The
-    studies' summaries themselves hold no wall times."""
-    from . import study, uncertainty
+    """The studies as ``traydesign report`` runs them, one after the other on all cores into fresh
+    folders, sharing one fresh plan store (:class:`~traydesign.scoreboard.PlanStore`, as the
+    report's cache does): ``traydesign study controllers`` (the full scoreboard): its wall and CPU
+    time (s) and the closed-loop simulation steps it ran; then the robustness study under each
+    built-in uncertainty model (:data:`traydesign.uncertainty.MODELS`) with
+    :data:`ROBUSTNESS_BENCH_SAMPLES` samples of its default candidates: wall and CPU time, the
+    wall time per 100 samples per candidate and the plans it solved (the others it found in the
+    store) (``robustness_<model>_*``, ``-`` as ``_``).  Beside them, the last model's study again
+    with a store of its own (every plan solved, as without sharing): its times and the ratio of
+    its wall time over the shared run's (``robustness_own_plans_*``).  The studies' summaries
+    themselves hold no wall times."""
+    import tempfile
+    from pathlib import Path
 
+    from . import study, uncertainty
+    from .report.cache import plan_code_hash
+    from .scoreboard import PlanStore
+
+    code = plan_code_hash()
     conf = study.get("controllers").config()
     steps = sum(int(round(conf["duration"][f"{d:g}"] / conf["dt"])) for d in conf["distances"]) * len(
         conf["kinds"]) * len(conf["candidates"])
-    wall, cpu = _time_study("controllers")
-    out = {"controllers_study_s": wall, "controllers_study_cpu_s": cpu, "controllers_closed_loop_steps": steps,
-           "controllers_runs": len(conf["kinds"]) * len(conf["distances"]) * len(conf["candidates"]),
-           "controllers_study_jobs": os.cpu_count()}
     rob = study.get("robustness")
-    out["robustness_models"] = list(uncertainty.MODELS)
-    for model in uncertainty.MODELS:
-        rcfg = rob.config(samples=ROBUSTNESS_BENCH_SAMPLES, uncertainty=model)
-        wall, cpu = _time_study("robustness", rcfg)
-        pre = f"robustness_{model.replace('-', '_')}_"
-        out |= {pre + "study_s": wall, pre + "study_cpu_s": cpu, pre + "samples": rcfg["samples"],
-                pre + "candidates": len(rcfg["candidates"]),
-                pre + "s_per_100_samples_per_candidate": wall * 100 / rcfg["samples"] / len(rcfg["candidates"])}
+    out: dict[str, Any] = {"robustness_models": list(uncertainty.MODELS)}
+    with tempfile.TemporaryDirectory(prefix="traydesign-bench-plans-") as tmp:
+        store = PlanStore(Path(tmp), code)
+        wall, cpu = _time_study("controllers", plans=store)
+        out |= {"controllers_study_s": wall, "controllers_study_cpu_s": cpu, "controllers_closed_loop_steps": steps,
+                "controllers_runs": len(conf["kinds"]) * len(conf["distances"]) * len(conf["candidates"]),
+                "controllers_study_jobs": os.cpu_count(), "controllers_plans_solved": _stored(store)}
+        for model in uncertainty.MODELS:
+            rcfg = rob.config(samples=ROBUSTNESS_BENCH_SAMPLES, uncertainty=model)
+            before = _stored(store)
+            wall, cpu = _time_study("robustness", rcfg, plans=store)
+            pre = f"robustness_{model.replace('-', '_')}_"
+            out |= {pre + "study_s": wall, pre + "study_cpu_s": cpu, pre + "samples": rcfg["samples"],
+                    pre + "candidates": len(rcfg["candidates"]), pre + "plans_solved": _stored(store) - before,
+                    pre + "s_per_100_samples_per_candidate": wall * 100 / rcfg["samples"] / len(rcfg["candidates"])}
+    with tempfile.TemporaryDirectory(prefix="traydesign-bench-plans-") as tmp:
+        own = PlanStore(Path(tmp), code)
+        wall, cpu = _time_study("robustness", rcfg, plans=own)
+        solved = _stored(own)
+    out |= {"robustness_own_plans_model": model, "robustness_own_plans_study_s": wall,
+            "robustness_own_plans_study_cpu_s": cpu, "robustness_own_plans_solved": solved,
+            "robustness_own_plans_ratio_wall_over_shared": wall / out[pre + "study_s"]}
     return out
 
 
@@ -1117,12 +1144,19 @@ def format_text(res: dict[str, Any]) -> str:
                      f"{res['mpc_python_speedup']:.1f}x")
     if "controllers_study_s" in res:
         lines.append(f"study controllers: {res['controllers_study_s']:.1f} s wall, {res['controllers_study_cpu_s']:.1f} s "
-                     f"CPU, {res['controllers_closed_loop_steps']} closed-loop steps in {res['controllers_runs']} runs")
+                     f"CPU, {res['controllers_closed_loop_steps']} closed-loop steps in {res['controllers_runs']} runs, "
+                     f"{res['controllers_plans_solved']} plans solved")
     for model in res.get("robustness_models", ()):
         pre = f"robustness_{model.replace('-', '_')}_"
         lines.append(f"study robustness under {model}: {res[pre + 'samples']} samples x {res[pre + 'candidates']} "
                      f"candidates in {res[pre + 'study_s']:.1f} s wall, {res[pre + 'study_cpu_s']:.1f} s CPU: "
-                     f"{res[pre + 's_per_100_samples_per_candidate']:.1f} s per 100 samples per candidate")
+                     f"{res[pre + 's_per_100_samples_per_candidate']:.1f} s per 100 samples per candidate; "
+                     f"{res[pre + 'plans_solved']} plans solved, the others found in the shared store")
+    if "robustness_own_plans_study_s" in res:
+        lines.append(f"study robustness under {res['robustness_own_plans_model']} again with a store of its own: "
+                     f"{res['robustness_own_plans_solved']} plans solved, {res['robustness_own_plans_study_s']:.1f} s "
+                     f"wall, {res['robustness_own_plans_study_cpu_s']:.1f} s CPU: "
+                     f"{res['robustness_own_plans_ratio_wall_over_shared']:.2f}x the shared run's wall time")
     if "grid_ratio_median_cpu" in res:
         lines.append("robust grid plans, today's search vs the earlier one (wall / CPU s, iterations; accepted "
                      "after the replay):")

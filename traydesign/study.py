@@ -30,18 +30,22 @@ from __future__ import annotations
 
 import importlib
 import importlib.util
+import inspect
 import pkgutil
 import time
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import ModuleType
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from .conventions import Conventions
 from .io import atomic_savez, atomic_write_json
+
+if TYPE_CHECKING:
+    from .scoreboard import PlanStore
 
 
 @dataclass
@@ -117,18 +121,27 @@ def configure(mod: ModuleType, quick: bool = False, conventions: "str | Conventi
     return {**cfg, "conventions": conv.name}
 
 
+def solves_plans(mod: ModuleType) -> bool:
+    """Whether the study ``mod`` solves planned moves and keeps them in a plan store (its ``run``
+    takes ``plans``: a :class:`~traydesign.scoreboard.PlanStore`)."""
+    return "plans" in inspect.signature(mod.run).parameters
+
+
 def run_study(name: str, out_dir: str | Path | None = None, jobs: int | None = None, quick: bool = False,
               progress: bool | None = None, config: dict | None = None,
-              conventions: "str | Conventions | None" = None) -> tuple[StudyOutput, float]:
+              conventions: "str | Conventions | None" = None,
+              plans: "PlanStore | None" = None) -> tuple[StudyOutput, float]:
     """Run one study; write ``summary.json`` and ``series.npz`` under ``out_dir`` if given.
 
     ``config`` replaces the study's own (then ``quick`` and ``conventions`` are ignored).
-    Returns the output and the wall time (s).
+    ``plans``: a :class:`~traydesign.scoreboard.PlanStore` for the studies that solve plans (those
+    whose ``run`` takes ``plans``; the others ignore it).  Returns the output and the wall time (s).
     """
     mod = get(name)
     cfg = configure(mod, quick, conventions) if config is None else config
+    kw = {"plans": plans} if plans is not None and solves_plans(mod) else {}
     t0 = time.perf_counter()
-    out = mod.run(cfg, jobs=jobs, progress=progress)
+    out = mod.run(cfg, jobs=jobs, progress=progress, **kw)
     wall = time.perf_counter() - t0
     if "conventions" in cfg:  # which sampling produced these numbers
         out.summary["conventions"] = Conventions.parse(cfg["conventions"]).name

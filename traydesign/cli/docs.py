@@ -40,7 +40,7 @@ the [README](../README.md) and the other [docs](README.md).
   traceback or the status is shown).
 - **Input files** (configurations, scenes, plans, uncertainty models, COCO annotations) are checked when
   read, with the same one-line errors naming the file and the key.
-- **Output paths** (`--out`, `--save`, `--cache-dir`) are checked before any work starts: an empty path, a
+- **Output paths** (`--out`, `--save`, `--cache-dir`, `--plans`) are checked before any work starts: an empty path, a
   file where a folder is wanted (or the reverse), a path under a file or a folder that cannot be written is
   refused and nothing is touched.
 - **Empty values** (`--config ''`) are errors, never "absent" or "the current folder".

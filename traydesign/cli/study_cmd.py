@@ -29,6 +29,11 @@ def register(sub) -> None:
     p.add_argument("--conventions", default=None, metavar="NAME",
                    help="paper studies only: exact (default) or paper-code, how the inputs are sampled "
                         "(see 'traydesign simulate --help'); recorded in config.json and the summary")
+    p.add_argument("--plans", type=path_arg("plans"), default=None, metavar="DIR",
+                   help="keep the plans the controllers and robustness studies solve in DIR and reuse those it "
+                        "holds (a plan is reused only for the same request on the same traydesign code and solver "
+                        "versions, and the plans of all but the three codes used last are removed; the numbers "
+                        "are the same either way; 'traydesign report' keeps its own in its cache)")
     add_executor_args(p)
     g = p.add_argument_group("robustness study options")
     g.add_argument("--samples", type=count_arg("samples", limits.SAMPLES), default=None, metavar="N",
@@ -96,6 +101,8 @@ def run(args) -> int:
         todo = [study.get(args.name).NAME]
     for n in todo:  # every output folder is checked before the first study runs
         check_out_dir("out", _out_dir(args, n, args.name == "all"))
+    if args.plans is not None:
+        check_out_dir("plans", args.plans)
     progress = False if args.no_progress else None
     opts = _study_options(args)
     configs = {}
@@ -105,6 +112,8 @@ def run(args) -> int:
         if bad:
             flag = bad[0].replace("_", "-")
             raise ValueError(f"{flag}: study {n!r} has no --{flag} option")
+        if args.plans is not None and not study.solves_plans(mod):
+            raise ValueError(f"plans: study {n!r} solves no plans (the controllers and robustness studies do)")
         configs[n] = study.configure(mod, args.quick, args.conventions)
         if opts:  # only studies without a conventions setting take options
             configs[n] = mod.config(args.quick, **opts)
@@ -122,10 +131,17 @@ def run(args) -> int:
 def _run_all(args, todo, configs, progress) -> int:
     from .. import study
 
+    plans = None
+    if args.plans is not None:
+        from ..report.cache import plan_code_hash
+        from ..scoreboard import PlanStore
+
+        plans = PlanStore(Path(args.plans), plan_code_hash())
+        plans.prune()  # the plans of earlier code, but the two used last
     results, total = {}, 0.0
     for n in todo:
         out_dir = _out_dir(args, n, args.name == "all")
-        out, wall = study.run_study(n, out_dir, jobs=args.jobs, progress=progress, config=configs[n])
+        out, wall = study.run_study(n, out_dir, jobs=args.jobs, progress=progress, config=configs[n], plans=plans)
         total += wall
         results[n] = out.summary
         if not args.json:

@@ -75,6 +75,7 @@ def build_report(out: str | Path = "reports", quick: bool = False, force: bool =
     order = list(PAPER_STUDIES) + [SCOREBOARD] + sorted(n for n in available
                                                        if n not in PAPER_STUDIES and n != SCOREBOARD)
     log(f"traydesign report -> {out}{' (quick grids)' if quick else ''}")
+    cache.plans.prune()  # the plans of earlier code, but the two used last
     runs = obtain_all(order, available, cache, quick, force, jobs, progress, log)
     # the paper studies again under the authors' script's sampling
     paper_code = comparison.obtain_paper_code(available, runs, cache, quick, force, jobs, progress, log)

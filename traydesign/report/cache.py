@@ -7,10 +7,12 @@ nothing changed reuses every result, and editing a study or the simulator invali
 Layout (one folder per result, written atomically by renaming a finished temporary folder)::
 
     <cache>/<study-name>/<key[:16]>/summary.json  series.npz  config.json  meta.json
+    <cache>/.plans/<code[:16]>/<request[:32]>.json    (the solved plans the studies share)
 """
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import os
@@ -21,16 +23,21 @@ import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from types import ModuleType
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ..io import atomic_write_json, jsonable
 
+if TYPE_CHECKING:
+    from ..scoreboard import PlanStore
+
 #: subpackages of traydesign whose code cannot change a study's numbers
 _NOT_RESULT_CODE = ("report", "cli", "codegen")
 #: modules of traydesign that no study imports: the benchmarks and the package's entry point
 _NOT_RESULT_FILES = ("bench.py", "__main__.py")
+#: the folder of the cache that holds the solved plans (:attr:`StudyCache.plans`)
+PLANS_DIRNAME = ".plans"
 #: how many results to keep per study (e.g. a quick and a full one, plus a spare)
 KEEP_PER_STUDY = 3
 
@@ -45,20 +52,47 @@ def code_hash(module: ModuleType) -> str:
     The study's own source, the shared helpers of the ``studies`` package (files starting with
     ``_``) and every module of ``traydesign`` except the report, CLI, code generation and benchmarks.
     """
-    import traydesign
-
     files: list[Path] = []
     mod_file = getattr(module, "__file__", None)
     if mod_file:
         mod_path = Path(mod_file)
         files.append(mod_path)
         files += sorted(p for p in mod_path.parent.glob("_*.py"))
+    return _files_hash(files + _result_files())
+
+
+def result_code_hash() -> str:
+    """Hash of the modules of ``traydesign`` whose code can change a result (every one but the
+    report, CLI, code generation and benchmarks): what a solved plan depends on."""
+    return _files_hash(_result_files())
+
+
+def plan_code_hash() -> str:
+    """Hash of what a solved plan depends on: the result code (:func:`result_code_hash`), the
+    package's version and the versions of the solvers behind the planners (CasADi with its IPOPT,
+    NumPy, SciPy, Clarabel)."""
+    from importlib import metadata
+
+    versions = []
+    for pkg in ("casadi", "numpy", "scipy", "clarabel"):
+        try:
+            versions.append(f"{pkg} {metadata.version(pkg)}")
+        except metadata.PackageNotFoundError:
+            versions.append(f"{pkg} absent")
+    from .. import __version__
+
+    return _sha("\0".join([result_code_hash(), f"traydesign {__version__}", *versions]).encode())
+
+
+def _result_files() -> list[Path]:
+    import traydesign
+
     root = Path(traydesign.__file__).parent
-    for p in sorted(root.rglob("*.py")):
-        rel = p.relative_to(root)
-        if rel.parts[0] in _NOT_RESULT_CODE or str(rel) in _NOT_RESULT_FILES:
-            continue
-        files.append(p)
+    return [p for p in sorted(root.rglob("*.py"))
+            if p.relative_to(root).parts[0] not in _NOT_RESULT_CODE and str(p.relative_to(root)) not in _NOT_RESULT_FILES]
+
+
+def _files_hash(files: list[Path]) -> str:
     h = hashlib.sha256()
     for p in files:
         h.update(p.name.encode())
@@ -93,10 +127,20 @@ class CachedResult:
 
 
 class StudyCache:
-    """Results of studies under ``root`` (created on first write)."""
+    """Results of studies under ``root`` (created on first write), and the plans they solved
+    (:attr:`plans`)."""
 
     def __init__(self, root: str | Path):
         self.root = Path(root)
+
+    @functools.cached_property
+    def plans(self) -> PlanStore:
+        """The solved plans the studies share, under ``root/.plans`` (:class:`PlanStore`, keyed by
+        :func:`plan_code_hash` as it is now), so a plan the scoreboard and both Monte Carlo runs need is
+        solved once."""
+        from ..scoreboard import PlanStore
+
+        return PlanStore(self.root / PLANS_DIRNAME, plan_code_hash())
 
     def entry(self, name: str, key: str) -> Path:
         return self.root / name / key[:16]

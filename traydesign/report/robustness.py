@@ -123,16 +123,16 @@ def task_times(results: Sequence[CachedResult]):
 
 @F.styled
 def s_min_vs_parameter(results: Sequence[CachedResult]):
-    """``s_min`` of every sample against each candidate's most influential parameter: one row per
-    run, one column per candidate."""
+    """``s_min`` of every sample against each candidate's most influential parameter: one column
+    per run, one row per candidate (so the panels keep their size in the report's column)."""
     cands = _all_cands(results)
-    fig, axes = plt.subplots(len(results), len(cands), figsize=(3.2 * len(cands) + 0.8, 3.4 * len(results)),
+    fig, axes = plt.subplots(len(cands), len(results), figsize=(3.6 * len(results) + 0.8, 2.9 * len(cands)),
                              squeeze=False)
-    for row, r in zip(axes, results):
+    for col, r in zip(axes.T, results):
         s, series = r.summary, r.series
         names = [str(x) for x in series["param_names"]]
         P = np.asarray(series["params"], float)
-        for ax, c in zip(row, cands):
+        for ax, c in zip(col, cands):
             par = s["results"][c].get("most_influential") if c in s["results"] else None
             if par is None:
                 ax.text(0.5, 0.5, "no varying parameter", ha="center", transform=ax.transAxes)
@@ -144,7 +144,8 @@ def s_min_vs_parameter(results: Sequence[CachedResult]):
             F.zero(ax)
             ax.set_xlabel(param_label(par))
             ax.set_title(f"{c}, {model_name(s)}: ρ = {rho:+.2f}", fontsize=9.5)
-        row[0].set_ylabel("s_min (N)")
+    for ax in axes[:, 0]:
+        ax.set_ylabel("s_min (N)")
     fig.suptitle("Friction margin against the most influential uncertain parameter (Spearman ρ)")
     fig.tight_layout()
     return fig
@@ -266,7 +267,7 @@ def section(doc: Doc, results: Sequence[CachedResult]) -> None:
     doc.figure(lambda: s_min_vs_parameter(results), "robustness_sensitivity",
                "s_min against the most influential parameter",
                "Each dot is one sample; the parameter is the one whose rank correlation with s_min is largest "
-               "in magnitude for that candidate under that model (one row per model).")
+               "in magnitude for that candidate under that model (one column per model, one row per candidate).")
     rows = []
     for c in _all_cands(results):
         for r in results:

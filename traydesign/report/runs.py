@@ -46,7 +46,8 @@ def obtain(name: str, mod: ModuleType, cache: StudyCache, quick: bool, force: bo
            progress: bool | None, log: Callable[[str], None],
            conventions: str | None = None, variant: str | None = None) -> tuple[CachedResult, bool]:
     """The study's result from the cache, or run it (via :func:`traydesign.study.run_study`) and
-    store it.  Returns ``(result, cached)``.  ``conventions`` (a paper study's sampling, see
+    store it (a study that solves plans keeps them in the cache's :attr:`~.cache.StudyCache.plans`,
+    and finds there those another study solved).  Returns ``(result, cached)``.  ``conventions`` (a paper study's sampling, see
     :mod:`traydesign.conventions`) changes the config and so the key; results other than exact are
     kept in their own cache folder ``NAME.CONVENTIONS``, pruned separately.  ``variant``: one of the
     study's ``REPORT_RUNS`` (name -> options of its ``config``), kept as ``NAME.VARIANT`` the same way."""
@@ -65,7 +66,8 @@ def obtain(name: str, mod: ModuleType, cache: StudyCache, quick: bool, force: bo
     log(f"  {slot:20s} running{' (quick grids)' if quick else ''} ...")
 
     def compute(folder: Path) -> float:
-        _, wall = study_mod.run_study(name, folder, jobs=jobs, quick=quick, progress=progress, config=cfg)
+        _, wall = study_mod.run_study(name, folder, jobs=jobs, quick=quick, progress=progress, config=cfg,
+                                      plans=cache.plans)
         return wall
 
     res = cache.store(slot, key, compute, {"study": name, "version": __version__, "quick": quick,

@@ -5,18 +5,30 @@ A ``mintime`` or ``fastest`` candidate plays a move a planner solves before the 
 candidate needs for a task and a belief -- a :class:`MinTimeRequest` or a :class:`FastestRequest`,
 frozen and hashable, so that a board solves each distinct plan once (:func:`board_requests`) --
 and :func:`solve_plan` solves it (in any process: requests and plans pickle, so a study solves
-them in parallel and hands each run the plan it needs).  Nothing is kept between calls.
+them in parallel and hands each run the plan it needs).  Nothing is kept between calls, unless
+the caller hands a :class:`PlanStore`: a folder of solved plans, one file per request, that the
+studies of one report (or of one user's repeated runs) share, so that a plan two studies need is
+solved once.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping
+import contextlib
+import dataclasses
+import enum
+import hashlib
+import json
+import os
+import warnings
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
 from ..controllers.base import Controller
 from ..controllers.shaping import GridMove, MotionLimits
+from ..io import atomic_write_json, read_regular
 from ..params import TraySystem
 from ..planner.model import REST, TrayStart
 from .candidates import FASTEST_ROBUST_OFFSET, Candidate, ControllerModel, MoveKind, Task, build
@@ -150,3 +162,156 @@ def build_solving_plan(candidate: Candidate, task: Task, model: ControllerModel,
     (:func:`solve_candidate_plan`; seconds for a minimum-time move, minutes for a robust one):
     for a single run.  A board solves its plans once instead (:func:`board_requests`)."""
     return build(candidate, task, model, mpc_options, plan=solve_candidate_plan(candidate, task, model))
+
+
+# --------------------------------------------------------------------------- a folder of solved plans
+#: bytes one stored plan may take: a grid plan of the planner's longest (400 intervals) is ~10 kB
+STORED_PLAN_MAX_BYTES = 1_000_000
+#: what a stored plan file says it is (a file without it is not one of the store's)
+STORED_PLAN_FORMAT = "traydesign solved plan 1"
+
+
+def request_key(request: MoveRequest) -> str:
+    """SHA-256 (hex) of the values of ``request``: a canonical JSON of its fields (nested
+    dataclasses by type and fields, enums by value, arrays by shape and values, floats exactly
+    as hex), so two equal requests share one key wherever they were built."""
+    blob = json.dumps(_canonical(request), sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(blob.encode()).hexdigest()
+
+
+def _canonical(obj):
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return {"type": type(obj).__qualname__,
+                "fields": {f.name: _canonical(getattr(obj, f.name)) for f in dataclasses.fields(obj)}}
+    if isinstance(obj, enum.Enum):
+        return _canonical(obj.value)
+    if isinstance(obj, np.ndarray):
+        return {"shape": list(obj.shape), "values": [_canonical(v) for v in obj.ravel().tolist()]}
+    if isinstance(obj, (list, tuple)):
+        return [_canonical(v) for v in obj]
+    if isinstance(obj, (bool, str, type(None))):
+        return obj
+    if isinstance(obj, (int, np.integer)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        return float(obj).hex()
+    raise TypeError(f"plan request: cannot key a {type(obj).__name__}")
+
+
+@dataclass(frozen=True)
+class PlanStore:
+    """Solved plans kept in ``folder``: one JSON file per request (:func:`request_key`) under
+    ``folder/<code[:16]>/``, where ``code`` is a hash of what the solve depends on (the report's
+    :func:`~traydesign.report.cache.plan_code_hash`: the source, the package's version and the
+    solver's), so a plan is reused only by the same request on the same code.  A plan is written once it is solved (atomically, beside
+    nothing but the store's own files); a file that is missing, unreadable or not a stored plan
+    is a miss, solved again and rewritten.  Plans solve deterministically, so a stored plan is
+    the plan a new solve would give."""
+
+    folder: Path
+    code: str
+
+    def __post_init__(self):
+        if not isinstance(self.code, str) or not _is_code_folder(self.code[:16]):
+            raise ValueError("plans: the code hash must be at least 16 hex digits")
+        object.__setattr__(self, "folder", Path(self.folder))
+
+    @property
+    def here(self) -> Path:
+        """The folder of this code's plans."""
+        return self.folder / self.code[:16]
+
+    def path(self, request: MoveRequest) -> Path:
+        return self.here / f"{request_key(request)[:32]}.json"
+
+    def get(self, request: MoveRequest) -> GridMove | NoPlan | None:
+        """The stored plan of ``request``, or ``None`` (not stored, or not readable as one)."""
+        key = request_key(request)  # a request it cannot key is an error, before anything is solved
+        try:
+            doc = json.loads(read_regular("plans", self.path(request), STORED_PLAN_MAX_BYTES))
+            if doc.get("format") != STORED_PLAN_FORMAT or doc.get("key") != key:
+                return None
+            plan = NoPlan(str(doc["no_plan"])) if "no_plan" in doc else _grid_move(doc)
+        except (ValueError, TypeError, KeyError, AttributeError, OverflowError, RecursionError):
+            return None
+        with contextlib.suppress(OSError):
+            os.utime(self.here)  # used: survives pruning
+        return plan
+
+    def put(self, request: MoveRequest, plan: GridMove | NoPlan) -> bool:
+        """Keep ``plan``, solved for ``request``; ``False`` (and a warning naming the file) if the
+        store cannot: what is there is not a regular file (never replaced), or the folder refuses
+        the write.  The caller has its plan either way."""
+        doc = {"format": STORED_PLAN_FORMAT, "key": request_key(request)}
+        if isinstance(plan, NoPlan):
+            doc["no_plan"] = plan.reason
+        else:
+            reach = getattr(plan, "robust_offset_m", None)
+            doc |= {"accel": [float(a).hex() for a in plan.accel], "step": float(plan.step).hex(),
+                    "robust_offset_m": None if reach is None else float(reach).hex(),
+                    "duration_s": plan.duration}
+        try:
+            atomic_write_json(self.path(request), doc)
+        except (ValueError, OSError) as exc:
+            warnings.warn(f"plans: {exc}; this plan is not kept", stacklevel=2)
+            return False
+        return True
+
+    def put_all(self, plans: Mapping[MoveRequest, GridMove | NoPlan]) -> None:
+        """Keep every plan of ``plans`` (request -> plan)."""
+        for request, plan in plans.items():
+            self.put(request, plan)
+
+    def prune(self, keep: int = 3) -> None:
+        """Keep the plans of this code and of the ``keep - 1`` other codes used most recently (a
+        folder's time is that of its last plan read or written); remove the other code folders."""
+        import shutil
+
+        if not self.folder.is_dir():
+            return
+        used = {}
+        for d in self.folder.iterdir():
+            with contextlib.suppress(OSError):  # (a folder another build removes meanwhile)
+                if d != self.here and d.is_dir() and not d.is_symlink() and _is_code_folder(d.name):
+                    used[d] = d.stat().st_mtime
+        for d in sorted(used, key=used.get, reverse=True)[max(keep - 1, 0):]:
+            shutil.rmtree(d, ignore_errors=True)
+
+
+def _grid_move(doc: dict) -> GridMove:
+    """The plan of a stored plan's ``doc`` (floats as hex: exact)."""
+    move = GridMove(np.array([float.fromhex(v) for v in doc["accel"]]), float.fromhex(doc["step"]))
+    if doc.get("robust_offset_m") is not None:
+        move.robust_offset_m = float.fromhex(doc["robust_offset_m"])
+    return move
+
+
+def _is_code_folder(name: str) -> bool:
+    return len(name) == 16 and all(c in "0123456789abcdef" for c in name)
+
+
+def stored_and_missing(requests: Iterable[MoveRequest], store: PlanStore | None
+                       ) -> tuple[dict[MoveRequest, GridMove | NoPlan], list[MoveRequest]]:
+    """The plans of ``requests`` that ``store`` holds, and the requests it does not (all of them
+    without a store), in their order."""
+    found, missing = {}, []
+    for r in requests:
+        plan = None if store is None else store.get(r)
+        if plan is None:
+            missing.append(r)
+        else:
+            found[r] = plan
+    return found, missing
+
+
+def solve_plans(requests: Iterable[MoveRequest], solve_all: Callable[[list[MoveRequest]], list],
+                store: PlanStore | None = None) -> dict[MoveRequest, GridMove | NoPlan]:
+    """Every plan of ``requests`` (in their order): from ``store`` where it holds one, the others
+    by ``solve_all(missing requests) -> plans`` (e.g. :func:`solve_plan` mapped over a pool), each
+    then kept in the store."""
+    requests = list(requests)
+    found, missing = stored_and_missing(requests, store)
+    solved = dict(zip(missing, solve_all(missing))) if missing else {}
+    if store is not None:
+        store.put_all(solved)
+    return {r: found[r] if r in found else solved[r] for r in requests}
