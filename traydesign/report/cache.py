@@ -61,27 +61,31 @@ def code_hash(module: ModuleType) -> str:
     return _files_hash(files + _result_files())
 
 
-def result_code_hash() -> str:
-    """Hash of the modules of ``traydesign`` whose code can change a result (every one but the
-    report, CLI, code generation and benchmarks): what a solved plan depends on."""
-    return _files_hash(_result_files())
+#: the packages behind the planners whose versions a solved plan depends on (CasADi with its IPOPT)
+PLAN_PACKAGES = ("casadi", "numpy", "scipy", "clarabel")
 
 
 def plan_code_hash() -> str:
-    """Hash of what a solved plan depends on: the result code (:func:`result_code_hash`), the
-    package's version and the versions of the solvers behind the planners (CasADi with its IPOPT,
-    NumPy, SciPy, Clarabel)."""
-    from importlib import metadata
-
-    versions = []
-    for pkg in ("casadi", "numpy", "scipy", "clarabel"):
-        try:
-            versions.append(f"{pkg} {metadata.version(pkg)}")
-        except metadata.PackageNotFoundError:
-            versions.append(f"{pkg} absent")
+    """Hash of what a solved plan depends on: every module of ``traydesign`` whose code can
+    change a result (all but the report, CLI, code generation and benchmarks), the package's
+    version and the versions of :data:`PLAN_PACKAGES`."""
     from .. import __version__
 
-    return _sha("\0".join([result_code_hash(), f"traydesign {__version__}", *versions]).encode())
+    versions = [f"{p} {v}" for p, v in package_versions(PLAN_PACKAGES).items()]
+    return _sha("\0".join([_files_hash(_result_files()), f"traydesign {__version__}", *versions]).encode())
+
+
+def package_versions(names) -> dict[str, str | None]:
+    """The installed version of each package of ``names`` (``None``: not installed)."""
+    from importlib import metadata
+
+    versions: dict[str, str | None] = {}
+    for name in names:
+        try:
+            versions[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            versions[name] = None
+    return versions
 
 
 def _result_files() -> list[Path]:

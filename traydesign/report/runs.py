@@ -19,7 +19,7 @@ from typing import Any, Callable
 
 from .. import __version__
 from .. import study as study_mod
-from .cache import CachedResult, StudyCache, cache_key, code_hash
+from .cache import CachedResult, StudyCache, cache_key, code_hash, package_versions
 
 #: packages whose versions the report records
 PACKAGES = ("traydesign", "numpy", "scipy", "casadi", "clarabel", "cvxpy", "control", "matplotlib", "ruckig",
@@ -99,12 +99,7 @@ def obtain_all(order: list[str], available: dict[str, ModuleType], cache: StudyC
 
 def environment() -> dict[str, Any]:
     """Package versions and the machine (for "how it was built")."""
-    versions = {}
-    for p in PACKAGES:
-        try:
-            versions[p] = metadata.version(p)
-        except metadata.PackageNotFoundError:
-            versions[p] = None
+    versions = package_versions(PACKAGES)
     versions["traydesign"] = __version__
     cpu = platform.processor() or ""
     try:
