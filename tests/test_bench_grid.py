@@ -7,13 +7,14 @@ from __future__ import annotations
 from dataclasses import fields
 
 from traydesign import bench
-from traydesign.planner import RestRows, Strategy
+from traydesign.planner import Barrier, RestRows, RobustStart, Strategy
 from traydesign.planner.transport import NODES_PER_S, free_intervals
 
 
 def test_the_grid_section_puts_both_searches_side_by_side(monkeypatch):
     calls = []
-    cpu_by_path = {"today": 1.5, "ipopt_down": 1.8, "auto_order": 2.1, "near_start": 1.2, "earlier": 3.0}
+    cpu_by_path = {"today": 1.5, "ipopt_down": 1.8, "auto_order": 2.1, "near_start": 1.2, "nominal_start": 1.95,
+                   "adaptive_free": 1.65, "elastic_nominal": 1.725, "earlier": 3.0}
 
     def path(kw):
         how = kw.get("strategy", Strategy())
@@ -21,7 +22,9 @@ def test_the_grid_section_puts_both_searches_side_by_side(monkeypatch):
             return "earlier"
         undone = {f.name for f in fields(Strategy) if getattr(how, f.name) != getattr(Strategy(), f.name)}
         return {frozenset(): "today", frozenset({"elastic_down"}): "ipopt_down",
-                frozenset({"ordering"}): "auto_order", frozenset({"pushed_start"}): "near_start"}[frozenset(undone)]
+                frozenset({"ordering"}): "auto_order", frozenset({"pushed_start"}): "near_start",
+                frozenset({"robust_start"}): "nominal_start", frozenset({"free_time_barrier"}): "adaptive_free",
+                frozenset({"elastic_nominal"}): "elastic_nominal"}[frozenset(undone)]
 
     def fake(system, kw, solver, max_iter=3000, budget_s=None, accept=False, seed_scale=1.0):
         calls.append(dict(kw))
@@ -33,14 +36,16 @@ def test_the_grid_section_puts_both_searches_side_by_side(monkeypatch):
 
     monkeypatch.setattr(bench, "_timed_plan", fake)
     res = bench.bench_grid(bench.BenchConfig())
-    assert len(calls) == 5 * len(bench.GRID_CASES)
+    paths = len(bench.GRID_PATHS)
+    assert paths == 8 and len(calls) == paths * len(bench.GRID_CASES)
     for name, kw in bench.GRID_CASES:
         mine = [c for c in calls if c["distance"] == kw["distance"] and c.get("robust_offset") == kw["robust_offset"]]
-        assert [path(c) for c in mine[:5]] == list(bench.GRID_PATHS)
-        today, earlier = mine[0], mine[4]
+        assert [path(c) for c in mine[:paths]] == list(bench.GRID_PATHS)
+        today, earlier = mine[0], mine[paths - 1]
         assert not {"n", "strategy"} & set(today)  # today's defaults
-        assert all(set(c) - set(today) == {"strategy"} for c in mine[1:4])  # one choice undone, nothing else
-        for key, ratio in (("ipopt_down", 1.2), ("auto_order", 1.4), ("near_start", 0.8)):
+        assert all(set(c) - set(today) == {"strategy"} for c in mine[1:paths - 1])  # one choice undone, nothing else
+        for key, ratio in (("ipopt_down", 1.2), ("auto_order", 1.4), ("near_start", 0.8), ("nominal_start", 1.3),
+                           ("adaptive_free", 1.1), ("elastic_nominal", 1.15)):
             assert abs(res[name][f"ratio_cpu_{key}_over_today"] - ratio) < 1e-12 and res[name][f"same_plan_{key}"]
         assert earlier["strategy"].rest_rows == RestRows.PER_MODEL and earlier["n"] % 2 == 0
         assert earlier["n"] >= 30 and earlier["n"] > NODES_PER_S * 2  # the earlier 20-a-second estimate
@@ -51,7 +56,8 @@ def test_the_grid_section_puts_both_searches_side_by_side(monkeypatch):
     assert "robust grid plans, today's search vs the earlier one" in text and "other sections" not in text
     assert text.count("same plan: NO") == 1
     assert ("median CPU ratio earlier / today: 2.00x; ipopt_down / today: 1.20x; auto_order / today: 1.40x; "
-            "near_start / today: 0.80x") in text
+            "near_start / today: 0.80x; nominal_start / today: 1.30x; adaptive_free / today: 1.10x; "
+            "elastic_nominal / today: 1.15x") in text
     for change in bench.GRID_CHANGES.values():
         assert text.count(f"today {change}") == len(bench.GRID_CASES)
 
@@ -66,16 +72,22 @@ def test_the_earlier_estimate_is_the_planners_default_on_twenty_intervals_a_seco
 
 
 def test_the_fastest_sweep_runs_both_ways_of_writing_the_rest_rows_side_by_side(monkeypatch):
-    """Every sweep request once with divided rest rows and once with each model's own; counts,
-    medians and the CPU ratio from what each returned (stood in for)."""
+    """Every sweep request once with divided rest rows, once with each model's own and once from
+    the nominal optimum; counts, medians and the CPU ratios from what each returned, and every
+    accepted request of today's and the previous start's sweep re-solved from perturbed seeds
+    (stood in for: the previous start's iteration counts move by 40 %, today's stay)."""
     calls = []
+    previous = Strategy(robust_start=RobustStart.NOMINAL, free_time_barrier=Barrier.ADAPTIVE)
 
     def fake(system, kw, solver, max_iter=3000, budget_s=None, accept=False, seed_scale=1.0):
-        calls.append(dict(kw))
-        old = kw.get("strategy", Strategy()).rest_rows == RestRows.PER_MODEL
+        calls.append({**kw, "seed_scale": seed_scale})
+        how = kw.get("strategy", Strategy())
+        old = how.rest_rows == RestRows.PER_MODEL
         outcome = "not established" if old and kw["distance"] > 3.0 else "accepted"
-        return {"wall_s": 1.0, "cpu_s": 4.0 if old else 2.0, "outcome": outcome, "status": "optimal",
-                "T_s": 2.0, "iterations": 50, "message": "", "intervals": 40, "attempts": [], "s_min_simulated": 0.001}
+        its = 70 if how == previous and seed_scale != 1.0 else 50
+        return {"wall_s": 1.0, "cpu_s": 4.0 if old else 3.0 if how == previous else 2.0, "outcome": outcome,
+                "status": "optimal", "T_s": 2.0, "iterations": its, "message": "", "intervals": 40, "attempts": [],
+                "s_min_simulated": 0.001}
 
     monkeypatch.setattr(bench, "_timed_plan", fake)
     monkeypatch.setattr(bench, "FASTEST_SWEEP", 6)
@@ -83,9 +95,25 @@ def test_the_fastest_sweep_runs_both_ways_of_writing_the_rest_rows_side_by_side(
     reqs = bench.sweep_requests(6)
     far = sum(r["distance"] > 3.0 for r in reqs)
     assert 0 < far < 6
-    assert [c for c in calls if c.get("strategy") == Strategy()] == [{**r, "strategy": Strategy()} for r in reqs]
+    first = [c for c in calls if c["seed_scale"] == 1.0]
+    assert [c for c in first if c.get("strategy") == Strategy()] == [{**r, "strategy": Strategy(), "seed_scale": 1.0}
+                                                                      for r in reqs]
+    assert [c for c in first if c.get("strategy") == previous] == [{**r, "strategy": previous, "seed_scale": 1.0}
+                                                                    for r in reqs]
     assert res["fastest_sweep_accepted"] == 6 and res["fastest_sweep_per_model_accepted"] == 6 - far
     assert res["fastest_sweep_per_model_not_established"] == far
     assert res["fastest_sweep_ratio_cpu_per_model_over_divided"] == 2.0
+    assert res["fastest_sweep_ratio_cpu_nominal_start_over_today"] == 1.5
+    perturbed = [c for c in calls if c["seed_scale"] != 1.0]
+    assert len(perturbed) == 2 * 2 * 6 and {c["seed_scale"] for c in perturbed} == {1 + 1e-6, 1 - 1e-6}
+    assert res["fastest_perturbed_count"] == res["fastest_perturbed_within_goal"] == 6
+    assert res["fastest_perturbed_worst"] == 0.0
+    assert res["fastest_perturbed_nominal_start_count"] == 6 and res["fastest_perturbed_nominal_start_within_goal"] == 0
+    assert abs(res["fastest_perturbed_nominal_start_worst"] - 0.4) < 1e-12
     text = bench.format_text({**res, "sections": ["fastest"], "bench_wall_s": 1.0})
     assert f"each model's own rest rows: {6 - far} accepted, {far} not established" in text and "(2.00x)" in text
+    assert "(1.50x today's)" in text
+    assert ("seeds perturbed by +-1e-6, today: 6 of 6 accepted requests within +-30 % of their iterations, "
+            "worst 0 %") in text
+    assert "from the nominal optimum: 0 of 6 accepted requests within +-30 % of their iterations, worst 40 %" in text
+    assert text.count("50 -> [70, 70] iterations (40 %)") == 6

@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from traydesign.params import preset
-from traydesign.planner import DEFAULT_MARGIN, Ordering, PlanRequest, Solver, Strategy, TrayKind, pivot_end, plan
+from traydesign.planner import (DEFAULT_MARGIN, Barrier, Ordering, PlanRequest, RobustStart, Solver, Strategy, TrayKind,
+                                pivot_end, plan)
 from traydesign.planner import problem as PR
 from traydesign.planner import solve as S
 from traydesign.planner.blocks import BlockNLP
@@ -119,12 +120,12 @@ def test_grid_attempts_are_infeasible_only_on_a_certificate(monkeypatch):
     monkeypatch.setattr(S, "_solve", fake)
     request = PlanRequest(PAPER, 1.0, TrayKind.HANGING, a_max=1.0, j_max=5.0, v_max=1.0, period=0.04, max_iter=100)
     out = S.solve(request, [PAPER, PAPER], np.array([1.0, 0.0]), 40)
-    assert [w for w, _ in seen] == ["nominal", "robust, rest relaxed", "grid 50", "grid 51", "grid 52",
+    assert [w for w, _ in seen] == ["robust, rest relaxed", "grid 50", "grid 51", "grid 52",
                                     "grid 51, largest margin", "grid 51"]
     assert out.ok and len(out.accel) == 52 and out.interval == 0.04
     assert out.notes == ["50 intervals: infeasible (IPOPT's certificate)",
                          "51 intervals: not established (Maximum_Iterations_Exceeded)"]
-    assert out.iterations == 35
+    assert out.iterations == 30
 
 
 def test_a_size_not_established_on_the_way_up_is_found_from_the_size_above(monkeypatch):
@@ -144,8 +145,7 @@ def test_a_size_not_established_on_the_way_up_is_found_from_the_size_above(monke
     monkeypatch.setattr(S, "_solve", fake)
     request = PlanRequest(PAPER, 1.0, TrayKind.HANGING, a_max=1.0, j_max=5.0, v_max=1.0, period=0.04, max_iter=100)
     out = S.solve(request, [PAPER, PAPER], np.array([1.0, 0.0]), 40)
-    assert seen == ["nominal", "robust, rest relaxed", "grid 50", "grid 51", "grid 52", "grid 51, largest margin",
-                    "grid 51"]
+    assert seen == ["robust, rest relaxed", "grid 50", "grid 51", "grid 52", "grid 51, largest margin", "grid 51"]
     assert out.ok and len(out.accel) == 51
     assert out.notes == ["50 intervals: infeasible (IPOPT's certificate)"]
 
@@ -256,17 +256,54 @@ def test_both_orderings_find_the_same_grid_plan(monkeypatch):
 
 
 def test_the_robust_solve_starts_pushed_inside_its_bounds_to_the_same_optimum(monkeypatch):
-    """Only the robust solve from the nominal optimum gets PUSHED (and only when the strategy asks
-    for it); started near its bounds instead, it reaches the same minimum time."""
+    """Only the robust solve's first attempt gets PUSHED (and only when the strategy asks for it);
+    started near its bounds instead, it reaches the same minimum time."""
     pushes = _ipopt_option(monkeypatch, "ipopt.bound_push")
     kw = dict(system=PAPER, distance=0.5, a_max=1.0, n=16, robust_offset=0.02, directions=2, accept=False)
     pushed = plan(PlanRequest(**kw))
     near = plan(PlanRequest(**kw, strategy=Strategy(pushed_start=False)))
-    assert [a.what for a in pushed.attempts] == [a.what for a in near.attempts] == ["nominal", "robust"]
-    assert pushes == [S.IPOPT["ipopt.bound_push"], S.PUSHED["ipopt.bound_push"], S.IPOPT["ipopt.bound_push"],
-                      S.IPOPT["ipopt.bound_push"]]
+    assert [a.what for a in pushed.attempts] == [a.what for a in near.attempts] == ["robust"]
+    assert pushes == [S.PUSHED["ipopt.bound_push"], S.IPOPT["ipopt.bound_push"]]
     assert S.PUSHED["ipopt.bound_push"] > S.IPOPT["ipopt.bound_push"]
     assert pushed.status == near.status == "optimal" and abs(pushed.T - near.T) < 1e-6
+
+
+def test_the_robust_solve_from_the_seed_and_from_the_nominal_optimum_agree(monkeypatch):
+    """From the seed (default: no nominal solve) or from the nominal optimum (which is solved
+    first), under the monotone barrier (default) or the adaptive one on the free-time solves: the
+    same minimum time, on every start the same problem."""
+    barriers = _ipopt_option(monkeypatch, "ipopt.mu_strategy")
+    kw = dict(system=PAPER, distance=0.5, a_max=1.0, n=16, robust_offset=0.02, directions=2, accept=False)
+    seed = plan(PlanRequest(**kw))
+    nominal = plan(PlanRequest(**kw, strategy=Strategy(robust_start=RobustStart.NOMINAL)))
+    adaptive = plan(PlanRequest(**kw, strategy=Strategy(free_time_barrier=Barrier.ADAPTIVE)))
+    assert [a.what for a in seed.attempts] == [a.what for a in adaptive.attempts] == ["robust"]
+    assert [a.what for a in nominal.attempts] == ["nominal", "robust"]
+    assert barriers == ["monotone", "monotone", "monotone", "adaptive"]
+    assert seed.status == nominal.status == adaptive.status == "optimal"
+    assert abs(seed.T - nominal.T) < 1e-6 and abs(seed.T - adaptive.T) < 1e-6
+    with pytest.raises(ValueError, match="strategy.robust_start must be a RobustStart"):
+        PlanRequest(PAPER, 1.0, strategy=Strategy(robust_start="seed")).validate()
+    with pytest.raises(ValueError, match="strategy.free_time_barrier must be a Barrier"):
+        PlanRequest(PAPER, 1.0, strategy=Strategy(free_time_barrier="monotone")).validate()
+
+
+def test_grid_solves_keep_the_adaptive_barrier(monkeypatch):
+    """The monotone barrier is for the free-time solves only: every grid attempt, elastic or not,
+    keeps IPOPT's adaptive one (measured: with the monotone one a certificate from 10 degrees ran
+    into its iteration cap)."""
+    barriers = _ipopt_option(monkeypatch, "ipopt.mu_strategy")
+    periods = []
+    real = S._solve
+
+    def spy(what, mv, models, n, period, *args, **kw):
+        periods.append(period)
+        return real(what, mv, models, n, period, *args, **kw)
+
+    monkeypatch.setattr(S, "_solve", spy)
+    out = plan(PlanRequest(PAPER, 0.3, tray=TrayKind.HANGING, a_max=1.0, j_max=5.0, period=0.04, accept=False))
+    assert out.status == "optimal" and len(barriers) == len(periods) >= 3
+    assert barriers == ["monotone" if p is None else "adaptive" for p in periods]
 
 
 def test_seed_move_is_a_rest_to_rest_move_over_the_distance():

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from traydesign.params import preset
-from traydesign.planner import PlanRequest, Strategy, TrayKind, plan
+from traydesign.planner import Barrier, PlanRequest, RobustStart, Strategy, TrayKind, plan
 from traydesign.planner import problem as PR
 from traydesign.planner import solve as S
 from traydesign.planner.model import DEFAULT_MARGIN, REST, displaced, offset_models
@@ -24,7 +24,8 @@ def _fake(statuses: dict, seen: list, T_free: float = 2.0):
     """A stand-in for one IPOPT solve: the status by the attempt's name (default success)."""
     def fake(what, mv, models, n, period, accel, T, max_iter, cap_s=None, relaxed_rest=False, elastic=False,
              pushed=False):
-        seen.append({"what": what, "models": len(models), "cap_s": cap_s, "relaxed": relaxed_rest, "T": T})
+        seen.append({"what": what, "models": len(models), "cap_s": cap_s, "relaxed": relaxed_rest, "T": T,
+                     "barrier": mv.strategy.free_time_barrier})
         T_sol = T_free if period is None else n * period
         return ({"T": T_sol, "accel": np.zeros(n), "states": []},
                 S.Attempt(what, n, T_sol, statuses.get(what, "Solve_Succeeded"), 5, 0.0, 0.0))
@@ -77,11 +78,15 @@ def test_a_grid_search_starts_from_the_relaxed_free_time_problem(monkeypatch):
     monkeypatch.setattr(S, "_solve", _fake({}, seen))
     models = [PAPER, displaced(PAPER, 0.05, 0.0), displaced(PAPER, -0.05, 0.0)]
     S.solve(PlanRequest(PAPER, 1.0, a_max=1.0, period=0.04), models, X, 40)
-    assert [(s["what"], s["relaxed"]) for s in seen[:2]] == [("nominal", False), ("robust, rest relaxed", True)]
-    assert all(not s["relaxed"] for s in seen[2:]) and seen[2]["what"] == "grid 50"
+    assert [(s["what"], s["relaxed"]) for s in seen[:1]] == [("robust, rest relaxed", True)]
+    assert all(not s["relaxed"] for s in seen[1:]) and seen[1]["what"] == "grid 50"
     seen.clear()
     S.solve(PlanRequest(PAPER, 1.0, a_max=1.0), models, X, 40)  # free time: the exact problem is the answer
-    assert [(s["what"], s["relaxed"]) for s in seen] == [("nominal", False), ("robust", False)]
+    assert [(s["what"], s["relaxed"]) for s in seen] == [("robust", False)]
+    seen.clear()
+    S.solve(PlanRequest(PAPER, 1.0, a_max=1.0, period=0.04, strategy=Strategy(robust_start=RobustStart.NOMINAL)),
+            models, X, 40)
+    assert [(s["what"], s["relaxed"]) for s in seen[:2]] == [("nominal", False), ("robust, rest relaxed", True)]
 
 
 def test_the_first_working_set_is_the_nominal_model_and_those_along_the_move():
@@ -102,10 +107,10 @@ def test_models_that_miss_a_row_join_the_working_set(monkeypatch):
         return i not in (3, 7) or len(checked) > 6  # the models across the move miss a row at first
     monkeypatch.setattr(S, "satisfied", satisfied)
     out = S.solve(PlanRequest(PAPER, 1.0, a_max=1.0), models, X, 40)
-    assert [(s["what"], s["models"]) for s in seen] == [("nominal", 1), ("robust on 3 of 9 models", 3),
+    assert [(s["what"], s["models"]) for s in seen] == [("robust on 3 of 9 models", 3),
                                                          ("robust on 5 of 9 models", 5)]
     assert checked[:6] == [2, 3, 4, 6, 7, 8] and checked[6:] == [2, 4, 6, 8]
-    assert seen[1]["cap_s"] == seen[2]["cap_s"] == S.ROBUST_FIRST_CPU_S
+    assert seen[0]["cap_s"] == seen[1]["cap_s"] == S.ROBUST_FIRST_CPU_S
     assert out.ok and out.notes == ["4 of 9 models met every row at the optimum of the others"]
 
 
@@ -133,16 +138,50 @@ def test_working_sets_give_the_whole_problems_optimum():
         assert np.all(s_pyr <= s_cone + 1e-6)
 
 
-def test_a_robust_solve_cut_off_from_the_nominal_optimum_falls_back_to_the_seed(monkeypatch):
-    seen = []
-    monkeypatch.setattr(S, "_solve", _fake({"robust": "Maximum_CpuTime_Exceeded"}, seen))
+def test_a_robust_solve_cut_off_falls_back_to_the_seed_uncapped(monkeypatch):
+    """Cut off from its first start (the seed pushed inside its bounds, or the nominal optimum):
+    the seed again, as near its bounds as the other solves, with no cap and under the adaptive
+    barrier (not the first solve again)."""
     models = [PAPER, displaced(PAPER, 0.05, 0.0)]
-    request = PlanRequest(PAPER, 1.0, a_max=1.0)
-    out = S.solve(request, models, X, 40)
-    assert [s["what"] for s in seen] == ["nominal", "robust", "robust from the seed"]
-    assert seen[2]["cap_s"] is None and out.ok
-    seed_accel, seed_T = S.seed_move(PAPER, TrayKind.HANGING, 1.0, 1.0, None, 40, X, request.margin)
-    assert seen[2]["T"] == pytest.approx(seed_T)
+    seed_accel, seed_T = S.seed_move(PAPER, TrayKind.HANGING, 1.0, 1.0, None, 40, X, DEFAULT_MARGIN)
+    for start, first in ((RobustStart.SEED, []), (RobustStart.NOMINAL, ["nominal"])):
+        seen = []
+        monkeypatch.setattr(S, "_solve", _fake({"robust": "Maximum_CpuTime_Exceeded"}, seen))
+        out = S.solve(PlanRequest(PAPER, 1.0, a_max=1.0, strategy=Strategy(robust_start=start)), models, X, 40)
+        assert [s["what"] for s in seen] == [*first, "robust", "robust from the seed"]
+        assert seen[-2]["cap_s"] == S.ROBUST_FIRST_CPU_S and seen[-1]["cap_s"] is None and out.ok
+        assert seen[-1]["T"] == pytest.approx(seed_T)
+        assert (seen[-2]["T"] == pytest.approx(seed_T)) is (start == RobustStart.SEED)
+        assert seen[-2]["barrier"] == Barrier.MONOTONE and seen[-1]["barrier"] == Barrier.ADAPTIVE
+
+
+def test_the_elastic_solve_holds_the_models_displaced_along_the_move(monkeypatch):
+    """On the way down the size's elastic form is solved on the displaced models along the move
+    only (a relaxation of the size's problem, as the set with the nominal model is), unless the
+    strategy keeps the nominal model; with no displaced model it is the nominal model alone."""
+    def run(models, how):
+        seen = []
+
+        def fake(what, mv, ms, n, period, accel, T, max_iter, cap_s=None, relaxed_rest=False, elastic=False,
+                 pushed=False):
+            seen.append((what, [models.index(m) for m in ms]))
+            status = S.MARGIN_BELOW if elastic else "Solve_Succeeded"
+            T_sol = 2.0 if period is None else n * period
+            return ({"T": T_sol, "accel": np.zeros(n), "states": [], "s_req": 0.004},
+                    S.Attempt(what, n, T_sol, status, 5, 0.0, 0.0, 0.004 if elastic else None))
+
+        monkeypatch.setattr(S, "_solve", fake)
+        out = S.solve(PlanRequest(PAPER, 1.0, a_max=1.0, period=0.04, strategy=how), models, X, 40)
+        assert out.ok and len(out.accel) == 50 and out.notes[-1].startswith("49 intervals: infeasible")
+        return dict(seen)["grid 49, largest margin"]
+
+    three = [PAPER, displaced(PAPER, 0.05, 0.0), displaced(PAPER, -0.05, 0.0)]
+    assert run(three, Strategy()) == [1, 2]
+    assert run(three, Strategy(elastic_nominal=True)) == [0, 1, 2]
+    across = [PAPER, displaced(PAPER, 0.0, 0.05), displaced(PAPER, 0.0, -0.05)]
+    assert run(across, Strategy()) == [0]
+    with pytest.raises(ValueError, match="strategy.elastic_nominal must be True or False"):
+        PlanRequest(PAPER, 1.0, strategy=Strategy(elastic_nominal=1)).validate()
 
 
 def test_the_relaxed_problem_bands_every_models_rest_rows():
@@ -242,7 +281,7 @@ def test_models_within_two_millimetres_get_the_rest_band_and_are_checked_not_sol
     robust = plan(PlanRequest(PAPER, 1.0, a_max=1.0, robust_offset=0.002, directions=2))
     nom = plan(PlanRequest(PAPER, 1.0, a_max=1.0))
     assert robust.accepted and len(robust.checks) == 3 and all(c.s_min >= 0 for c in robust.checks)
-    assert [a.what for a in robust.attempts] == ["nominal", "robust on 1 of 3 models"]
+    assert [a.what for a in robust.attempts] == ["robust on 1 of 3 models"]
     assert abs(robust.T - nom.T) < 1e-6
 
 

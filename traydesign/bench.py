@@ -642,7 +642,8 @@ FASTEST_FACETS_ITER = 150
 FASTEST_BUDGET_S = 120.0  #: CPU s per request and path of a case (a request cut off is "not established")
 FASTEST_SWEEP = 20  #: random requests of the reliability sweep
 FASTEST_SWEEP_BUDGET_S = 60.0  #: CPU s per request of the sweep and of its perturbed re-solves
-FASTEST_PERTURBED = 3  #: of them re-solved from seeds perturbed by 1e-6 (iteration counts compared)
+#: the sweep's accepted requests re-solved from seeds perturbed by 1e-6 (iteration counts compared): all
+FASTEST_PERTURBED = FASTEST_SWEEP
 FASTEST_PERTURBED_SPREAD = 0.3  #: the goal: perturbed iteration counts within this fraction
 
 
@@ -727,7 +728,10 @@ GRID_GOAL_S = 10.0  #: wall s, the goal for one scoreboard grid plan
 #: the grid section's paths between today's search and the earlier one (today's with one choice of
 #: its :class:`~traydesign.planner.Strategy` undone), and how the text names each one's change
 GRID_CHANGES = {"ipopt_down": "with IPOPT's certificates on the way down", "auto_order": "with MUMPS's own ordering",
-                "near_start": "with the robust solve started near its bounds"}
+                "near_start": "with the robust solve started near its bounds",
+                "nominal_start": "with the robust solve started from the nominal optimum",
+                "adaptive_free": "with the adaptive barrier on the free-time solves",
+                "elastic_nominal": "with the nominal model in the elastic solves"}
 GRID_PATHS = ("today", *GRID_CHANGES, "earlier")  #: the paths, run one after the other for each case
 
 
@@ -746,7 +750,7 @@ def bench_grid(cfg: BenchConfig) -> dict[str, Any]:
     (``near_start``).  Wall and CPU s, iterations, the attempts, medians, the worst plan, the CPU
     ratios of each path over today's and whether each found today's plan."""
     from .params import preset
-    from .planner import Ordering, PlanRequest, Solver, Strategy, TrayKind, TrayStart
+    from .planner import Barrier, Ordering, PlanRequest, RobustStart, Solver, Strategy, TrayKind, TrayStart
     from .planner.transport import free_intervals
 
     system = preset(cfg.preset)
@@ -765,6 +769,9 @@ def bench_grid(cfg: BenchConfig) -> dict[str, Any]:
         changes = {"today": {}, "ipopt_down": {"strategy": replace(how, elastic_down=False)},
                    "auto_order": {"strategy": replace(how, ordering=Ordering.AUTO)},
                    "near_start": {"strategy": replace(how, pushed_start=False)},
+                   "nominal_start": {"strategy": replace(how, robust_start=RobustStart.NOMINAL)},
+                   "adaptive_free": {"strategy": replace(how, free_time_barrier=Barrier.ADAPTIVE)},
+                   "elastic_nominal": {"strategy": replace(how, elastic_nominal=True)},
                    "earlier": {"n": n_old, "strategy": Strategy.earlier()}}
         runs = {key: _timed_plan(system, {**kw, **changes[key]}, Solver.BLOCKS, budget_s=None, accept=True)
                 for key in GRID_PATHS}
@@ -797,11 +804,12 @@ def bench_fastest(cfg: BenchConfig) -> dict[str, Any]:
     :data:`FASTEST_SWEEP_BUDGET_S` each (accepted after the replay of every planned model,
     refused up front with a reason, certified infeasible, rejected, or not established), beside
     the same sweep with each model's own rest rows (``RestRows.PER_MODEL``, the earlier NLP;
-    ``fastest_sweep_per_model*``, the median CPU ratio), and the
-    iteration counts of the first :data:`FASTEST_PERTURBED` accepted ones from seeds scaled by
-    1 +- 1e-6."""
+    ``fastest_sweep_per_model*``, the median CPU ratio) and with the robust solve from the nominal
+    optimum under the adaptive barrier (the previous start, ``fastest_sweep_nominal_start*``), and
+    the iteration counts of the accepted ones from seeds scaled by 1 +- 1e-6, today's and the
+    previous start's (:func:`_perturbed`)."""
     from .params import preset
-    from .planner import RestRows, Solver, Strategy
+    from .planner import Barrier, RestRows, RobustStart, Solver, Strategy
 
     system = preset(cfg.preset)
     out: dict[str, Any] = {}
@@ -821,25 +829,41 @@ def bench_fastest(cfg: BenchConfig) -> dict[str, Any]:
         out[f"fastest_{key}_summary"] = _path_summary(rows)
     out["fastest_ratio_median_wall"] = (out["fastest_facets_summary"]["wall_s_median"]
                                         / out["fastest_blocks_summary"]["wall_s_median"])
-    for key, rows in (("fastest_sweep", RestRows.DIVIDED), ("fastest_sweep_per_model", RestRows.PER_MODEL)):
-        sweep = [{"request": kw, **_timed_plan(system, {**kw, "strategy": Strategy(rest_rows=rows)}, Solver.BLOCKS,
+    previous = Strategy(robust_start=RobustStart.NOMINAL, free_time_barrier=Barrier.ADAPTIVE)
+    for key, how in (("fastest_sweep", Strategy()), ("fastest_sweep_per_model", Strategy(rest_rows=RestRows.PER_MODEL)),
+                     ("fastest_sweep_nominal_start", previous)):
+        sweep = [{"request": kw, **_timed_plan(system, {**kw, "strategy": how}, Solver.BLOCKS,
                                                budget_s=FASTEST_SWEEP_BUDGET_S, accept=True)}
                  for kw in sweep_requests(FASTEST_SWEEP)]
         out.update(_sweep_summary(key, sweep))
-    sweep = out["fastest_sweep"]
     out["fastest_sweep_ratio_cpu_per_model_over_divided"] = (out["fastest_sweep_per_model_cpu_s_median"]
                                                              / out["fastest_sweep_cpu_s_median"])
-    pert = []
+    out["fastest_sweep_ratio_cpu_nominal_start_over_today"] = (out["fastest_sweep_nominal_start_cpu_s_median"]
+                                                               / out["fastest_sweep_cpu_s_median"])
+    for key, sweep_key, how in (("fastest_perturbed", "fastest_sweep", Strategy()),
+                                ("fastest_perturbed_nominal_start", "fastest_sweep_nominal_start", previous)):
+        out.update(_perturbed(key, system, out[sweep_key], how))
+    return out
+
+
+def _perturbed(key: str, system, sweep: list[dict[str, Any]], how) -> dict[str, Any]:
+    """The first :data:`FASTEST_PERTURBED` accepted requests of ``sweep`` re-solved with ``how``
+    from seeds scaled by 1 +- 1e-6: under ``key`` each one's iteration counts and largest relative
+    change; ``key_within_goal`` how many stay within :data:`FASTEST_PERTURBED_SPREAD`, of
+    ``key_count``, and ``key_worst`` the largest change."""
+    from .planner import Solver
+
+    rows = []
     for r in [r for r in sweep if r["outcome"] == "accepted"][:FASTEST_PERTURBED]:
-        runs = [_timed_plan(system, r["request"], Solver.BLOCKS, budget_s=FASTEST_SWEEP_BUDGET_S,
+        runs = [_timed_plan(system, {**r["request"], "strategy": how}, Solver.BLOCKS, budget_s=FASTEST_SWEEP_BUDGET_S,
                             seed_scale=1.0 + eps) for eps in (1e-6, -1e-6)]
         its = [p["iterations"] for p in runs]
         change = max(abs(i - r["iterations"]) / r["iterations"] for i in its)
-        pert.append({"request": r["request"], "iterations": r["iterations"], "perturbed_iterations": its,
+        rows.append({"request": r["request"], "iterations": r["iterations"], "perturbed_iterations": its,
                      "perturbed_outcomes": [p["outcome"] for p in runs], "max_relative_change": change,
                      "within_goal": change <= FASTEST_PERTURBED_SPREAD})
-    out["fastest_perturbed"] = pert
-    return out
+    return {key: rows, f"{key}_count": len(rows), f"{key}_within_goal": sum(p["within_goal"] for p in rows),
+            f"{key}_worst": max((p["max_relative_change"] for p in rows), default=0.0)}
 
 
 @dataclass(frozen=True)
@@ -1211,9 +1235,21 @@ def format_text(res: dict[str, Any]) -> str:
                          f"accepted, {res['fastest_sweep_per_model_not_established']} not established; median CPU "
                          f"{res['fastest_sweep_per_model_cpu_s_median']:.1f} s vs {res['fastest_sweep_cpu_s_median']:.1f} s "
                          f"({res['fastest_sweep_ratio_cpu_per_model_over_divided']:.2f}x)")
-        for p in res["fastest_perturbed"]:
-            lines.append(f"  seed perturbed by +-1e-6: {p['iterations']} -> {p['perturbed_iterations']} iterations "
-                         f"({100 * p['max_relative_change']:.0f} %, goal +-{100 * FASTEST_PERTURBED_SPREAD:.0f} %)")
+        if "fastest_sweep_nominal_start" in res:
+            lines.append(f"  the same sweep with the robust solve from the nominal optimum and the adaptive barrier: "
+                         f"{res['fastest_sweep_nominal_start_accepted']} accepted; median CPU "
+                         f"{res['fastest_sweep_nominal_start_cpu_s_median']:.1f} s "
+                         f"({res['fastest_sweep_ratio_cpu_nominal_start_over_today']:.2f}x today's)")
+        for key, what in (("fastest_perturbed", "today"), ("fastest_perturbed_nominal_start", "from the nominal optimum")):
+            if key not in res:
+                continue
+            lines.append(f"  seeds perturbed by +-1e-6, {what}: {res[key + '_within_goal']} of {res[key + '_count']} "
+                         f"accepted requests within +-{100 * FASTEST_PERTURBED_SPREAD:.0f} % of their iterations, "
+                         f"worst {100 * res[key + '_worst']:.0f} %")
+            for p in res[key]:
+                if not p["within_goal"]:
+                    lines.append(f"    {p['request']}: {p['iterations']} -> {p['perturbed_iterations']} iterations "
+                                 f"({100 * p['max_relative_change']:.0f} %)")
     if "estimator_rule_choice" in res:
         lines.append(f"tray estimators on the same recorded hardware-loop runs and noise (velocity RMS error, lag, "
                      f"gain): rule {res['estimator_rule_choice']}, for a late measurement {res['estimator_rule_late']}, "

@@ -17,10 +17,10 @@ The names below are the package's public interface.
 from .accept import PlanPlayer, ReplayCheck, check, judge, replay
 from .files import SavedPlan, load_plan, load_start, pivot_end
 from .grid import robust_reach, solve_grid_move
-from .model import DEFAULT_MARGIN, REST, Ordering, RestRows, Solver, TrayKind, TrayStart
+from .model import DEFAULT_MARGIN, REST, Barrier, Ordering, RestRows, RobustStart, Solver, TrayKind, TrayStart
 from .transport import FastestPlan, plan
 from .request import PlanRequest, Strategy
 
-__all__ = ["DEFAULT_MARGIN", "REST", "FastestPlan", "Ordering", "PlanPlayer", "PlanRequest", "ReplayCheck", "RestRows",
-           "SavedPlan", "Solver", "Strategy", "TrayKind", "TrayStart", "check", "judge", "load_plan", "load_start",
-           "pivot_end", "plan", "replay", "robust_reach", "solve_grid_move"]
+__all__ = ["DEFAULT_MARGIN", "REST", "Barrier", "FastestPlan", "Ordering", "PlanPlayer", "PlanRequest", "ReplayCheck",
+           "RestRows", "RobustStart", "SavedPlan", "Solver", "Strategy", "TrayKind", "TrayStart", "check", "judge",
+           "load_plan", "load_start", "pivot_end", "plan", "replay", "robust_reach", "solve_grid_move"]

@@ -42,6 +42,25 @@ class RestRows(StrEnum):
     PER_MODEL = "per-model"
 
 
+class RobustStart(StrEnum):
+    """Where the block path's robust free-time solve starts (:mod:`traydesign.planner.solve`):
+    ``seed`` (the seed input, with no nominal solve before it) or ``nominal`` (the nominal
+    free-time optimum, solved first; the earlier path, kept for side-by-side benchmarks).  Either
+    way a failed first solve is tried again from the seed, and the problem is the same."""
+
+    SEED = "seed"
+    NOMINAL = "nominal"
+
+
+class Barrier(StrEnum):
+    """How IPOPT updates its barrier parameter on the block path's free-time solves (IPOPT's
+    ``mu_strategy``): ``monotone`` (Fiacco-McCormick, from ``mu_init`` 1e-3; default) or
+    ``adaptive`` (the earlier path, kept for side-by-side benchmarks).  The same problem either way."""
+
+    MONOTONE = "monotone"
+    ADAPTIVE = "adaptive"
+
+
 class Ordering(StrEnum):
     """The fill-reducing ordering MUMPS factorizes IPOPT's KKT systems of the block NLP with
     (IPOPT's ``mumps_pivot_order``): ``amd`` (approximate minimum degree, the default) or ``auto``

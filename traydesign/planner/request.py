@@ -12,8 +12,8 @@ import math
 from dataclasses import dataclass
 
 from ..params import GRAVITY, TraySystem
-from .model import (DEFAULT_MARGIN, REST, Ordering, RestRows, Solver, TrayKind, TrayStart, rest_margin, start_margin,
-                    unit)
+from .model import (DEFAULT_MARGIN, REST, Barrier, Ordering, RestRows, RobustStart, Solver, TrayKind, TrayStart,
+                    rest_margin, start_margin, unit)
 
 MAX_DISTANCE = 20.0  #: m, longest accepted move (the problem grows with it)
 MAX_NODES = 400  #: largest number of intervals
@@ -55,9 +55,18 @@ class Strategy:
         The ordering MUMPS factorizes IPOPT's KKT systems with: approximate minimum degree
         (default) or MUMPS's own choice.
     pushed_start : bool
-        The robust free-time solve from the nominal optimum starts from a point pushed
+        The robust free-time solve's first attempt starts from a point pushed
         :data:`~traydesign.planner.solve.PUSHED` from its bounds (default), or as close to them
         as every other solve (``False``).
+    robust_start : RobustStart
+        The robust free-time solve starts from the seed, with no nominal solve before it
+        (default), or from the nominal free-time optimum.
+    elastic_nominal : bool
+        The elastic solves on the grid search's way down hold the nominal model beside the models
+        displaced along the move (``True``), or only those (default; a relaxation either way).
+    free_time_barrier : Barrier
+        How IPOPT updates its barrier parameter on the free-time solves, nominal and robust:
+        monotone (default) or adaptive, as on every other solve.
     """
 
     quick_infeasible: bool = True
@@ -65,19 +74,24 @@ class Strategy:
     elastic_down: bool = True
     ordering: Ordering = Ordering.AMD
     pushed_start: bool = True
+    robust_start: RobustStart = RobustStart.SEED
+    elastic_nominal: bool = False
+    free_time_barrier: Barrier = Barrier.MONOTONE
 
     @classmethod
     def earlier(cls) -> Strategy:
         """Every choice the earlier path made."""
         return cls(quick_infeasible=False, rest_rows=RestRows.PER_MODEL, elastic_down=False, ordering=Ordering.AUTO,
-                   pushed_start=False)
+                   pushed_start=False, robust_start=RobustStart.NOMINAL, elastic_nominal=True,
+                   free_time_barrier=Barrier.ADAPTIVE)
 
     def validate(self) -> None:
         """``ValueError`` with one line naming the field if a choice is not of its type."""
-        for name in ("quick_infeasible", "elastic_down", "pushed_start"):
+        for name in ("quick_infeasible", "elastic_down", "pushed_start", "elastic_nominal"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"strategy.{name} must be True or False, got {getattr(self, name)!r}")
-        for name, kind in (("rest_rows", RestRows), ("ordering", Ordering)):
+        for name, kind in (("rest_rows", RestRows), ("ordering", Ordering), ("robust_start", RobustStart),
+                           ("free_time_barrier", Barrier)):
             if not isinstance(getattr(self, name), kind):
                 article = "an" if kind.__name__[0] in "AEIOU" else "a"
                 raise ValueError(f"strategy.{name} must be {article} {kind.__name__} "

@@ -2,15 +2,26 @@
 
 1. Seed: a ZV-shaped trapezoid at the acceleration the static friction limit suggests (no
    solve; the facet path, Solver.FACETS, solves a spherical-pendulum minimum-time problem for it, 2-6 s).
-2. The nominal free-time problem (with the jerk and speed bounds).
-3. Robust: the free-time problem for every model, from the nominal optimum (pushed inside its
-   bounds, :data:`PUSHED`), by working sets:
-   the models displaced along the move first, every other model checked at that optimum and
-   added only if it misses a row (:func:`_working`; 8 directions at 3 m: 3 of 9 models solved,
-   18 s instead of 540 s).  Each such solve at most :data:`ROBUST_FIRST_CPU_S` of CPU (from the
-   nominal optimum IPOPT can spend minutes regularising its Hessian), else the whole problem
-   from the seed.
-4. On a control grid: ``N = ceil(T_free / period)`` intervals of exactly ``period``, with
+2. The free-time problem (with the jerk and speed bounds) from the seed, under IPOPT's monotone
+   barrier (:class:`~traydesign.planner.model.Barrier`): for one model (no robust offset) the
+   nominal problem; else, robust, every model at once with no nominal solve before it
+   (``Strategy.robust_start``), by working sets: the models displaced along the move first,
+   every other model checked at that optimum and added only if it misses a row
+   (:func:`_working`; 8 directions at 3 m: 3 of 9 models solved, 18 s instead of 540 s).  Its
+   first solve starts pushed inside its bounds (:data:`PUSHED`) and takes at most
+   :data:`ROBUST_FIRST_CPU_S` of CPU, else the whole problem from the seed near its bounds,
+   uncapped, under the adaptive barrier (8 directions at 3.5 m from a seed scaled by 1 + 1e-6:
+   the monotone barrier's restoration failed after 75 iterations, the adaptive one converged in
+   43).  The earlier path solved the nominal problem first and started the robust one from
+   its optimum under the adaptive barrier.  From there the robust rows start violated by about
+   the object's inertial force (1 N: the nominal move slides the displaced objects), IPOPT
+   crawled through tens of iterations of steps cut to 1e-3, and where its adaptive barrier then
+   stopped depended on the seed's last digits.  On the bench's sweep of 20
+   requests (both paths in one run): 610 iterations in all instead of 1,365, a median of 3.2 CPU s
+   a request instead of 5.4 s, T the same to 2.3e-6 s; re-solved from seeds scaled by 1 +- 1e-6,
+   19 of the 20 took iteration counts within 30 % of their own (the earlier path: 18, one of them
+   63 % off); the other is the 3.5 m request of the fallback's barrier above.
+3. On a control grid: ``N = ceil(T_free / period)`` intervals of exactly ``period``, with
    ``T_free`` the robust free-time optimum of the problem with the rest band on every model (a
    relaxation, so a lower estimate; the exact free-time problem has local optima well above the
    grid's answer), then ``N + 1``, ... ; every size by working sets too.  An attempt counts as infeasible only on IPOPT's
@@ -22,8 +33,10 @@
    established, or :data:`GRID_DOWN` sizes were tried.  Grid attempts carry
    :data:`GRID_QUICK` (``Strategy.quick_infeasible``; not the elastic solves, which are
    feasible problems).  On the way down (``Strategy.elastic_down``) each size is first
-   solved in its elastic form on the first working set (:func:`_largest_margin`: the largest
-   margin that grid keeps, a relaxation of the size's problem): a converged largest margin below
+   solved in its elastic form on the models displaced along the move (:func:`_largest_margin`:
+   the largest margin that grid keeps, a relaxation of the size's problem; without the nominal
+   model, ``Strategy.elastic_nominal``, the 3 m plan's certificate of 113 intervals took 2.6 s
+   of CPU instead of 4.0 s, 48 iterations instead of 50): a converged largest margin below
    the required one certifies the size infeasible (:data:`MARGIN_BELOW`; IPOPT's certificate of
    the elastic problem says the move does not fit that grid whatever the margin; both local
    verdicts, as every certificate here), the size's own problem is solved only if it reaches the
@@ -45,18 +58,19 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from ..params import TraySystem
-from .model import MUMPS_PIVOT_ORDER, TrayKind, TrayStart, force_guess, simulate_model, static_friction_limit
+from .model import (MUMPS_PIVOT_ORDER, Barrier, RobustStart, TrayKind, TrayStart, force_guess, simulate_model,
+                    static_friction_limit)
 from .problem import ELASTIC_FLOOR, REST_TOL, TransportNLP, banded, pyramid_margins, rest_residual, simulate_states
 from .request import MAX_NODES, PlanRequest, Strategy
 
-#: IPOPT options of the block NLP: adaptive barrier (the robust 4-direction problem: 60
-#: iterations, 107 with the monotone default), tight tolerances, the initial point kept close to
-#: the seed (its forces sit on their bounds where a contact is unloaded)
+#: IPOPT options of the block NLP: adaptive barrier (on the grid; the free-time solves take the
+#: strategy's, monotone by default, from the same ``mu_init``), tight tolerances, the initial
+#: point kept close to the seed (its forces sit on their bounds where a contact is unloaded)
 IPOPT = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-8,
          "ipopt.constr_viol_tol": 1e-8, "ipopt.mu_init": 1e-3, "ipopt.mu_strategy": "adaptive",
          "ipopt.bound_push": 1e-6, "ipopt.bound_frac": 1e-6, "ipopt.acceptable_iter": 3}
@@ -68,8 +82,9 @@ IPOPT = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.
 #: every plan the same duration but one (a 105-interval attempt that converged in 262 iterations
 #: without it stopped at the cap with it; the retry of :func:`_down` now finds that size)
 GRID_QUICK = {"ipopt.expect_infeasible_problem": "yes"}
-#: IPOPT options of the robust free-time solve from the nominal optimum
-#: (:attr:`Strategy.pushed_start`): its initial point pushed 1e-2 from its bounds instead of 1e-6.
+#: IPOPT options of the robust free-time solve's first attempt (:attr:`Strategy.pushed_start`;
+#: measured when it started from the nominal optimum): its initial point pushed 1e-2 from its
+#: bounds instead of 1e-6.
 #: From the point near its bounds IPOPT crawled for tens of iterations, its steps cut to 1e-4-1e-2 by
 #: the fraction to the boundary.  Measured side by side (one process each, one thread): on the
 #: scoreboard's ten plans these solves took 431 iterations instead of 712 and the plans 137 CPU s
@@ -85,13 +100,13 @@ GRID_DOWN_MISSES = 2  #: consecutive sizes not established that end the walk dow
 #: ten plans feasible attempts took 15-72 iterations, a few 167-262 from the stretched estimate
 #: (40-85 CPU s), and certificates 25-124; a capped size is tried again from a feasible neighbour
 GRID_ATTEMPT_ITER = 150
-#: CPU s of the robust solve from the nominal optimum before the seed is tried (8 directions at
-#: 3 m: Error_In_Step_Computation after 112 iterations and 514 s wall, 4.6 s an iteration of
-#: Hessian regularisation; from the seed 62 iterations, 23 s)
+#: CPU s of the robust solve's first attempt before the seed is tried uncapped (from the nominal
+#: optimum, 8 directions at 3 m: Error_In_Step_Computation after 112 iterations and 514 s wall,
+#: 4.6 s an iteration of Hessian regularisation; from the seed 62 iterations, 23 s)
 ROBUST_FIRST_CPU_S = 60.0
-#: IPOPT iterations of a robust solve from the nominal optimum before the seed is tried (they
-#: converge in 20-140; with models whose rest rows nearly repeat the nominal one's, e.g. offsets
-#: of 1.4 mm, one stalled for 506 iterations where the unperturbed seed took 13)
+#: IPOPT iterations of the robust solve's first attempt before the seed is tried uncapped (from the
+#: nominal optimum they converge in 20-140; with models whose rest rows nearly repeat the nominal
+#: one's, e.g. offsets of 1.4 mm, one stalled for 506 iterations where the unperturbed seed took 13)
 ROBUST_FIRST_ITER = 200
 INFEASIBLE = "Infeasible_Problem_Detected"
 #: not IPOPT's: the elastic solve converged to a largest margin below the required one (by more
@@ -235,6 +250,7 @@ def _solve(what: str, mv: Move, models: list[TraySystem], n: int, period: float 
     quick = period is not None and how.quick_infeasible and not elastic
     opts = {**IPOPT, **(GRID_QUICK if quick else {}), **(PUSHED if pushed and how.pushed_start else {}),
             "ipopt.mumps_pivot_order": MUMPS_PIVOT_ORDER[how.ordering], "ipopt.max_iter": max_iter,
+            **({"ipopt.mu_strategy": how.free_time_barrier.value} if period is None else {}),
             **mv.budget.options(cap_s)}
     prob = TransportNLP(models, mv.tray, mv.distance, mv.d, n, mv.a_max, mv.j_max, mv.v_max, period, opts,
                         relaxed_rest=relaxed_rest, start=mv.start, rest_rows=how.rest_rows, elastic=elastic)
@@ -303,18 +319,21 @@ def _working(what: str, mv: Move, models, n, period, accel, T, max_iter, cap_s=N
         work, accel, T = sorted(work + missing), sol["accel"], sol["T"]
 
 
-def _robust(mv: Move, models, n, nominal, seed, max_iter, relaxed_rest):
-    """The robust free-time problem on ``models`` from the ``nominal`` optimum ``(accel, T)`` by
-    working sets (:func:`_working`, each solve at most :data:`ROBUST_FIRST_ITER` iterations and
+def _robust(mv: Move, models, n, first, seed, max_iter, relaxed_rest):
+    """The robust free-time problem on ``models`` from ``first`` ``(accel, T)`` (the seed or the
+    nominal optimum, :class:`~traydesign.planner.model.RobustStart`) by working sets
+    (:func:`_working`, each solve at most :data:`ROBUST_FIRST_ITER` iterations and
     :data:`ROBUST_FIRST_CPU_S` or half the budget left, and started :data:`PUSHED` inside its
-    bounds if the strategy says so), else from the ``seed``, by working sets too.  Returns the last
-    solution, the attempts and notes."""
+    bounds if the strategy says so), else from the ``seed`` as close to its bounds as the other
+    solves, uncapped and under the adaptive barrier (another path, not the first one again), by
+    working sets too.  Returns the last solution, the attempts and notes."""
     tag = ", rest relaxed" if relaxed_rest else ""
     cap = min(ROBUST_FIRST_CPU_S, 0.5 * mv.budget.left())
-    sol, attempts, checked = _working("robust" + tag, mv, models, n, None, *nominal, min(max_iter, ROBUST_FIRST_ITER),
+    sol, attempts, checked = _working("robust" + tag, mv, models, n, None, *first, min(max_iter, ROBUST_FIRST_ITER),
                                       cap, relaxed_rest, pushed=True)
     if not attempts[-1].ok:
-        sol, more, checked = _working(f"robust from the seed{tag}", mv, models, n, None, *seed, max_iter, None,
+        again = replace(mv, strategy=replace(mv.strategy, free_time_barrier=Barrier.ADAPTIVE))
+        sol, more, checked = _working(f"robust from the seed{tag}", again, models, n, None, *seed, max_iter, None,
                                       relaxed_rest)
         attempts += more
     notes = [f"{checked} of {len(models)} models met every row at the optimum of the others"] if checked else []
@@ -331,21 +350,23 @@ def solve(request: PlanRequest, models: list[TraySystem], d: np.ndarray, n_free:
     period, max_iter = r.period, r.max_iter
     accel0, T0 = seed_move(models[0], r.tray, r.distance, r.a_max, r.v_max, n_free, d, r.margin)
     accel0 = accel0 * r.seed_scale
-    sol, att = _solve("nominal", mv, models[:1], n_free, None, accel0, T0, max_iter)
-    attempts: list[Attempt] = [att]
-    if not att.ok:
-        return Outcome(sol["accel"], sol["T"] / n_free, False, att.status, attempts)
-    best = sol
-    if len(models) > 1:
+    robust = len(models) > 1
+    attempts: list[Attempt] = []
+    first = (accel0, T0)
+    if not robust or r.strategy.robust_start == RobustStart.NOMINAL:
+        sol, att = _solve("nominal", mv, models[:1], n_free, None, accel0, T0, max_iter)
+        attempts.append(att)
+        if not att.ok:
+            return Outcome(sol["accel"], sol["T"] / n_free, False, att.status, attempts)
+        best, first = sol, (sol["accel"], sol["T"])
+    notes: list[str] = []
+    if robust:
         # on a grid the free-time optimum only says where the search starts: the relaxed problem's
-        rob, atts, notes = _robust(mv, models, n_free, (sol["accel"], sol["T"]), (accel0, T0), max_iter,
-                                   relaxed_rest=period is not None)
+        best, atts, notes = _robust(mv, models, n_free, first, (accel0, T0), max_iter,
+                                    relaxed_rest=period is not None)
         attempts += atts
         if not atts[-1].ok:
-            return Outcome(rob["accel"], rob["T"] / n_free, False, atts[-1].status, attempts, notes)
-        best = rob
-    else:
-        notes = []
+            return Outcome(best["accel"], best["T"] / n_free, False, atts[-1].status, attempts, notes)
     if period is None:
         return Outcome(best["accel"], best["T"] / n_free, True, attempts[-1].status, attempts, notes)
     N0 = max(1, math.ceil(best["T"] / period - 1e-6))
@@ -419,12 +440,15 @@ def _size(mv: Move, models, N, period, accel, T, max_iter):
 
 
 def _largest_margin(mv: Move, models, N, period, accel, T, max_iter):
-    """The elastic form of grid size ``N`` on the first working set (:func:`along`; fewer models
-    than the size's problem, so a relaxation of it: a largest margin below the required one
-    certifies the whole problem), seeded like :func:`_grid`; returns its solution and attempt."""
-    work = [models[i] for i in along(models, mv.d)]
-    return _solve(f"grid {N}, largest margin", mv, work, N, period, stretched(accel, T, N, period), N * period,
-                  min(max_iter, GRID_ATTEMPT_ITER), elastic=True)
+    """The elastic form of grid size ``N`` on the models displaced along the move (:func:`along`
+    less the nominal model, unless the strategy keeps it or none is displaced; fewer models than
+    the size's problem, so a relaxation of it: a largest margin below the required one certifies
+    the whole problem), seeded like :func:`_grid`; returns its solution and attempt."""
+    work = along(models, mv.d)
+    if len(work) > 1 and not mv.strategy.elastic_nominal:
+        work = work[1:]
+    return _solve(f"grid {N}, largest margin", mv, [models[i] for i in work], N, period,
+                  stretched(accel, T, N, period), N * period, min(max_iter, GRID_ATTEMPT_ITER), elastic=True)
 
 
 def _grid_label(N: int) -> str:
