@@ -203,10 +203,10 @@ class PlanStore:
     """Solved plans kept in ``folder``: one JSON file per request (:func:`request_key`) under
     ``folder/<code[:16]>/``, where ``code`` is a hash of what the solve depends on (the report's
     :func:`~traydesign.report.cache.plan_code_hash`: the source, the package's version and the
-    solver's), so a plan is reused only by the same request on the same code.  A plan is written once it is solved (atomically, beside
-    nothing but the store's own files); a file that is missing, unreadable or not a stored plan
-    is a miss, solved again and rewritten.  Plans solve deterministically, so a stored plan is
-    the plan a new solve would give."""
+    solver's), so a plan is reused only by the same request on the same code.  A plan is written
+    once it is solved (atomically, beside nothing but the store's own files); a file that is
+    missing, unreadable or not a stored plan is a miss, solved again and rewritten.  Plans solve
+    deterministically, so a stored plan is the plan a new solve would give."""
 
     folder: Path
     code: str
@@ -222,13 +222,16 @@ class PlanStore:
         return self.folder / self.code[:16]
 
     def path(self, request: MoveRequest) -> Path:
-        return self.here / f"{request_key(request)[:32]}.json"
+        return self._file(request_key(request))
+
+    def _file(self, key: str) -> Path:
+        return self.here / f"{key[:32]}.json"
 
     def get(self, request: MoveRequest) -> GridMove | NoPlan | None:
         """The stored plan of ``request``, or ``None`` (not stored, or not readable as one)."""
         key = request_key(request)  # a request it cannot key is an error, before anything is solved
         try:
-            doc = json.loads(read_regular("plans", self.path(request), STORED_PLAN_MAX_BYTES))
+            doc = json.loads(read_regular("plans", self._file(key), STORED_PLAN_MAX_BYTES))
             if doc.get("format") != STORED_PLAN_FORMAT or doc.get("key") != key:
                 return None
             plan = NoPlan(str(doc["no_plan"])) if "no_plan" in doc else _grid_move(doc)
@@ -242,7 +245,8 @@ class PlanStore:
         """Keep ``plan``, solved for ``request``; ``False`` (and a warning naming the file) if the
         store cannot: what is there is not a regular file (never replaced), or the folder refuses
         the write.  The caller has its plan either way."""
-        doc = {"format": STORED_PLAN_FORMAT, "key": request_key(request)}
+        key = request_key(request)
+        doc = {"format": STORED_PLAN_FORMAT, "key": key}
         if isinstance(plan, NoPlan):
             doc["no_plan"] = plan.reason
         else:
@@ -251,7 +255,7 @@ class PlanStore:
                     "robust_offset_m": None if reach is None else float(reach).hex(),
                     "duration_s": plan.duration}
         try:
-            atomic_write_json(self.path(request), doc)
+            atomic_write_json(self._file(key), doc)
         except (ValueError, OSError) as exc:
             warnings.warn(f"plans: {exc}; this plan is not kept", stacklevel=2)
             return False
