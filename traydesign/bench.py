@@ -407,20 +407,17 @@ def bench_studies_section(cfg: BenchConfig) -> dict[str, Any]:
     its wall time over the shared run's (``robustness_own_plans_*``).  The studies' summaries
     themselves hold no wall times."""
     import tempfile
-    from pathlib import Path
 
     from . import study, uncertainty
-    from .report.cache import plan_code_hash
-    from .scoreboard import PlanStore
+    from .report.cache import plan_store
 
-    code = plan_code_hash()
     conf = study.get("controllers").config()
     steps = sum(int(round(conf["duration"][f"{d:g}"] / conf["dt"])) for d in conf["distances"]) * len(
         conf["kinds"]) * len(conf["candidates"])
     rob = study.get("robustness")
     out: dict[str, Any] = {"robustness_models": list(uncertainty.MODELS)}
     with tempfile.TemporaryDirectory(prefix="traydesign-bench-plans-") as tmp:
-        store = PlanStore(Path(tmp), code)
+        store = plan_store(tmp)
         wall, cpu = _time_study("controllers", plans=store)
         out |= {"controllers_study_s": wall, "controllers_study_cpu_s": cpu, "controllers_closed_loop_steps": steps,
                 "controllers_runs": len(conf["kinds"]) * len(conf["distances"]) * len(conf["candidates"]),
@@ -434,7 +431,7 @@ def bench_studies_section(cfg: BenchConfig) -> dict[str, Any]:
                     pre + "candidates": len(rcfg["candidates"]), pre + "plans_solved": _stored(store) - before,
                     pre + "s_per_100_samples_per_candidate": wall * 100 / rcfg["samples"] / len(rcfg["candidates"])}
     with tempfile.TemporaryDirectory(prefix="traydesign-bench-plans-") as tmp:
-        own = PlanStore(Path(tmp), code)
+        own = plan_store(tmp)
         wall, cpu = _time_study("robustness", rcfg, plans=own)
         solved = _stored(own)
     out |= {"robustness_own_plans_model": model, "robustness_own_plans_study_s": wall,

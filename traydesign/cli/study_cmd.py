@@ -133,10 +133,9 @@ def _run_all(args, todo, configs, progress) -> int:
 
     plans = None
     if args.plans is not None:
-        from ..report.cache import plan_code_hash
-        from ..scoreboard import PlanStore
+        from ..report.cache import plan_store
 
-        plans = PlanStore(Path(args.plans), plan_code_hash())
+        plans = plan_store(args.plans)
         plans.prune()  # the plans of earlier code, but the two used last
     results, total = {}, 0.0
     for n in todo:

@@ -75,6 +75,14 @@ def plan_code_hash() -> str:
     return _sha("\0".join([_files_hash(_result_files()), f"traydesign {__version__}", *versions]).encode())
 
 
+def plan_store(folder: str | Path) -> PlanStore:
+    """The solved plans in ``folder`` for the code as it is now (:class:`PlanStore` keyed by
+    :func:`plan_code_hash`): the report's cache, ``traydesign study --plans`` and the bench."""
+    from ..scoreboard import PlanStore
+
+    return PlanStore(Path(folder), plan_code_hash())
+
+
 def package_versions(names) -> dict[str, str | None]:
     """The installed version of each package of ``names`` (``None``: not installed)."""
     from importlib import metadata
@@ -142,9 +150,7 @@ class StudyCache:
         """The solved plans the studies share, under ``root/.plans`` (:class:`PlanStore`, keyed by
         :func:`plan_code_hash` as it is now), so a plan the scoreboard and both Monte Carlo runs need is
         solved once."""
-        from ..scoreboard import PlanStore
-
-        return PlanStore(self.root / PLANS_DIRNAME, plan_code_hash())
+        return plan_store(self.root / PLANS_DIRNAME)
 
     def entry(self, name: str, key: str) -> Path:
         return self.root / name / key[:16]
