@@ -58,7 +58,7 @@ def test_the_grid_section_puts_both_searches_side_by_side(monkeypatch):
     assert ("median CPU ratio earlier / today: 2.00x; ipopt_down / today: 1.20x; auto_order / today: 1.40x; "
             "near_start / today: 0.80x; nominal_start / today: 1.30x; adaptive_free / today: 1.10x; "
             "elastic_nominal / today: 1.15x") in text
-    for change in bench.GRID_CHANGES.values():
+    for change, _ in bench.GRID_CHANGES.values():
         assert text.count(f"today {change}") == len(bench.GRID_CASES)
 
 
@@ -71,23 +71,26 @@ def test_the_earlier_estimate_is_the_planners_default_on_twenty_intervals_a_seco
     assert free_intervals(r, estimate_only=False) == 64 and free_intervals(r, estimate_only=True) == 40
 
 
-def test_the_fastest_sweep_runs_both_ways_of_writing_the_rest_rows_side_by_side(monkeypatch):
-    """Every sweep request once with divided rest rows, once with each model's own and once from
-    the nominal optimum; counts, medians and the CPU ratios from what each returned, and every
-    accepted request of today's and the previous start's sweep re-solved from perturbed seeds
-    (stood in for: the previous start's iteration counts move by 40 %, today's stay)."""
+def test_the_fastest_sweep_runs_each_path_side_by_side(monkeypatch):
+    """Every sweep request once on today's path and once with each choice of
+    :data:`~traydesign.bench.SWEEP_CHANGES` undone; counts, medians and the CPU ratios from what
+    each returned, and every accepted request of today's, the previous and the nominal-start sweep
+    re-solved from perturbed seeds (stood in for: the nominal start's iteration counts move by
+    40 %, the previous path's by 20 %, today's stay)."""
     calls = []
-    previous = Strategy(robust_start=RobustStart.NOMINAL, free_time_barrier=Barrier.ADAPTIVE)
+    previous = Strategy(free_time_mu_init=1e-3)
+    nominal = Strategy(robust_start=RobustStart.NOMINAL, free_time_barrier=Barrier.ADAPTIVE, free_time_mu_init=1e-3)
 
     def fake(system, kw, solver, max_iter=3000, budget_s=None, accept=False, seed_scale=1.0):
         calls.append({**kw, "seed_scale": seed_scale})
         how = kw.get("strategy", Strategy())
         old = how.rest_rows == RestRows.PER_MODEL
         outcome = "not established" if old and kw["distance"] > 3.0 else "accepted"
-        its = 70 if how == previous and seed_scale != 1.0 else 50
-        return {"wall_s": 1.0, "cpu_s": 4.0 if old else 3.0 if how == previous else 2.0, "outcome": outcome,
-                "status": "optimal", "T_s": 2.0, "iterations": its, "message": "", "intervals": 40, "attempts": [],
-                "s_min_simulated": 0.001}
+        moved = {nominal: 70, previous: 60}.get(how, 50)
+        its = moved if seed_scale != 1.0 else 50
+        cpu = 4.0 if old else {nominal: 3.0, previous: 2.5}.get(how, 2.0)
+        return {"wall_s": 1.0, "cpu_s": cpu, "outcome": outcome, "status": "optimal", "T_s": 2.0, "iterations": its,
+                "message": "", "intervals": 40, "attempts": [], "s_min_simulated": 0.001}
 
     monkeypatch.setattr(bench, "_timed_plan", fake)
     monkeypatch.setattr(bench, "FASTEST_SWEEP", 6)
@@ -96,24 +99,42 @@ def test_the_fastest_sweep_runs_both_ways_of_writing_the_rest_rows_side_by_side(
     far = sum(r["distance"] > 3.0 for r in reqs)
     assert 0 < far < 6
     first = [c for c in calls if c["seed_scale"] == 1.0]
-    assert [c for c in first if c.get("strategy") == Strategy()] == [{**r, "strategy": Strategy(), "seed_scale": 1.0}
-                                                                      for r in reqs]
-    assert [c for c in first if c.get("strategy") == previous] == [{**r, "strategy": previous, "seed_scale": 1.0}
-                                                                    for r in reqs]
+    for how in (Strategy(), Strategy(rest_rows=RestRows.PER_MODEL), previous, nominal):
+        assert [c for c in first if c.get("strategy") == how] == [{**r, "strategy": how, "seed_scale": 1.0}
+                                                                   for r in reqs]
+    assert len([c for c in first if "strategy" in c]) == 4 * 6
     assert res["fastest_sweep_accepted"] == 6 and res["fastest_sweep_per_model_accepted"] == 6 - far
     assert res["fastest_sweep_per_model_not_established"] == far
-    assert res["fastest_sweep_ratio_cpu_per_model_over_divided"] == 2.0
+    assert res["fastest_sweep_ratio_cpu_per_model_over_today"] == 2.0
+    assert res["fastest_sweep_ratio_cpu_low_mu_over_today"] == 1.25
     assert res["fastest_sweep_ratio_cpu_nominal_start_over_today"] == 1.5
     perturbed = [c for c in calls if c["seed_scale"] != 1.0]
-    assert len(perturbed) == 2 * 2 * 6 and {c["seed_scale"] for c in perturbed} == {1 + 1e-6, 1 - 1e-6}
+    assert len(perturbed) == 3 * 2 * 6 and {c["seed_scale"] for c in perturbed} == {1 + 1e-6, 1 - 1e-6}
+    assert {c["strategy"] for c in perturbed} == {Strategy(), previous, nominal}
     assert res["fastest_perturbed_count"] == res["fastest_perturbed_within_goal"] == 6
     assert res["fastest_perturbed_worst"] == 0.0
+    assert res["fastest_perturbed_low_mu_count"] == res["fastest_perturbed_low_mu_within_goal"] == 6
+    assert abs(res["fastest_perturbed_low_mu_worst"] - 0.2) < 1e-12
     assert res["fastest_perturbed_nominal_start_count"] == 6 and res["fastest_perturbed_nominal_start_within_goal"] == 0
     assert abs(res["fastest_perturbed_nominal_start_worst"] - 0.4) < 1e-12
     text = bench.format_text({**res, "sections": ["fastest"], "bench_wall_s": 1.0})
-    assert f"each model's own rest rows: {6 - far} accepted, {far} not established" in text and "(2.00x)" in text
-    assert "(1.50x today's)" in text
+    assert f"each model's own rest rows: {6 - far} accepted, {far} not established" in text and "(2.00x today's)" in text
+    assert "(1.25x today's)" in text and "(1.50x today's)" in text
     assert ("seeds perturbed by +-1e-6, today: 6 of 6 accepted requests within +-30 % of their iterations, "
             "worst 0 %") in text
-    assert "from the nominal optimum: 0 of 6 accepted requests within +-30 % of their iterations, worst 40 %" in text
-    assert text.count("50 -> [70, 70] iterations (40 %)") == 6
+    assert "(the previous path): 6 of 6 accepted requests within +-30 % of their iterations, worst 20 %" in text
+    assert "from mu_init 1e-3: 0 of 6 accepted requests within +-30 % of their iterations, worst 40 %" in text
+    assert text.count("50 -> [70, 70] iterations (40 %)") == 6 and "[60, 60]" not in text
+
+
+def test_undone_strategies_take_their_fields_types():
+    from traydesign.planner import Ordering
+
+    assert bench._undone({}) == Strategy()
+    how = bench._undone({"ordering": "auto", "robust_start": "nominal", "free_time_mu_init": 1e-3})
+    assert how.ordering is Ordering.AUTO and how.robust_start is RobustStart.NOMINAL and how.free_time_mu_init == 1e-3
+    how.validate()
+    for _, undo in (*bench.GRID_CHANGES.values(), *bench.SWEEP_CHANGES.values()):
+        changed = bench._undone(undo)
+        changed.validate()
+        assert {f.name for f in fields(Strategy) if getattr(changed, f.name) != getattr(Strategy(), f.name)} == set(undo)

@@ -270,18 +270,26 @@ def test_the_robust_solve_starts_pushed_inside_its_bounds_to_the_same_optimum(mo
 
 def test_the_robust_solve_from_the_seed_and_from_the_nominal_optimum_agree(monkeypatch):
     """From the seed (default: no nominal solve) or from the nominal optimum (which is solved
-    first), under the monotone barrier (default) or the adaptive one on the free-time solves: the
-    same minimum time, on every start the same problem."""
+    first), under the monotone barrier (default) or the adaptive one on the free-time solves, from
+    ``mu_init`` 1e-2 (default) or 1e-3: the same minimum time, on every start the same problem."""
     barriers = _ipopt_option(monkeypatch, "ipopt.mu_strategy")
+    mu = _ipopt_option(monkeypatch, "ipopt.mu_init")
     kw = dict(system=PAPER, distance=0.5, a_max=1.0, n=16, robust_offset=0.02, directions=2, accept=False)
     seed = plan(PlanRequest(**kw))
     nominal = plan(PlanRequest(**kw, strategy=Strategy(robust_start=RobustStart.NOMINAL)))
     adaptive = plan(PlanRequest(**kw, strategy=Strategy(free_time_barrier=Barrier.ADAPTIVE)))
+    low = plan(PlanRequest(**kw, strategy=Strategy(free_time_mu_init=1e-3)))
     assert [a.what for a in seed.attempts] == [a.what for a in adaptive.attempts] == ["robust"]
+    assert [a.what for a in low.attempts] == ["robust"]
     assert [a.what for a in nominal.attempts] == ["nominal", "robust"]
-    assert barriers == ["monotone", "monotone", "monotone", "adaptive"]
-    assert seed.status == nominal.status == adaptive.status == "optimal"
-    assert abs(seed.T - nominal.T) < 1e-6 and abs(seed.T - adaptive.T) < 1e-6
+    assert barriers == ["monotone", "monotone", "monotone", "adaptive", "monotone"]
+    assert mu == [1e-2, 1e-2, 1e-2, 1e-2, 1e-3]
+    assert seed.status == nominal.status == adaptive.status == low.status == "optimal"
+    for other in (nominal, adaptive, low):
+        assert abs(seed.T - other.T) < 1e-6
+    for bad in (0.0, -1e-2, float("nan"), float("inf"), True, "1e-2"):
+        with pytest.raises(ValueError, match="strategy.free_time_mu_init must be a positive finite number"):
+            PlanRequest(PAPER, 1.0, strategy=Strategy(free_time_mu_init=bad)).validate()
     with pytest.raises(ValueError, match="strategy.robust_start must be a RobustStart"):
         PlanRequest(PAPER, 1.0, strategy=Strategy(robust_start="seed")).validate()
     with pytest.raises(ValueError, match="strategy.free_time_barrier must be a Barrier"):
@@ -291,8 +299,10 @@ def test_the_robust_solve_from_the_seed_and_from_the_nominal_optimum_agree(monke
 def test_grid_solves_keep_the_adaptive_barrier(monkeypatch):
     """The monotone barrier is for the free-time solves only: every grid attempt, elastic or not,
     keeps IPOPT's adaptive one (measured: with the monotone one a certificate from 10 degrees ran
-    into its iteration cap)."""
+    into its iteration cap); every solve of a grid request, its free-time estimate too, starts the
+    barrier from 1e-3 (``Strategy.free_time_mu_init`` is for the free-time plans)."""
     barriers = _ipopt_option(monkeypatch, "ipopt.mu_strategy")
+    mu = _ipopt_option(monkeypatch, "ipopt.mu_init")
     periods = []
     real = S._solve
 
@@ -304,6 +314,7 @@ def test_grid_solves_keep_the_adaptive_barrier(monkeypatch):
     out = plan(PlanRequest(PAPER, 0.3, tray=TrayKind.HANGING, a_max=1.0, j_max=5.0, period=0.04, accept=False))
     assert out.status == "optimal" and len(barriers) == len(periods) >= 3
     assert barriers == ["monotone" if p is None else "adaptive" for p in periods]
+    assert mu == [S.IPOPT["ipopt.mu_init"]] * len(periods) and S.IPOPT["ipopt.mu_init"] == 1e-3  # the estimate too
 
 
 def test_seed_move_is_a_rest_to_rest_move_over_the_distance():

@@ -25,7 +25,7 @@ def _fake(statuses: dict, seen: list, T_free: float = 2.0):
     def fake(what, mv, models, n, period, accel, T, max_iter, cap_s=None, relaxed_rest=False, elastic=False,
              pushed=False):
         seen.append({"what": what, "models": len(models), "cap_s": cap_s, "relaxed": relaxed_rest, "T": T,
-                     "barrier": mv.strategy.free_time_barrier})
+                     "barrier": mv.strategy.free_time_barrier, "mu_init": mv.strategy.free_time_mu_init})
         T_sol = T_free if period is None else n * period
         return ({"T": T_sol, "accel": np.zeros(n), "states": []},
                 S.Attempt(what, n, T_sol, statuses.get(what, "Solve_Succeeded"), 5, 0.0, 0.0))
@@ -141,7 +141,7 @@ def test_working_sets_give_the_whole_problems_optimum():
 def test_a_robust_solve_cut_off_falls_back_to_the_seed_uncapped(monkeypatch):
     """Cut off from its first start (the seed pushed inside its bounds, or the nominal optimum):
     the seed again, as near its bounds as the other solves, with no cap and under the adaptive
-    barrier (not the first solve again)."""
+    barrier from the same ``mu_init`` (not the first solve again)."""
     models = [PAPER, displaced(PAPER, 0.05, 0.0)]
     seed_accel, seed_T = S.seed_move(PAPER, TrayKind.HANGING, 1.0, 1.0, None, 40, X, DEFAULT_MARGIN)
     for start, first in ((RobustStart.SEED, []), (RobustStart.NOMINAL, ["nominal"])):
@@ -153,6 +153,7 @@ def test_a_robust_solve_cut_off_falls_back_to_the_seed_uncapped(monkeypatch):
         assert seen[-1]["T"] == pytest.approx(seed_T)
         assert (seen[-2]["T"] == pytest.approx(seed_T)) is (start == RobustStart.SEED)
         assert seen[-2]["barrier"] == Barrier.MONOTONE and seen[-1]["barrier"] == Barrier.ADAPTIVE
+        assert seen[-2]["mu_init"] == seen[-1]["mu_init"] == Strategy().free_time_mu_init
 
 
 def test_the_elastic_solve_holds_the_models_displaced_along_the_move(monkeypatch):

@@ -642,6 +642,16 @@ FASTEST_SWEEP_BUDGET_S = 60.0  #: CPU s per request of the sweep and of its pert
 #: the sweep's accepted requests re-solved from seeds perturbed by 1e-6 (iteration counts compared): all
 FASTEST_PERTURBED = FASTEST_SWEEP
 FASTEST_PERTURBED_SPREAD = 0.3  #: the goal: perturbed iteration counts within this fraction
+#: the sweep's paths beside today's, as :data:`GRID_CHANGES`: how the text names each one and the
+#: :class:`~traydesign.planner.Strategy` fields it undoes
+SWEEP_CHANGES = {
+    "per_model": ("with each model's own rest rows", {"rest_rows": "per-model"}),
+    "low_mu": ("with the free-time solves from mu_init 1e-3 (the previous path)", {"free_time_mu_init": 1e-3}),
+    "nominal_start": ("with the robust solve from the nominal optimum under the adaptive barrier from mu_init 1e-3",
+                      {"robust_start": "nominal", "free_time_barrier": "adaptive", "free_time_mu_init": 1e-3}),
+}
+#: the sweep paths whose accepted requests are re-solved from perturbed seeds ("": today's)
+PERTURBED_PATHS = ("", "low_mu", "nominal_start")
 
 
 def _plan_outcome(p) -> str:
@@ -722,14 +732,25 @@ GRID_CASES = (
     ("grid_3m", dict(distance=3.0, a_max=1.0, j_max=5.0, v_max=1.0, robust_offset=0.05, directions=2, period=0.04)),
 )
 GRID_GOAL_S = 10.0  #: wall s, the goal for one scoreboard grid plan
-#: the grid section's paths between today's search and the earlier one (today's with one choice of
-#: its :class:`~traydesign.planner.Strategy` undone), and how the text names each one's change
-GRID_CHANGES = {"ipopt_down": "with IPOPT's certificates on the way down", "auto_order": "with MUMPS's own ordering",
-                "near_start": "with the robust solve started near its bounds",
-                "nominal_start": "with the robust solve started from the nominal optimum",
-                "adaptive_free": "with the adaptive barrier on the free-time solves",
-                "elastic_nominal": "with the nominal model in the elastic solves"}
+#: the grid section's paths between today's search and the earlier one: for each, how the text
+#: names its change and the :class:`~traydesign.planner.Strategy` fields it undoes (values as
+#: their enum's value; :func:`_undone`)
+GRID_CHANGES = {"ipopt_down": ("with IPOPT's certificates on the way down", {"elastic_down": False}),
+                "auto_order": ("with MUMPS's own ordering", {"ordering": "auto"}),
+                "near_start": ("with the robust solve started near its bounds", {"pushed_start": False}),
+                "nominal_start": ("with the robust solve started from the nominal optimum", {"robust_start": "nominal"}),
+                "adaptive_free": ("with the adaptive barrier on the free-time solves", {"free_time_barrier": "adaptive"}),
+                "elastic_nominal": ("with the nominal model in the elastic solves", {"elastic_nominal": True})}
 GRID_PATHS = ("today", *GRID_CHANGES, "earlier")  #: the paths, run one after the other for each case
+
+
+def _undone(undo: dict[str, Any]):
+    """Today's :class:`~traydesign.planner.Strategy` with the fields of ``undo`` set (each value
+    converted to its field's type: an enum from its value)."""
+    from .planner import Strategy
+
+    today = Strategy()
+    return replace(today, **{name: type(getattr(today, name))(value) for name, value in undo.items()})
 
 
 @section("grid")
@@ -741,13 +762,11 @@ def bench_grid(cfg: BenchConfig) -> dict[str, Any]:
     :data:`~traydesign.planner.transport.NODES_PER_S` intervals a second
     (:func:`~traydesign.planner.transport.free_intervals`) and solves with
     :meth:`Strategy.earlier() <traydesign.planner.Strategy.earlier>` (both with today's iteration
-    cap and walk down).  Between them, today's search with one choice undone (:data:`GRID_CHANGES`):
-    IPOPT's certificates alone on the way down (``ipopt_down``), MUMPS's own ordering
-    (``auto_order``), the robust free-time solve started as near its bounds as the others
-    (``near_start``).  Wall and CPU s, iterations, the attempts, medians, the worst plan, the CPU
-    ratios of each path over today's and whether each found today's plan."""
+    cap and walk down).  Between them, today's search with one choice undone (:data:`GRID_CHANGES`).
+    Wall and CPU s, iterations, the attempts, medians, the worst plan, the CPU ratios of each path
+    over today's and whether each found today's plan."""
     from .params import preset
-    from .planner import Barrier, Ordering, PlanRequest, RobustStart, Solver, Strategy, TrayKind, TrayStart
+    from .planner import PlanRequest, Solver, Strategy, TrayKind, TrayStart
     from .planner.transport import free_intervals
 
     system = preset(cfg.preset)
@@ -762,13 +781,7 @@ def bench_grid(cfg: BenchConfig) -> dict[str, Any]:
         if "start" in kw:
             kw["start"] = TrayStart(kw["start"])
         n_old = free_intervals(PlanRequest(system, tray=TrayKind.HANGING, **kw), estimate_only=False)
-        how = Strategy()
-        changes = {"today": {}, "ipopt_down": {"strategy": replace(how, elastic_down=False)},
-                   "auto_order": {"strategy": replace(how, ordering=Ordering.AUTO)},
-                   "near_start": {"strategy": replace(how, pushed_start=False)},
-                   "nominal_start": {"strategy": replace(how, robust_start=RobustStart.NOMINAL)},
-                   "adaptive_free": {"strategy": replace(how, free_time_barrier=Barrier.ADAPTIVE)},
-                   "elastic_nominal": {"strategy": replace(how, elastic_nominal=True)},
+        changes = {"today": {}, **{key: {"strategy": _undone(undo)} for key, (_, undo) in GRID_CHANGES.items()},
                    "earlier": {"n": n_old, "strategy": Strategy.earlier()}}
         runs = {key: _timed_plan(system, {**kw, **changes[key]}, Solver.BLOCKS, budget_s=None, accept=True)
                 for key in GRID_PATHS}
@@ -800,13 +813,12 @@ def bench_fastest(cfg: BenchConfig) -> dict[str, Any]:
     then a reliability sweep of :data:`FASTEST_SWEEP` random requests on the block path within
     :data:`FASTEST_SWEEP_BUDGET_S` each (accepted after the replay of every planned model,
     refused up front with a reason, certified infeasible, rejected, or not established), beside
-    the same sweep with each model's own rest rows (``RestRows.PER_MODEL``, the earlier NLP;
-    ``fastest_sweep_per_model*``, the median CPU ratio) and with the robust solve from the nominal
-    optimum under the adaptive barrier (the previous start, ``fastest_sweep_nominal_start*``), and
-    the iteration counts of the accepted ones from seeds scaled by 1 +- 1e-6, today's and the
-    previous start's (:func:`_perturbed`)."""
+    the same sweep with a choice of today's :class:`~traydesign.planner.Strategy` undone
+    (:data:`SWEEP_CHANGES`: ``fastest_sweep_<key>*``, with the median CPU ratio over today's), and
+    for :data:`PERTURBED_PATHS` the iteration counts of the accepted requests from seeds scaled by
+    1 +- 1e-6 (:func:`_perturbed`, ``fastest_perturbed_<key>*``)."""
     from .params import preset
-    from .planner import Barrier, RestRows, RobustStart, Solver, Strategy
+    from .planner import Solver
 
     system = preset(cfg.preset)
     out: dict[str, Any] = {}
@@ -826,20 +838,18 @@ def bench_fastest(cfg: BenchConfig) -> dict[str, Any]:
         out[f"fastest_{key}_summary"] = _path_summary(rows)
     out["fastest_ratio_median_wall"] = (out["fastest_facets_summary"]["wall_s_median"]
                                         / out["fastest_blocks_summary"]["wall_s_median"])
-    previous = Strategy(robust_start=RobustStart.NOMINAL, free_time_barrier=Barrier.ADAPTIVE)
-    for key, how in (("fastest_sweep", Strategy()), ("fastest_sweep_per_model", Strategy(rest_rows=RestRows.PER_MODEL)),
-                     ("fastest_sweep_nominal_start", previous)):
+    for key, (_, undo) in {"": ("", {}), **SWEEP_CHANGES}.items():
+        how = _undone(undo)
         sweep = [{"request": kw, **_timed_plan(system, {**kw, "strategy": how}, Solver.BLOCKS,
                                                budget_s=FASTEST_SWEEP_BUDGET_S, accept=True)}
                  for kw in sweep_requests(FASTEST_SWEEP)]
-        out.update(_sweep_summary(key, sweep))
-    out["fastest_sweep_ratio_cpu_per_model_over_divided"] = (out["fastest_sweep_per_model_cpu_s_median"]
-                                                             / out["fastest_sweep_cpu_s_median"])
-    out["fastest_sweep_ratio_cpu_nominal_start_over_today"] = (out["fastest_sweep_nominal_start_cpu_s_median"]
-                                                               / out["fastest_sweep_cpu_s_median"])
-    for key, sweep_key, how in (("fastest_perturbed", "fastest_sweep", Strategy()),
-                                ("fastest_perturbed_nominal_start", "fastest_sweep_nominal_start", previous)):
-        out.update(_perturbed(key, system, out[sweep_key], how))
+        out.update(_sweep_summary("fastest_sweep" + (key and f"_{key}"), sweep))
+        if key:
+            out[f"fastest_sweep_ratio_cpu_{key}_over_today"] = (out[f"fastest_sweep_{key}_cpu_s_median"]
+                                                                / out["fastest_sweep_cpu_s_median"])
+        if key in PERTURBED_PATHS:
+            suffix = key and f"_{key}"
+            out.update(_perturbed("fastest_perturbed" + suffix, system, out["fastest_sweep" + suffix], how))
     return out
 
 
@@ -1188,7 +1198,7 @@ def format_text(res: dict[str, Any]) -> str:
                          f"{t['outcome']} on {t.get('intervals', 0)}; earlier {e['wall_s']:6.1f} / {e['cpu_s']:5.1f} s, "
                          f"{e['iterations']:4d} it, {e['outcome']} on {e.get('intervals', 0)}; CPU "
                          f"{c['ratio_cpu_earlier_over_today']:.2f}x; same plan: {'yes' if c['same_plan'] else 'NO'}")
-            for key, change in GRID_CHANGES.items():
+            for key, (change, _) in GRID_CHANGES.items():
                 if key not in c:
                     continue
                 d = c[key]
@@ -1227,23 +1237,23 @@ def format_text(res: dict[str, Any]) -> str:
                      f"front, {res['fastest_sweep_infeasible']} infeasible, {res['fastest_sweep_rejected']} rejected, "
                      f"{res['fastest_sweep_not_established']} not established; median "
                      f"{res['fastest_sweep_wall_s_median']:.1f} s, worst {res['fastest_sweep_wall_s_max']:.1f} s wall")
-        if "fastest_sweep_per_model" in res:
-            lines.append(f"  the same sweep with each model's own rest rows: {res['fastest_sweep_per_model_accepted']} "
-                         f"accepted, {res['fastest_sweep_per_model_not_established']} not established; median CPU "
-                         f"{res['fastest_sweep_per_model_cpu_s_median']:.1f} s vs {res['fastest_sweep_cpu_s_median']:.1f} s "
-                         f"({res['fastest_sweep_ratio_cpu_per_model_over_divided']:.2f}x)")
-        if "fastest_sweep_nominal_start" in res:
-            lines.append(f"  the same sweep with the robust solve from the nominal optimum and the adaptive barrier: "
-                         f"{res['fastest_sweep_nominal_start_accepted']} accepted; median CPU "
-                         f"{res['fastest_sweep_nominal_start_cpu_s_median']:.1f} s "
-                         f"({res['fastest_sweep_ratio_cpu_nominal_start_over_today']:.2f}x today's)")
-        for key, what in (("fastest_perturbed", "today"), ("fastest_perturbed_nominal_start", "from the nominal optimum")):
-            if key not in res:
+        for key, (change, _) in SWEEP_CHANGES.items():
+            if f"fastest_sweep_{key}" not in res:
                 continue
-            lines.append(f"  seeds perturbed by +-1e-6, {what}: {res[key + '_within_goal']} of {res[key + '_count']} "
+            pre = f"fastest_sweep_{key}"
+            lines.append(f"  the same sweep {change}: {res[pre + '_accepted']} accepted, "
+                         f"{res[pre + '_not_established']} not established; median CPU {res[pre + '_cpu_s_median']:.1f} s "
+                         f"vs {res['fastest_sweep_cpu_s_median']:.1f} s "
+                         f"({res[f'fastest_sweep_ratio_cpu_{key}_over_today']:.2f}x today's)")
+        for key in PERTURBED_PATHS:
+            pre = "fastest_perturbed" + (key and f"_{key}")
+            if pre not in res:
+                continue
+            what = SWEEP_CHANGES[key][0] if key else "today"
+            lines.append(f"  seeds perturbed by +-1e-6, {what}: {res[pre + '_within_goal']} of {res[pre + '_count']} "
                          f"accepted requests within +-{100 * FASTEST_PERTURBED_SPREAD:.0f} % of their iterations, "
-                         f"worst {100 * res[key + '_worst']:.0f} %")
-            for p in res[key]:
+                         f"worst {100 * res[pre + '_worst']:.0f} %")
+            for p in res[pre]:
                 if not p["within_goal"]:
                     lines.append(f"    {p['request']}: {p['iterations']} -> {p['perturbed_iterations']} iterations "
                                  f"({100 * p['max_relative_change']:.0f} %)")

@@ -54,7 +54,7 @@ class RobustStart(StrEnum):
 
 class Barrier(StrEnum):
     """How IPOPT updates its barrier parameter on the block path's free-time solves (IPOPT's
-    ``mu_strategy``): ``monotone`` (Fiacco-McCormick, from ``mu_init`` 1e-3; default) or
+    ``mu_strategy``): ``monotone`` (Fiacco-McCormick, from ``Strategy.free_time_mu_init``; default) or
     ``adaptive`` (the earlier path, kept for side-by-side benchmarks).  The same problem either way."""
 
     MONOTONE = "monotone"

@@ -67,6 +67,13 @@ class Strategy:
     free_time_barrier : Barrier
         How IPOPT updates its barrier parameter on the free-time solves, nominal and robust:
         monotone (default) or adaptive, as on every other solve.
+    free_time_mu_init : float
+        IPOPT's initial barrier parameter (``mu_init``) on the free-time solves whose optimum is
+        the plan, nominal and robust: 1e-2 (default), or 1e-3 as on every other solve (the
+        earlier path).  A positive finite number.  A grid request's free-time solves (its
+        estimate: the robust one with the rest band on every model) keep 1e-3.  From 1e-2 they
+        took 40, 47 and 52 iterations instead of 32, 40 and 39 on the bench's three grid plans,
+        and the grid attempts from the 10-degree start's estimate 111 and 93 instead of 45 and 54.
     """
 
     quick_infeasible: bool = True
@@ -77,13 +84,14 @@ class Strategy:
     robust_start: RobustStart = RobustStart.SEED
     elastic_nominal: bool = False
     free_time_barrier: Barrier = Barrier.MONOTONE
+    free_time_mu_init: float = 1e-2
 
     @classmethod
     def earlier(cls) -> Strategy:
         """Every choice the earlier path made."""
         return cls(quick_infeasible=False, rest_rows=RestRows.PER_MODEL, elastic_down=False, ordering=Ordering.AUTO,
                    pushed_start=False, robust_start=RobustStart.NOMINAL, elastic_nominal=True,
-                   free_time_barrier=Barrier.ADAPTIVE)
+                   free_time_barrier=Barrier.ADAPTIVE, free_time_mu_init=1e-3)
 
     def validate(self) -> None:
         """``ValueError`` with one line naming the field if a choice is not of its type."""
@@ -96,6 +104,9 @@ class Strategy:
                 article = "an" if kind.__name__[0] in "AEIOU" else "a"
                 raise ValueError(f"strategy.{name} must be {article} {kind.__name__} "
                                  f"({', '.join(k.value for k in kind)}), got {getattr(self, name)!r}")
+        mu = self.free_time_mu_init
+        if isinstance(mu, bool) or not isinstance(mu, (int, float)) or not math.isfinite(mu) or mu <= 0:
+            raise ValueError(f"strategy.free_time_mu_init must be a positive finite number, got {mu!r}")
 
 
 @dataclass(frozen=True)

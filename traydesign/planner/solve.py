@@ -3,24 +3,24 @@
 1. Seed: a ZV-shaped trapezoid at the acceleration the static friction limit suggests (no
    solve; the facet path, Solver.FACETS, solves a spherical-pendulum minimum-time problem for it, 2-6 s).
 2. The free-time problem (with the jerk and speed bounds) from the seed, under IPOPT's monotone
-   barrier (:class:`~traydesign.planner.model.Barrier`): for one model (no robust offset) the
-   nominal problem; else, robust, every model at once with no nominal solve before it
+   barrier (:class:`~traydesign.planner.model.Barrier`) from ``mu_init`` 1e-2
+   (``Strategy.free_time_mu_init``; a grid request's estimate, step 3, from 1e-3): for one
+   model (no robust offset) the nominal problem; else, robust, every model at once with no nominal solve before it
    (``Strategy.robust_start``), by working sets: the models displaced along the move first,
    every other model checked at that optimum and added only if it misses a row
    (:func:`_working`; 8 directions at 3 m: 3 of 9 models solved, 18 s instead of 540 s).  Its
    first solve starts pushed inside its bounds (:data:`PUSHED`) and takes at most
    :data:`ROBUST_FIRST_CPU_S` of CPU, else the whole problem from the seed near its bounds,
-   uncapped, under the adaptive barrier (8 directions at 3.5 m from a seed scaled by 1 + 1e-6:
-   the monotone barrier's restoration failed after 75 iterations, the adaptive one converged in
-   43).  The earlier path solved the nominal problem first and started the robust one from
-   its optimum under the adaptive barrier.  From there the robust rows start violated by about
-   the object's inertial force (1 N: the nominal move slides the displaced objects), IPOPT
-   crawled through tens of iterations of steps cut to 1e-3, and where its adaptive barrier then
-   stopped depended on the seed's last digits.  On the bench's sweep of 20
-   requests (both paths in one run): 610 iterations in all instead of 1,365, a median of 3.2 CPU s
-   a request instead of 5.4 s, T the same to 2.3e-6 s; re-solved from seeds scaled by 1 +- 1e-6,
-   19 of the 20 took iteration counts within 30 % of their own (the earlier path: 18, one of them
-   63 % off); the other is the 3.5 m request of the fallback's barrier above.
+   uncapped, under the adaptive barrier.  The earlier path solved the nominal problem first and
+   started the robust one from its optimum under the adaptive barrier from 1e-3.  From there the
+   robust rows start violated by about the object's inertial force (1 N: the nominal move slides
+   the displaced objects), IPOPT crawled through tens of iterations of steps cut to 1e-3, and
+   where its adaptive barrier then stopped depended on the seed's last digits.  On the bench's
+   sweep of 20 requests (each path in one run), re-solved from seeds scaled by 1 +- 1e-6:
+   today all 20 take iteration counts within 11 % of their own, a median of 3.0 CPU s a request;
+   the monotone barrier from 1e-3, 19 of 20 (8 directions at 3.5 m: its restoration failed from
+   one seed, and the fallback took 118 iterations instead of 44), 3.6 s; the earlier path 18 of
+   20 (one 63 % off), 5.1 s.
 3. On a control grid: ``N = ceil(T_free / period)`` intervals of exactly ``period``, with
    ``T_free`` the robust free-time optimum of the problem with the rest band on every model (a
    relaxation, so a lower estimate; the exact free-time problem has local optima well above the
@@ -68,8 +68,9 @@ from .model import (MUMPS_PIVOT_ORDER, Barrier, RobustStart, TrayKind, TrayStart
 from .problem import ELASTIC_FLOOR, REST_TOL, TransportNLP, banded, pyramid_margins, rest_residual, simulate_states
 from .request import MAX_NODES, PlanRequest, Strategy
 
-#: IPOPT options of the block NLP: adaptive barrier (on the grid; the free-time solves take the
-#: strategy's, monotone by default, from the same ``mu_init``), tight tolerances, the initial
+#: IPOPT options of the block NLP: adaptive barrier from ``mu_init`` 1e-3 (on the grid; the
+#: free-time solves take the strategy's barrier, monotone by default, and those whose optimum is
+#: the plan (not a grid request's estimates) its ``mu_init``, 1e-2 by default), tight tolerances, the initial
 #: point kept close to the seed (its forces sit on their bounds where a contact is unloaded)
 IPOPT = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-8,
          "ipopt.constr_viol_tol": 1e-8, "ipopt.mu_init": 1e-3, "ipopt.mu_strategy": "adaptive",
@@ -181,7 +182,8 @@ class Budget:
 class Move:
     """What every solve of one request shares: the tray, the move (``distance`` m along the unit
     ``d``, world xy), its bounds, the required margin (N), the budget, the tray's start and how
-    the NLP is written."""
+    the NLP is written; ``on_grid``: the request is on a control grid (its free-time solves only
+    estimate where the grid search starts)."""
 
     tray: TrayKind
     distance: float
@@ -193,6 +195,7 @@ class Move:
     budget: Budget
     start: TrayStart
     strategy: Strategy = Strategy()
+    on_grid: bool = False
 
 
 def seed_move(system: TraySystem, tray: TrayKind, distance: float, a_max: float, v_max: float | None, n: int,
@@ -251,6 +254,7 @@ def _solve(what: str, mv: Move, models: list[TraySystem], n: int, period: float 
     opts = {**IPOPT, **(GRID_QUICK if quick else {}), **(PUSHED if pushed and how.pushed_start else {}),
             "ipopt.mumps_pivot_order": MUMPS_PIVOT_ORDER[how.ordering], "ipopt.max_iter": max_iter,
             **({"ipopt.mu_strategy": how.free_time_barrier.value} if period is None else {}),
+            **({"ipopt.mu_init": how.free_time_mu_init} if period is None and not mv.on_grid else {}),
             **mv.budget.options(cap_s)}
     prob = TransportNLP(models, mv.tray, mv.distance, mv.d, n, mv.a_max, mv.j_max, mv.v_max, period, opts,
                         relaxed_rest=relaxed_rest, start=mv.start, rest_rows=how.rest_rows, elastic=elastic)
@@ -346,7 +350,7 @@ def solve(request: PlanRequest, models: list[TraySystem], d: np.ndarray, n_free:
     ``request.seed_scale`` multiplies the seed input (1; a perturbation for reliability checks)."""
     r = request
     mv = Move(r.tray, r.distance, d, r.a_max, r.j_max, r.v_max, r.margin, Budget(r.budget_s), r.start,
-              r.strategy)
+              r.strategy, on_grid=r.period is not None)
     period, max_iter = r.period, r.max_iter
     accel0, T0 = seed_move(models[0], r.tray, r.distance, r.a_max, r.v_max, n_free, d, r.margin)
     accel0 = accel0 * r.seed_scale
