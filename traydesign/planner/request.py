@@ -70,10 +70,10 @@ class Strategy:
     free_time_mu_init : float
         IPOPT's initial barrier parameter (``mu_init``) on the free-time solves whose optimum is
         the plan, nominal and robust: 1e-2 (default), or 1e-3 as on every other solve (the
-        earlier path).  A positive finite number.  A grid request's free-time solves (its
-        estimate: the robust one with the rest band on every model) keep 1e-3.  From 1e-2 they
-        took 40, 47 and 52 iterations instead of 32, 40 and 39 on the bench's three grid plans,
-        and the grid attempts from the 10-degree start's estimate 111 and 93 instead of 45 and 54.
+        earlier path).  A positive finite number.  A grid request's free-time solves, which only
+        estimate where its search starts, keep 1e-3: from 1e-2 they took 40, 47 and 52 iterations
+        instead of 32, 40 and 39 on the bench's three grid plans, and the grid attempts from the
+        10-degree start's estimate 111 and 93 instead of 45 and 54.
     """
 
     quick_infeasible: bool = True

@@ -5,7 +5,8 @@
 2. The free-time problem (with the jerk and speed bounds) from the seed, under IPOPT's monotone
    barrier (:class:`~traydesign.planner.model.Barrier`) from ``mu_init`` 1e-2
    (``Strategy.free_time_mu_init``; a grid request's estimate, step 3, from 1e-3): for one
-   model (no robust offset) the nominal problem; else, robust, every model at once with no nominal solve before it
+   model (no robust offset) the nominal problem; else, robust, every model at once with no
+   nominal solve before it
    (``Strategy.robust_start``), by working sets: the models displaced along the move first,
    every other model checked at that optimum and added only if it misses a row
    (:func:`_working`; 8 directions at 3 m: 3 of 9 models solved, 18 s instead of 540 s).  Its
@@ -70,7 +71,8 @@ from .request import MAX_NODES, PlanRequest, Strategy
 
 #: IPOPT options of the block NLP: adaptive barrier from ``mu_init`` 1e-3 (on the grid; the
 #: free-time solves take the strategy's barrier, monotone by default, and those whose optimum is
-#: the plan (not a grid request's estimates) its ``mu_init``, 1e-2 by default), tight tolerances, the initial
+#: the plan, not a grid request's estimate, its ``mu_init``, 1e-2 by default), tight tolerances,
+#: the initial
 #: point kept close to the seed (its forces sit on their bounds where a contact is unloaded)
 IPOPT = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-8,
          "ipopt.constr_viol_tol": 1e-8, "ipopt.mu_init": 1e-3, "ipopt.mu_strategy": "adaptive",
