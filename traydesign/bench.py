@@ -654,6 +654,11 @@ SWEEP_CHANGES = {
 PERTURBED_PATHS = ("", "low_mu", "nominal_start")
 
 
+def _path_key(base: str, path: str) -> str:
+    """The result key of a sweep ``path`` (``base`` for today's, ``""``; else ``base_path``)."""
+    return f"{base}_{path}" if path else base
+
+
 def _plan_outcome(p) -> str:
     """accepted | optimal (not replayed) | rejected | infeasible (certified) | not established."""
     if p.accepted:
@@ -838,18 +843,17 @@ def bench_fastest(cfg: BenchConfig) -> dict[str, Any]:
         out[f"fastest_{key}_summary"] = _path_summary(rows)
     out["fastest_ratio_median_wall"] = (out["fastest_facets_summary"]["wall_s_median"]
                                         / out["fastest_blocks_summary"]["wall_s_median"])
-    for key, (_, undo) in {"": ("", {}), **SWEEP_CHANGES}.items():
-        how = _undone(undo)
+    for path, (_, undo) in {"": ("", {}), **SWEEP_CHANGES}.items():
+        how, key = _undone(undo), _path_key("fastest_sweep", path)
         sweep = [{"request": kw, **_timed_plan(system, {**kw, "strategy": how}, Solver.BLOCKS,
                                                budget_s=FASTEST_SWEEP_BUDGET_S, accept=True)}
                  for kw in sweep_requests(FASTEST_SWEEP)]
-        out.update(_sweep_summary("fastest_sweep" + (key and f"_{key}"), sweep))
-        if key:
-            out[f"fastest_sweep_ratio_cpu_{key}_over_today"] = (out[f"fastest_sweep_{key}_cpu_s_median"]
-                                                                / out["fastest_sweep_cpu_s_median"])
-        if key in PERTURBED_PATHS:
-            suffix = key and f"_{key}"
-            out.update(_perturbed("fastest_perturbed" + suffix, system, out["fastest_sweep" + suffix], how))
+        out.update(_sweep_summary(key, sweep))
+        if path:
+            out[f"fastest_sweep_ratio_cpu_{path}_over_today"] = (out[f"{key}_cpu_s_median"]
+                                                                 / out["fastest_sweep_cpu_s_median"])
+        if path in PERTURBED_PATHS:
+            out.update(_perturbed(_path_key("fastest_perturbed", path), system, out[key], how))
     return out
 
 
@@ -1237,19 +1241,19 @@ def format_text(res: dict[str, Any]) -> str:
                      f"front, {res['fastest_sweep_infeasible']} infeasible, {res['fastest_sweep_rejected']} rejected, "
                      f"{res['fastest_sweep_not_established']} not established; median "
                      f"{res['fastest_sweep_wall_s_median']:.1f} s, worst {res['fastest_sweep_wall_s_max']:.1f} s wall")
-        for key, (change, _) in SWEEP_CHANGES.items():
-            if f"fastest_sweep_{key}" not in res:
+        for path, (change, _) in SWEEP_CHANGES.items():
+            pre = _path_key("fastest_sweep", path)
+            if pre not in res:
                 continue
-            pre = f"fastest_sweep_{key}"
             lines.append(f"  the same sweep {change}: {res[pre + '_accepted']} accepted, "
                          f"{res[pre + '_not_established']} not established; median CPU {res[pre + '_cpu_s_median']:.1f} s "
                          f"vs {res['fastest_sweep_cpu_s_median']:.1f} s "
-                         f"({res[f'fastest_sweep_ratio_cpu_{key}_over_today']:.2f}x today's)")
-        for key in PERTURBED_PATHS:
-            pre = "fastest_perturbed" + (key and f"_{key}")
+                         f"({res[f'fastest_sweep_ratio_cpu_{path}_over_today']:.2f}x today's)")
+        for path in PERTURBED_PATHS:
+            pre = _path_key("fastest_perturbed", path)
             if pre not in res:
                 continue
-            what = SWEEP_CHANGES[key][0] if key else "today"
+            what = SWEEP_CHANGES[path][0] if path else "today"
             lines.append(f"  seeds perturbed by +-1e-6, {what}: {res[pre + '_within_goal']} of {res[pre + '_count']} "
                          f"accepted requests within +-{100 * FASTEST_PERTURBED_SPREAD:.0f} % of their iterations, "
                          f"worst {100 * res[pre + '_worst']:.0f} %")
